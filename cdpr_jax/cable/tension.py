@@ -1,0 +1,108 @@
+"""Cable tension laws of the dynamics paper (Baklouti et al. 2017, Eq. 1, 3 and 12).
+
+Every law is a small `equinox.Module` called as `law(state) -> T` on a `CableState` of per-cable arrays:
+
+- `LinearFrozen`   Eq. 1 with the stiffness frozen at the initial length, `T = T0 + (E S / l0) r`.
+  This is the paper's "linear spring with constant stiffness k".
+- `LinearCurrent`  Eq. 1 with the current stiffness `k(t) = E S / l(t)`, `T = T0 + (E S / l) r`.
+- `Hencky`         Eq. 3, `T = T0 + E S ln(l / l_ref)`: Hencky (logarithmic) strain of the geometric length
+  `l` over the commanded (unstretched) length `l_ref`; with no reeling `l_ref = l0` as in the paper.
+- `HenckyKelvinVoigt` Eq. 12 (the extracted text lost a dot):
+  `T = T0 + E' S ln(l / l_ref) + c S d/dt ln(l / l_ref)`, Kelvin-Voigt damping on the Hencky strain rate
+  `l'/l - l_ref'/l_ref`, so reeling at constant strain is not damped.
+
+Here `r = l - l_ref` is the elongation (dyn. Eq. 4 with `l_ref = l0 - integral(V)`). `unilateral=True`
+applies `T = max(T, 0)` (a cable cannot push); slackness is reported by the dynamics outputs.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+
+class CableState(eqx.Module):
+    """What a tension law sees of each cable at one instant (all shapes `(m,)`)."""
+
+    l: Float[Array, " m"]  # geometric length |p - b_i|
+    l_dot: Float[Array, " m"]  # its rate
+    l_ref: Float[Array, " m"]  # commanded unstretched length l0 - integral(V)
+    l_ref_dot: Float[Array, " m"]  # its rate, -V
+    l0: Float[Array, " m"]  # length at the initial static equilibrium
+    T0: Float[Array, " m"]  # tension at the initial static equilibrium
+    EA: Float[Array, " m"]  # E S
+    cA: Float[Array, " m"]  # c S (N.s), damping coefficient times area
+
+    @property
+    def elongation(self) -> Float[Array, " m"]:
+        return self.l - self.l_ref
+
+    @property
+    def hencky_strain(self) -> Float[Array, " m"]:
+        return jnp.log(self.l / self.l_ref)
+
+    @property
+    def hencky_strain_rate(self) -> Float[Array, " m"]:
+        return self.l_dot / self.l - self.l_ref_dot / self.l_ref
+
+
+class TensionLaw(eqx.Module):
+    """Base class: subclasses implement `bilateral(state)`; `__call__` applies the unilateral option."""
+
+    unilateral: bool = eqx.field(static=True, default=False, kw_only=True)
+
+    def bilateral(self, s: CableState) -> Float[Array, " m"]:
+        raise NotImplementedError
+
+    def __call__(self, s: CableState) -> Float[Array, " m"]:
+        T = self.bilateral(s)
+        return jnp.maximum(T, 0.0) if self.unilateral else T
+
+
+class LinearFrozen(TensionLaw):
+    """Dyn. Eq. 1 with `k = E S / l0` frozen at the initial static equilibrium."""
+
+    def bilateral(self, s: CableState) -> Float[Array, " m"]:
+        return s.T0 + s.EA / s.l0 * s.elongation
+
+
+class LinearCurrent(TensionLaw):
+    """Dyn. Eq. 1 with the current stiffness `k(t) = E S / l(t)`."""
+
+    def bilateral(self, s: CableState) -> Float[Array, " m"]:
+        return s.T0 + s.EA / s.l * s.elongation
+
+
+class Hencky(TensionLaw):
+    """Dyn. Eq. 3: `T = T0 + E S ln(l / l_ref)`."""
+
+    def bilateral(self, s: CableState) -> Float[Array, " m"]:
+        return s.T0 + s.EA * s.hencky_strain
+
+
+class HenckyKelvinVoigt(TensionLaw):
+    """Dyn. Eq. 10-12: Hencky elasticity plus Kelvin-Voigt damping `c S d/dt ln(l / l_ref)`."""
+
+    def bilateral(self, s: CableState) -> Float[Array, " m"]:
+        return s.T0 + s.EA * s.hencky_strain + s.cA * s.hencky_strain_rate
+
+
+LAWS: dict[str, type[TensionLaw]] = {
+    "linear-frozen": LinearFrozen,
+    "linear-current": LinearCurrent,
+    "log": Hencky,
+    "log-damped": HenckyKelvinVoigt,
+}
+
+
+def make_law(name: str, *, unilateral: bool = False) -> TensionLaw:
+    """Tension law by its CLI name (`linear-frozen`, `linear-current`, `log`, `log-damped`)."""
+    try:
+        return LAWS[name](unilateral=unilateral)
+    except KeyError:
+        raise ValueError(f"unknown tension law {name!r}; expected one of {sorted(LAWS)}") from None
+
+
+def law_name(law: TensionLaw) -> str:
+    return {v: k for k, v in LAWS.items()}[type(law)]

@@ -1,0 +1,52 @@
+"""Rigid inverse and forward kinematics of a point-mass CDPR (dynamics paper, Eq. 6).
+
+`l_i = |p - b_i|` with `b_i` the exit points. The forward problem (lengths -> position) is solved as a
+least-squares root with optimistix (Levenberg-Marquardt); with three cables it is the exact trilateration.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from .robot import Robot
+
+
+def cable_vectors(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "m 3"]:
+    """Vectors `b_i - p` from the platform to each exit point."""
+    return robot.exits - p
+
+
+def cable_lengths(robot: Robot, p: Float[Array, "3"]) -> Float[Array, " m"]:
+    """Rigid inverse kinematics, dyn. Eq. 6."""
+    return jnp.linalg.norm(cable_vectors(robot, p), axis=-1)
+
+
+def unit_vectors(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "m 3"]:
+    """Unit vectors `u_i` from the platform towards each exit point (direction of the cable pull)."""
+    d = cable_vectors(robot, p)
+    return d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def wrench_matrix(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "3 m"]:
+    """`W` with columns `u_i`: the cable force on the platform is `W tau`."""
+    return unit_vectors(robot, p).T
+
+
+def forward_kinematics(
+    robot: Robot, lengths: Float[Array, " m"], guess: Float[Array, "3"], *, rtol: float = 1e-12,
+    atol: float = 1e-12, max_steps: int = 64,
+) -> tuple[Float[Array, "3"], Array]:
+    """Position whose rigid cable lengths best match `lengths` (exact for 3 cables).
+
+    Returns `(p, ok)`, `ok` False where the solver did not converge.
+    """
+
+    def residual(p, args):
+        return cable_lengths(robot, p) - lengths
+
+    sol = optx.least_squares(
+        residual, optx.LevenbergMarquardt(rtol=rtol, atol=atol), guess, max_steps=max_steps, throw=False
+    )
+    return sol.value, sol.result == optx.RESULTS.successful

@@ -1,0 +1,45 @@
+"""Natural frequencies and mode shapes of the point-mass CDPR (dynamics paper, Sec. 4.2).
+
+Generalised eigenproblem `K phi = w^2 M phi` with `M = m I` and the Cartesian stiffness
+`K = sum_i k_i u_i u_i^T + (T_i / l_i) (I - u_i u_i^T)` (axial plus geometric stiffness). The axial
+stiffness `k_i = dT_i / dl_i` is the derivative of the tension law in use (by autodiff), so it is
+`E S / l0` for the frozen linear law and `E S / l` for the logarithmic one.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .cable.tension import CableState, TensionLaw
+
+
+class Modes(eqx.Module):
+    frequency_hz: Float[Array, "... 3"]  # ascending
+    shapes: Float[Array, "... 3 3"]  # columns are mass-normalised mode shapes
+    stiffness: Float[Array, "... 3 3"]
+
+
+def cartesian_stiffness(
+    u: Float[Array, "m 3"], T: Float[Array, " m"], l: Float[Array, " m"], k: Float[Array, " m"]
+) -> Float[Array, "3 3"]:
+    uu = u[:, :, None] * u[:, None, :]
+    return jnp.sum(k[:, None, None] * uu + (T / l)[:, None, None] * (jnp.eye(3) - uu), axis=0)
+
+
+def axial_stiffness(law: TensionLaw, s: CableState) -> Float[Array, " m"]:
+    """`dT_i / dl_i` of the bilateral law (elementwise, by forward-mode autodiff)."""
+    f = lambda l: law.bilateral(eqx.tree_at(lambda c: c.l, s, l))  # noqa: E731
+    return jax.jvp(f, (s.l,), (jnp.ones_like(s.l),))[1]
+
+
+def natural_modes(
+    mass, u: Float[Array, "m 3"], T: Float[Array, " m"], l: Float[Array, " m"], k: Float[Array, " m"]
+) -> Modes:
+    K = cartesian_stiffness(u, T, l, k)
+    w2, phi = jnp.linalg.eigh(K / mass)
+    return Modes(
+        frequency_hz=jnp.sqrt(jnp.clip(w2, 0.0, None)) / (2 * jnp.pi), shapes=phi / jnp.sqrt(mass), stiffness=K
+    )

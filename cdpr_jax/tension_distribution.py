@@ -1,0 +1,71 @@
+"""Tension distribution: `min ||tau||_2` subject to `W tau = f` and `tau_min <= tau <= tau_max`.
+
+(Accuracy paper Eq. 10 with the tension window of Eq. 12; dynamics paper: initial tensions `T_i0` at the
+static equilibrium.) The problem is a strictly convex QP. Its dual is a smooth concave function of the
+three multipliers `lam` with `tau(lam) = clip(W^T lam, tau_min, tau_max)`; we solve the dual optimality
+condition `W clip(W^T lam) = f` by a semismooth Newton method with a backtracking line search on the dual
+objective, which is exact for any number of cables `m >= 3` (it terminates on the active set). The
+start is the unconstrained minimum-norm solution, so a pose whose minimum-norm tensions already lie in
+the window takes no iteration. A pose with no feasible tensions is flagged (`feasible=False`), and the
+returned `tau` is then the dual iterate, not a clipped guess presented as a solution.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float
+
+
+class TensionDistribution(eqx.Module):
+    tau: Float[Array, " m"]
+    feasible: Bool[Array, ""]
+    residual: Float[Array, ""]
+    iterations: Array
+
+
+def distribute_tensions(
+    W: Float[Array, "n m"], f: Float[Array, " n"], tau_min: Float[Array, " m"], tau_max: Float[Array, " m"],
+    *, max_iter: int = 50, tol: float = 1e-10,
+) -> TensionDistribution:
+    """Minimum-norm tensions with `W tau = f` inside the window (see module docstring)."""
+    n = W.shape[0]
+    scale = jnp.maximum(jnp.linalg.norm(f), 1.0)
+
+    def tau_of(lam):
+        return jnp.clip(W.T @ lam, tau_min, tau_max)
+
+    def dual(lam):  # concave dual objective: min over the box of 1/2|tau|^2 - lam.(W tau - f)
+        t = tau_of(lam)
+        return -(0.5 * t @ t - lam @ (W @ t - f))
+
+    def res(lam):
+        return W @ tau_of(lam) - f
+
+    def body(carry):
+        lam, k = carry
+        s = W.T @ lam
+        free = ((s > tau_min) & (s < tau_max)).astype(W.dtype)
+        J = (W * free) @ W.T + 1e-12 * scale * jnp.eye(n)
+        # Levenberg-style fallback when fewer than n cables are free
+        J = J + jnp.where(jnp.sum(free) < n, 1e-6 * jnp.trace(W @ W.T), 0.0) * jnp.eye(n)
+        step = jnp.linalg.solve(J, -res(lam))
+        q0 = dual(lam)
+
+        def ls_cond(c):
+            a, _ = c
+            return (dual(lam + a * step) > q0 + 1e-14 * jnp.abs(q0)) & (a > 1e-8)
+
+        a, _ = jax.lax.while_loop(ls_cond, lambda c: (0.5 * c[0], c[1]), (1.0, 0))
+        return lam + a * step, k + 1
+
+    def cond(carry):
+        lam, k = carry
+        return (jnp.linalg.norm(res(lam)) > tol * scale) & (k < max_iter)
+
+    lam0 = jnp.linalg.solve(W @ W.T, f)
+    lam, k = jax.lax.while_loop(cond, body, (lam0, 0))
+    tau = tau_of(lam)
+    r = jnp.linalg.norm(W @ tau - f)
+    return TensionDistribution(tau=tau, feasible=r <= 1e-8 * scale, residual=r, iterations=k)
