@@ -17,6 +17,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .cable.tension import CableState, TensionLaw
@@ -88,6 +89,24 @@ class SimulationResult(eqx.Module):
         return (self.status == 0) & self.equilibrium_feasible
 
 
+def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm):
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, norm=norm)
+    jumps = traj.jump_times
+    if jumps:
+        controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jumps, dtype=float))
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(rhs), diffrax.Dopri5(), 0.0, t1, None, y0, saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller, max_steps=max_steps, throw=False,
+    )
+
+
+def _initial_state(robot, traj, dp0, v0):
+    p_start = traj.start(robot)
+    eq = static_equilibrium(robot, p_start)
+    p0 = p_start + (jnp.zeros(3) if dp0 is None else jnp.asarray(dp0, dtype=float))
+    return eq, (p0, jnp.zeros(3) if v0 is None else jnp.asarray(v0, dtype=float))
+
+
 def simulate(
     robot: Robot,
     traj: Trajectory,
@@ -101,39 +120,26 @@ def simulate(
     v0: Float[Array, "3"] | None = None,
     t1: float | None = None,
 ) -> SimulationResult:
-    """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with Dopri5.
+    """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with Dopri5 (ode45's
+    method), adaptive steps with the given tolerances.
 
     `dp0`, `v0` perturb the initial state (free oscillations); `ts` are the output times, `t1` the end
     of the integration (default `ts[-1]`). The integrator steps exactly onto the trajectory's
     non-smooth times (`traj.jump_times`).
     """
     ts = jnp.asarray(ts, dtype=float)
-    t0 = 0.0
-    t1 = ts[-1] if t1 is None else t1
-    p_start = traj.start(robot)
-    eq = static_equilibrium(robot, p_start)
-    y0 = (
-        p_start + (jnp.zeros(3) if dp0 is None else jnp.asarray(dp0, dtype=float)),
-        jnp.zeros(3) if v0 is None else jnp.asarray(v0, dtype=float),
-    )
+    eq, y0 = _initial_state(robot, traj, dp0, v0)
 
     def rhs(t, y, args):
         p, v = y
         return v, acceleration(robot, traj, law, eq, t, p, v)
 
-    controller = diffrax.PIDController(rtol=rtol, atol=atol)
-    jumps = traj.jump_times
-    if jumps:
-        controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jumps, dtype=float))
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(rhs), diffrax.Dopri5(), t0, t1, None, y0, saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=controller, max_steps=max_steps, throw=False,
-    )
-    p, v = sol.ys
-    return _outputs(robot, traj, law, eq, ts, p, v, sol)
+    t1 = ts[-1] if t1 is None else t1
+    sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm)
+    return _outputs(robot, traj, law, eq, ts, *sol.ys, sol.stats, sol.result)
 
 
-def _outputs(robot, traj, law, eq, ts, p, v, sol) -> SimulationResult:
+def _outputs(robot, traj, law, eq, ts, p, v, stats, result) -> SimulationResult:
     def at(t, p_t, v_t):
         s = cable_state(robot, traj, eq, t, p_t, v_t)
         T = law(s)
@@ -142,27 +148,65 @@ def _outputs(robot, traj, law, eq, ts, p, v, sol) -> SimulationResult:
         return traj.desired(robot, t), T, s.elongation, s.elongation / s.l, s.l, law.bilateral(s) <= 0.0, f
 
     p_d, T, r, eps, l, slack, freq = jax.vmap(at)(ts, p, v)
-    stats = sol.stats
     return SimulationResult(
         ts=ts, p=p, v=v, p_d=p_d, error=p - p_d, tension=T, elongation=r, strain=eps, length=l, slack=slack,
-        frequency_hz=freq,
-        T0=eq.T0, l0=eq.l0, equilibrium_feasible=eq.feasible, num_steps=stats["num_steps"],
-        num_accepted=stats["num_accepted_steps"], num_rejected=stats["num_rejected_steps"],
-        status=jnp.asarray(sol.result._value, dtype=int),
+        frequency_hz=freq, T0=eq.T0, l0=eq.l0, equilibrium_feasible=eq.feasible,
+        num_steps=stats["num_steps"], num_accepted=stats["num_accepted_steps"],
+        num_rejected=stats["num_rejected_steps"], status=jnp.asarray(result._value, dtype=int),
     )
 
 
-def simulate_batch(robots: Robot, traj: Trajectory, law: TensionLaw, ts, **kw) -> SimulationResult:
-    """`simulate` vmapped over the leading axis of the batched leaves of `robots` (one compiled call)."""
-    axes = jax.tree_util.tree_map(lambda x: 0 if eqx.is_array(x) and x.ndim > 0 else None, robots)
-    return jax.vmap(lambda r: simulate(r, traj, law, ts, **kw), in_axes=(axes,))(robots)
+def with_params(robot: Robot, **values) -> Robot:
+    """The robot with the named array fields replaced (each broadcast to the field's shape)."""
+    for name, val in values.items():
+        old = getattr(robot, name)
+        val = jnp.broadcast_to(jnp.asarray(val, dtype=float), jnp.shape(old))
+        robot = eqx.tree_at(lambda r, name=name: getattr(r, name), robot, val)
+    return robot
 
 
-def modulus_batch(robot: Robot, E: Float[Array, " b"] | Float[Array, "b m"]) -> Robot:
-    """A robot pytree whose modulus leaf has a leading batch axis (scalar per sample or one per cable)."""
-    E = jnp.asarray(E, dtype=float)
-    E = jnp.broadcast_to(E[:, None], (E.shape[0], robot.n_cables)) if E.ndim == 1 else E
-    return eqx.tree_at(lambda r: r.E, robot, E)
+def simulate_batch(
+    robot: Robot, traj: Trajectory, law: TensionLaw, ts, params: dict[str, Array], *, rtol: float = 1e-8,
+    atol: float = 1e-10, max_steps: int = 200_000, t1: float | None = None,
+) -> SimulationResult:
+    """`simulate` over a batch of robot parameters in one compiled call.
+
+    `params` maps field names of `Robot` to arrays with a leading batch axis, e.g. `{"E": E}` with `E`
+    of shape `(b,)` (one modulus per sample) or `(b, m)` (one per cable), or `{"mass": masses}`.
+    Every output gains the leading batch axis.
+
+    The batch is integrated as one ODE whose right-hand side is vmapped over the samples, with a step
+    size shared by the batch and the error measured in the max norm over it, so every sample meets the
+    tolerances (its steps are a refinement of the ones it would take alone). This is about twice as
+    fast on a CPU as vmapping `simulate` (which runs a masked, per-sample adaptive loop). The solver
+    statistics are then those of the shared integration.
+    """
+    ts = jnp.asarray(ts, dtype=float)
+    batch_axes = _batch_axes(robot, params)
+    robots = jax.vmap(lambda vals: with_params(robot, **vals), out_axes=batch_axes)(params)
+    eqs, y0 = jax.vmap(lambda r: _initial_state(r, traj, None, None), (batch_axes,))(robots)
+
+    def rhs(t, y, args):
+        p, v = y
+        acc = jax.vmap(lambda r, eq, p_, v_: acceleration(r, traj, law, eq, t, p_, v_), (batch_axes, 0, 0, 0))
+        return v, acc(robots, eqs, p, v)
+
+    t1 = ts[-1] if t1 is None else t1
+    sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm)
+    p, v = (jnp.moveaxis(x, 1, 0) for x in sol.ys)
+    out = jax.vmap(
+        lambda r, eq, p_, v_: _outputs(r, traj, law, eq, ts, p_, v_, sol.stats, sol.result),
+        (batch_axes, 0, 0, 0),
+    )
+    return out(robots, eqs, p, v)
+
+
+def _batch_axes(robot: Robot, params: dict) -> Robot:
+    """vmap axes: 0 for the batched fields of `params`, None for the rest of the robot."""
+    axes = jax.tree_util.tree_map(lambda _: None, robot)
+    for name in params:
+        axes = eqx.tree_at(lambda r, name=name: getattr(r, name), axes, 0, is_leaf=lambda x: x is None)
+    return axes
 
 
 def mechanical_energy(robot: Robot, law: TensionLaw, eq: Equilibrium, p, v) -> Float[Array, ""]:

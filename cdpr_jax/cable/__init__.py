@@ -1,0 +1,1 @@
+"""Cable models: tension laws, material identification, catenaries."""
