@@ -1,0 +1,420 @@
+"""Robot files: presets load and agree with independent computations; every invalid input is reported."""
+
+import copy
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import cdpr_jax  # noqa: F401  (float64 on)
+from cdpr_jax import Robot
+from cdpr_jax.robot_file import RobotFileError, RobotSpec, list_presets, load_robot, load_robot_dict
+
+PRESETS = ("am15", "caroca3", "fast6", "illustrative3")
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "robot-file.md"
+
+
+def helix_pose(h, t):
+    s = t / h["t_sim"]
+    a = sum(c * s**k for k, c in enumerate(h["coeffs"]))
+    return np.array(
+        [h["R"] * math.cos(a) + h["beta0"], h["R"] * math.sin(a) + h["beta1"], h["pitch"] * a + h["beta2"]]
+    )
+
+
+def in_frame(robot, p):
+    return bool(np.all(np.asarray(robot.frame_min) <= p) and np.all(p <= np.asarray(robot.frame_max)))
+
+
+def static_tensions(robot, p):
+    """Independent 3-cable statics: sum_i T_i u_i = m g z."""
+    u = np.asarray(robot.exits) - p
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return np.linalg.solve(u.T, np.array([0.0, 0.0, float(robot.mass * robot.g)]))
+
+
+# --------------------------------------------------------------------------------------------- presets
+
+
+def test_list_presets():
+    presets = dict(list_presets())
+    assert tuple(sorted(presets)) == PRESETS
+    assert all(presets.values())
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_preset_loads(name):
+    spec = load_robot(name)
+    r = spec.robot
+    assert isinstance(spec, RobotSpec) and isinstance(r, Robot) and r.name == name
+    assert spec.description and spec.source and spec.provenance and Path(spec.path).name == f"{name}.toml"
+    m = r.n_cables
+    for leaf in jax.tree_util.tree_leaves(r):
+        assert leaf.dtype == jnp.float64
+    for field in ("E", "area", "linear_mass", "breaking_load", "tension_min", "tension_max", "damping"):
+        assert getattr(r, field).shape == (m,)
+    assert r.exits.shape == r.winch_exits.shape == (m, 3)
+    assert np.all(r.tension_min < r.tension_max) and np.all(r.tension_max <= r.breaking_load)
+    for traj in spec.trajectories.values():
+        for v in traj.values():
+            assert all(type(x) in (float, str) for x in (v if isinstance(v, tuple) else (v,)))
+
+
+def test_illustrative3_lengths_tensions_and_helix_end():
+    spec = load_robot("illustrative3")
+    r, h = spec.robot, spec.trajectories["helix"]
+    p1 = helix_pose(h, 0.0)
+    np.testing.assert_allclose(p1, [28.86, 0.0, 5.0], atol=1e-12)
+    np.testing.assert_allclose(spec.trajectories["trapezoid"]["start"], p1, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(r.exits) - p1, axis=1), 73.2, atol=0.05)
+    np.testing.assert_allclose(static_tensions(r, p1), 1594.1, atol=1.0)  # paper: T_i0 = 1594.1 N
+    np.testing.assert_allclose(h["coeffs"], np.pi * np.array([0, 0, 0, 60, -90, 36]), rtol=1e-14)
+    assert helix_pose(h, h["t_sim"])[2] == pytest.approx(14.42, abs=0.005)  # documented mismatch (text: 20 m)
+    assert float(r.g) == 9.8 and float(r.mass) == 300.0 and r.dead_length == "none"
+    np.testing.assert_array_equal(r.winch_exits, r.exits)
+    assert spec.trajectories["trapezoid"]["decel"] == (0.3, 0.25, 0.25)
+
+
+def test_caroca3_helix_start_in_frame():
+    spec = load_robot("caroca3")
+    r, h = spec.robot, spec.trajectories["helix"]
+    p1 = helix_pose(h, 0.0)
+    np.testing.assert_allclose(p1, [1.0, 0.0, 0.1], atol=1e-12)
+    assert in_frame(r, p1) and in_frame(r, helix_pose(h, h["t_sim"]))
+    assert spec.trajectories["trapezoid"]["start"] == (1.0, 0.0, 0.1)
+    assert "beta2" in " ".join(spec.provenance.values())
+
+
+def test_fast6_home_lengths_and_helix():
+    spec = load_robot("fast6")
+    r, h = spec.robot, spec.trajectories["helix"]
+    home = np.array([0.0, 0.0, -150.0])
+    np.testing.assert_allclose(helix_pose(h, 0.0), home, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(r.exits) - home, axis=1), 284.7, atol=1e-6)
+    az = np.degrees(np.arctan2(r.exits[:, 1], r.exits[:, 0])) % 360
+    np.testing.assert_allclose(az, (90 + 60 * np.arange(6)) % 360, atol=1e-9)
+    np.testing.assert_allclose(helix_pose(h, h["t_sim"]), [-19.64, 14.27, -138.7], atol=0.05)  # paper's P2
+    assert in_frame(r, home) and float(r.tension_max[0]) == 5e5 and float(r.mass) == 1e4
+
+
+def test_am15_universal_pulleys_and_dead_length():
+    r = load_robot("am15").robot
+    assert r.pulley.kind == "universal" and r.dead_length == "elastic" and r.n_cables == 4
+    np.testing.assert_allclose(np.abs(r.exits), 7.5 * np.ones((4, 3)) * [1, 1, 2])
+    np.testing.assert_allclose(r.winch_exits[:, :2], r.exits[:, :2])
+    np.testing.assert_allclose(r.exits[:, 2] - r.winch_exits[:, 2], 15.0)
+    np.testing.assert_allclose(r.tension_min / r.breaking_load, 0.05, atol=0.001)
+    np.testing.assert_allclose(r.tension_max / r.breaking_load, 0.50, atol=0.001)
+    assert float(r.pulley.radius) == 0.05 and float(r.pulley.lever_arm) == 0.104
+    np.testing.assert_allclose(r.pulley.cog, [-0.0334, 0.0, 0.0])
+    assert float(r.pulley.weight) == 6.85 and float(r.g) == 9.81
+
+
+def test_robot_is_a_pytree_vmap_jit():
+    r = load_robot("illustrative3").robot
+    Es = jnp.linspace(0.7, 1.3, 5) * 102.2e9
+    EA = jax.vmap(lambda E: r.with_modulus(E).EA)(Es)
+    assert EA.shape == (5, 3) and EA.dtype == jnp.float64
+    np.testing.assert_allclose(EA, np.outer(Es, np.full(3, 7.1675e-6)), rtol=1e-15)
+    per_cable = jax.vmap(lambda E: r.with_modulus(E).EA)(jnp.outer(Es, jnp.array([1.0, 1.1, 0.9])))
+    assert per_cable.shape == (5, 3)
+    np.testing.assert_allclose(jax.jit(lambda rb: rb.EA)(r), r.EA)
+
+
+def test_docs_full_example_loads():
+    text = DOCS.read_text()
+    block = re.search(r"## Full example.*?```toml\n(.*?)```", text, re.S).group(1)
+    spec = load_robot_dict(tomllib.loads(block), origin=str(DOCS))
+    r = spec.robot
+    assert r.n_cables == 4 and r.dead_length == "rigid" and r.pulley.kind == "point"
+    np.testing.assert_allclose(r.E, [100e9, 100e9, 98e9, 101e9])
+    np.testing.assert_allclose(r.area, 3e-6)
+    assert spec.trajectories["trapezoid"]["decel"] == (0.2,) * 4
+    np.testing.assert_allclose(helix_pose(spec.trajectories["helix"], 0.0), [0.0, 0.0, 2.0], atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------- valid base dict
+
+BASE = {
+    "name": "base3",
+    "description": "test robot",
+    "source": "tests",
+    "provenance": {"all": "invented"},
+    "platform": {"mass_kg": 300.0, "g_m_s2": 9.8},
+    "frame": {"min_m": [-10.0, -60.0, 0.0], "max_m": [100.0, 60.0, 50.0]},
+    "geometry": {"exits_m": [[0.0, 50.0, 50.0], [0.0, -50.0, 50.0], [86.6, 0.0, 50.0]]},
+    "cable": {"E_pa": 102.2e9, "area_m2": 7.1675e-6, "area_kind": "metallic", "breaking_load_n": 10290.0},
+    "trajectory": {
+        "helix": {
+            "radius_m": 5.0,
+            "pitch_m": 0.5,
+            "beta_m": [23.86, 0.0, 5.0],
+            "t_sim_s": 50.0,
+            "coeffs": [0, 0, 0, 60 * math.pi, -90 * math.pi, 36 * math.pi],
+        },
+        "trapezoid": {
+            "start_m": [28.86, 0.0, 5.0],
+            "accel_m_s2": [0.3, 0.25, -0.25],
+            "v_max_m_s": 1.0,
+            "t_move_s": 7.0,
+        },
+    },
+}
+UNIVERSAL = {
+    "kind": "universal",
+    "radius_m": 0.05,
+    "lever_arm_m": 0.104,
+    "weight_n": 6.85,
+    "cog_m": [-0.03, 0, 0],
+}
+WINCH = {"dead_length": "elastic", "exits_m": [[0.0, 50.0, 0.0], [0.0, -50.0, 0.0], [86.6, 0.0, 0.0]]}
+
+
+def load(d):
+    return load_robot_dict(d, origin="test-origin")
+
+
+def test_base_defaults():
+    spec = load(copy.deepcopy(BASE))
+    r = spec.robot
+    assert float(r.g) == 9.8 and r.pulley.kind == "point" and r.dead_length == "none"
+    np.testing.assert_array_equal(r.linear_mass, 0.0)
+    np.testing.assert_array_equal(r.tension_min, 0.0)
+    np.testing.assert_array_equal(r.tension_max, r.breaking_load)
+    np.testing.assert_array_equal(r.damping, 0.0)
+    tr = spec.trajectories["trapezoid"]
+    assert tr["stop"] == "decelerate" and tr["decel"] == (0.3, 0.25, 0.25)
+    assert spec.trajectories["helix"]["coeffs"][3] == 60 * math.pi
+    d = copy.deepcopy(BASE)
+    del d["platform"]["g_m_s2"]
+    assert float(load(d).robot.g) == 9.81
+
+
+def test_universal_pulley_and_dead_length_valid():
+    d = copy.deepcopy(BASE)
+    d["pulley"], d["winch"] = dict(UNIVERSAL), copy.deepcopy(WINCH)
+    r = load(d).robot
+    assert r.pulley.kind == "universal" and r.dead_length == "elastic"
+    np.testing.assert_allclose(r.winch_exits[:, 2], 0.0)
+
+
+def test_input_dict_not_modified():
+    d = copy.deepcopy(BASE)
+    load(d)
+    assert d == BASE
+
+
+def _set(path, value):
+    """Mutator setting d[a][b]... = value (value None deletes the key)."""
+
+    def mutate(d):
+        *head, last = path
+        for k in head:
+            d = d[k]
+        if value is None:
+            del d[last]
+        else:
+            d[last] = value
+
+    return mutate
+
+
+def _both(*mutators):
+    def mutate(d):
+        for f in mutators:
+            f(d)
+
+    return mutate
+
+
+INVALID = {
+    "unknown_top_level_key": (_set(["colour"], "red"), "colour: unknown key; expected one of"),
+    "unknown_nested_key": (_set(["cable", "E_Pa"], 1.0), "cable.E_Pa: unknown key; expected one of E_pa"),
+    "unknown_trajectory_key": (
+        _set(["trajectory", "helix", "radius"], 1.0),
+        "trajectory.helix.radius: unknown",
+    ),
+    "unknown_trajectory_kind": (_set(["trajectory", "circle"], {}), "trajectory.circle: unknown key"),
+    "missing_name": (_set(["name"], None), "name: required key is missing"),
+    "missing_table": (_set(["frame"], None), "frame: required key is missing"),
+    "table_not_a_table": (_set(["cable"], 3), "cable: must be a table"),
+    "provenance_not_str": (_set(["provenance", "all"], 1), "provenance.all: must be a string"),
+    "negative_modulus": (_set(["cable", "E_pa"], -1), "cable.E_pa: must be > 0, got -1"),
+    "zero_modulus_one_cable": (
+        _set(["cable", "E_pa"], [1e11, 0.0, 1e11]),
+        "cable.E_pa[1]: must be > 0, got 0",
+    ),
+    "zero_area": (_set(["cable", "area_m2"], 0.0), "cable.area_m2: must be > 0"),
+    "negative_linear_mass": (
+        _set(["cable", "linear_mass_kg_m"], -0.1),
+        "cable.linear_mass_kg_m: must be >= 0",
+    ),
+    "negative_damping": (_set(["cable", "damping_pa_s"], [0, 0, -1]), "cable.damping_pa_s[2]: must be >= 0"),
+    "zero_mass": (_set(["platform", "mass_kg"], 0), "platform.mass_kg: must be > 0"),
+    "nan_mass": (_set(["platform", "mass_kg"], math.nan), "platform.mass_kg: must be finite"),
+    "inf_modulus": (_set(["cable", "E_pa"], math.inf), "cable.E_pa: must be finite"),
+    "string_number": (_set(["cable", "area_m2"], "7e-6"), "cable.area_m2: must be a number"),
+    "bool_number": (_set(["platform", "g_m_s2"], True), "platform.g_m_s2: must be a number"),
+    "coincident_exits": (
+        _set(["geometry", "exits_m", 2], [0.0, 50.0, 50.0]),
+        "geometry.exits_m[2]: coincides with exits_m[0]",
+    ),
+    "too_few_exits": (
+        _set(["geometry", "exits_m"], [[0.0, 50.0, 50.0], [0.0, -50.0, 50.0]]),
+        "geometry.exits_m: must be a list of at least 3",
+    ),
+    "exit_row_length": (
+        _set(["geometry", "exits_m", 1], [0.0, -50.0]),
+        "geometry.exits_m[1]: must be a list of 3",
+    ),
+    "exit_not_number": (
+        _set(["geometry", "exits_m", 1], [0.0, "a", 50.0]),
+        "geometry.exits_m[1][1]: must be a num",
+    ),
+    "exit_outside_frame": (
+        _set(["geometry", "exits_m", 0], [0.0, 50.0, 51.0]),
+        "geometry.exits_m[0]: exit (0, 50, 51) is outside the frame",
+    ),
+    "frame_vector_length": (_set(["frame", "min_m"], [0.0, 0.0]), "frame.min_m: must be a list of 3 numbers"),
+    "frame_max_not_above_min": (_set(["frame", "max_m"], [100.0, 60.0, 0.0]), "frame.max_m: must exceed"),
+    "per_cable_list_length": (
+        _set(["cable", "E_pa"], [1e11, 1e11]),
+        "cable.E_pa: must be a scalar or a list of 3 values (one per cable), got 2",
+    ),
+    "bad_area_kind": (_set(["cable", "area_kind"], "nominal"), "cable.area_kind: must be one of 'metallic'"),
+    "missing_area_kind": (_set(["cable", "area_kind"], None), "cable.area_kind: required key is missing"),
+    "tension_min_ge_max": (
+        _both(_set(["cable", "tension_min_n"], 600.0), _set(["cable", "tension_max_n"], 500.0)),
+        "cable.tension_min_n[0]: must be < cable.tension_max_n[0], got 600 >= 500",
+    ),
+    "tension_max_above_breaking": (
+        _set(["cable", "tension_max_n"], [5000.0, 5000.0, 20000.0]),
+        "cable.tension_max_n[2]: must be <= cable.breaking_load_n[2]",
+    ),
+    "universal_missing_radius": (
+        _set(["pulley"], {k: v for k, v in UNIVERSAL.items() if k != "radius_m"}),
+        "pulley.radius_m: required key is missing",
+    ),
+    "universal_zero_lever_arm": (
+        _set(["pulley"], {**UNIVERSAL, "lever_arm_m": 0.0}),
+        "pulley.lever_arm_m: must be > 0",
+    ),
+    "point_with_radius": (
+        _set(["pulley"], {"kind": "point", "radius_m": 0.05}),
+        "pulley.radius_m: must be absent or zero for kind = 'point'",
+    ),
+    "bad_pulley_kind": (
+        _set(["pulley"], {"kind": "sheave"}),
+        "pulley.kind: must be one of 'point', 'universal'",
+    ),
+    "elastic_without_winch_exits": (
+        _set(["winch"], {"dead_length": "elastic"}),
+        "winch.exits_m: required key",
+    ),
+    "bad_dead_length": (_set(["winch"], {"dead_length": "stiff"}), "winch.dead_length: must be one of"),
+    "none_with_winch_exits": (
+        _set(["winch"], {"dead_length": "none", "exits_m": WINCH["exits_m"]}),
+        "winch.exits_m: must be absent when dead_length = 'none'",
+    ),
+    "winch_exits_count": (
+        _set(["winch"], {"dead_length": "rigid", "exits_m": WINCH["exits_m"][:2]}),
+        "winch.exits_m: must be a list of 3 (one per cable)",
+    ),
+    "winch_exit_at_cable_exit": (
+        _set(["winch"], {"dead_length": "rigid", "exits_m": [[0.0, 50.0, 50.0]] + WINCH["exits_m"][1:]}),
+        "winch.exits_m[0]: coincides with its cable's exit",
+    ),
+    "helix_start_outside_frame": (
+        _set(["trajectory", "helix", "beta_m"], [23.86, 0.0, -1.0]),
+        "trajectory.helix: start pose (28.86, 0, -1) is outside the frame",
+    ),
+    "helix_bad_coeffs_length": (
+        _set(["trajectory", "helix", "coeffs"], [0, 0, 0, 1, 2]),
+        "trajectory.helix.coeffs: must be a list of 6 numbers",
+    ),
+    "helix_zero_radius": (
+        _set(["trajectory", "helix", "radius_m"], 0.0),
+        "trajectory.helix.radius_m: must be > 0",
+    ),
+    "trapezoid_start_outside_frame": (
+        _set(["trajectory", "trapezoid", "start_m"], [28.86, 70.0, 5.0]),
+        "trajectory.trapezoid: start pose (28.86, 70, 5) is outside the frame",
+    ),
+    "trapezoid_zero_accel": (
+        _set(["trajectory", "trapezoid", "accel_m_s2"], [0.0, 0.25, -0.25]),
+        "trajectory.trapezoid.accel_m_s2[0]: must be nonzero",
+    ),
+    "trapezoid_accel_length": (
+        _set(["trajectory", "trapezoid", "accel_m_s2"], [0.3, 0.25]),
+        "trajectory.trapezoid.accel_m_s2: must be a scalar or a list of 3",
+    ),
+    "trapezoid_bad_stop": (
+        _set(["trajectory", "trapezoid", "stop"], "brake"),
+        "trajectory.trapezoid.stop: must be",
+    ),
+    "trapezoid_decel_with_instant": (
+        _both(
+            _set(["trajectory", "trapezoid", "stop"], "instant"),
+            _set(["trajectory", "trapezoid", "decel_m_s2"], 0.5),
+        ),
+        "trajectory.trapezoid.decel_m_s2: must be absent when stop = 'instant'",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(INVALID))
+def test_invalid(case):
+    mutate, expected = INVALID[case]
+    d = copy.deepcopy(BASE)
+    mutate(d)
+    with pytest.raises(RobotFileError) as info:
+        load(d)
+    msg = str(info.value)
+    assert msg.startswith(expected), msg
+    assert msg.endswith("(in test-origin)"), msg
+
+
+# -------------------------------------------------------------------------------------------- loading files
+
+
+def test_unknown_preset_lists_available():
+    with pytest.raises(RobotFileError, match=r"^preset: unknown preset 'nope'") as info:
+        load_robot("nope")
+    assert all(name in str(info.value) for name in PRESETS)
+
+
+def test_file_not_found(tmp_path):
+    missing = tmp_path / "missing.toml"
+    for arg in (missing, str(missing)):
+        with pytest.raises(RobotFileError, match=r"^file: robot file not found") as info:
+            load_robot(arg)
+        assert str(missing) in str(info.value)
+
+
+def test_load_from_file_and_errors_name_the_file(tmp_path):
+    src = Path(load_robot("caroca3").path).read_text()
+    good = tmp_path / "robot.toml"
+    good.write_text(src)
+    for arg in (good, str(good)):
+        spec = load_robot(arg)
+        assert spec.robot.name == "caroca3" and spec.path == str(good.resolve())
+    bad = tmp_path / "bad.toml"
+    bad.write_text(src.replace("mass_kg = 100.0", "mass_kg = -100.0"))
+    with pytest.raises(RobotFileError, match=r"^platform\.mass_kg: must be > 0, got -100") as info:
+        load_robot(bad)
+    assert str(bad) in str(info.value)
+    broken = tmp_path / "broken.toml"
+    broken.write_text("name = \n")
+    with pytest.raises(RobotFileError, match=r"^file: invalid TOML"):
+        load_robot(broken)
+
+
+def test_error_names_the_preset():
+    with pytest.raises(RobotFileError) as info:
+        load_robot_dict({"name": "x"}, origin="preset 'x'")
+    assert str(info.value) == "platform: required key is missing (in preset 'x')"
