@@ -8,7 +8,26 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from .cable.material import (  # noqa: E402,E501
+    damping_coefficient,
+    identify_dma,
+    iso12076_modulus,
+    nominal_modulus,
+    storage_modulus,
+)
+from .cable.tension import CableState, Hencky, HenckyKelvinVoigt, LinearCurrent, LinearFrozen, make_law  # noqa: E402
+from .dynamics import SimulationResult, simulate, simulate_batch, static_equilibrium  # noqa: E402
+from .modal import natural_modes  # noqa: E402
 from .robot import Pulley, Robot  # noqa: E402
+from .robot_file import RobotFileError, RobotSpec, list_presets, load_robot  # noqa: E402
+from .tension_distribution import distribute_tensions  # noqa: E402
+from .trajectory import Helix, Stationary, Trapezoid, UserTrajectory  # noqa: E402
 
-__all__ = ["Pulley", "Robot"]
+__all__ = [
+    "CableState", "Hencky", "HenckyKelvinVoigt", "Helix", "LinearCurrent", "LinearFrozen", "Pulley", "Robot",
+    "RobotFileError", "RobotSpec", "SimulationResult", "Stationary", "Trapezoid", "UserTrajectory",
+    "damping_coefficient", "distribute_tensions", "identify_dma", "iso12076_modulus", "list_presets",
+    "load_robot", "make_law", "natural_modes", "nominal_modulus", "simulate", "simulate_batch",
+    "static_equilibrium", "storage_modulus",
+]
 __version__ = "0.1.0"

@@ -21,8 +21,8 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .cable.tension import CableState, TensionLaw
-from .modal import axial_stiffness, natural_modes
 from .kinematics import cable_lengths, cable_vectors, wrench_matrix
+from .modal import axial_stiffness, natural_modes
 from .robot import Robot
 from .tension_distribution import distribute_tensions
 from .trajectory import Trajectory
@@ -49,7 +49,13 @@ def cable_state(robot: Robot, traj: Trajectory, eq: Equilibrium, t, p, v) -> Cab
     l_dot = -(d @ v) / l
     l_ref, l_ref_dot = traj.lengths_and_rates(robot, t)
     return CableState(
-        l=l, l_dot=l_dot, l_ref=l_ref, l_ref_dot=l_ref_dot, l0=eq.l0, T0=eq.T0, EA=robot.EA,
+        l=l,
+        l_dot=l_dot,
+        l_ref=l_ref,
+        l_ref_dot=l_ref_dot,
+        l0=eq.l0,
+        T0=eq.T0,
+        EA=robot.EA,
         cA=robot.damping * robot.area,
     )
 
@@ -95,8 +101,16 @@ def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm):
     if jumps:
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jumps, dtype=float))
     return diffrax.diffeqsolve(
-        diffrax.ODETerm(rhs), diffrax.Dopri5(), 0.0, t1, None, y0, saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=controller, max_steps=max_steps, throw=False,
+        diffrax.ODETerm(rhs),
+        diffrax.Dopri5(),
+        0.0,
+        t1,
+        None,
+        y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        throw=False,
     )
 
 
@@ -149,10 +163,24 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result) -> SimulationResult:
 
     p_d, T, r, eps, l, slack, freq = jax.vmap(at)(ts, p, v)
     return SimulationResult(
-        ts=ts, p=p, v=v, p_d=p_d, error=p - p_d, tension=T, elongation=r, strain=eps, length=l, slack=slack,
-        frequency_hz=freq, T0=eq.T0, l0=eq.l0, equilibrium_feasible=eq.feasible,
-        num_steps=stats["num_steps"], num_accepted=stats["num_accepted_steps"],
-        num_rejected=stats["num_rejected_steps"], status=jnp.asarray(result._value, dtype=int),
+        ts=ts,
+        p=p,
+        v=v,
+        p_d=p_d,
+        error=p - p_d,
+        tension=T,
+        elongation=r,
+        strain=eps,
+        length=l,
+        slack=slack,
+        frequency_hz=freq,
+        T0=eq.T0,
+        l0=eq.l0,
+        equilibrium_feasible=eq.feasible,
+        num_steps=stats["num_steps"],
+        num_accepted=stats["num_accepted_steps"],
+        num_rejected=stats["num_rejected_steps"],
+        status=jnp.asarray(result._value, dtype=int),
     )
 
 
@@ -166,8 +194,16 @@ def with_params(robot: Robot, **values) -> Robot:
 
 
 def simulate_batch(
-    robot: Robot, traj: Trajectory, law: TensionLaw, ts, params: dict[str, Array], *, rtol: float = 1e-8,
-    atol: float = 1e-10, max_steps: int = 200_000, t1: float | None = None,
+    robot: Robot,
+    traj: Trajectory,
+    law: TensionLaw,
+    ts,
+    params: dict[str, Array],
+    *,
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+    max_steps: int = 200_000,
+    t1: float | None = None,
 ) -> SimulationResult:
     """`simulate` over a batch of robot parameters in one compiled call.
 

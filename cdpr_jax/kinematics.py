@@ -35,8 +35,13 @@ def wrench_matrix(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "3 m"]:
 
 
 def forward_kinematics(
-    robot: Robot, lengths: Float[Array, " m"], guess: Float[Array, "3"], *, rtol: float = 1e-12,
-    atol: float = 1e-12, max_steps: int = 64,
+    robot: Robot,
+    lengths: Float[Array, " m"],
+    guess: Float[Array, "3"],
+    *,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+    max_steps: int = 64,
 ) -> tuple[Float[Array, "3"], Array]:
     """Position whose rigid cable lengths best match `lengths` (exact for 3 cables).
 

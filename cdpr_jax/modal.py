@@ -41,5 +41,7 @@ def natural_modes(
     K = cartesian_stiffness(u, T, l, k)
     w2, phi = jnp.linalg.eigh(K / mass)
     return Modes(
-        frequency_hz=jnp.sqrt(jnp.clip(w2, 0.0, None)) / (2 * jnp.pi), shapes=phi / jnp.sqrt(mass), stiffness=K
+        frequency_hz=jnp.sqrt(jnp.clip(w2, 0.0, None)) / (2 * jnp.pi),
+        shapes=phi / jnp.sqrt(mass),
+        stiffness=K,
     )

@@ -26,8 +26,13 @@ class TensionDistribution(eqx.Module):
 
 
 def distribute_tensions(
-    W: Float[Array, "n m"], f: Float[Array, " n"], tau_min: Float[Array, " m"], tau_max: Float[Array, " m"],
-    *, max_iter: int = 50, tol: float = 1e-10,
+    W: Float[Array, "n m"],
+    f: Float[Array, " n"],
+    tau_min: Float[Array, " m"],
+    tau_max: Float[Array, " m"],
+    *,
+    max_iter: int = 50,
+    tol: float = 1e-10,
 ) -> TensionDistribution:
     """Minimum-norm tensions with `W tau = f` inside the window (see module docstring)."""
     n = W.shape[0]

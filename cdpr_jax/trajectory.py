@@ -73,7 +73,11 @@ class Helix(Trajectory):
     def desired(self, robot: Robot, t) -> Float[Array, "3"]:
         ta = self.angle(jnp.clip(t, 0.0, self.t_sim))
         return jnp.stack(
-            [self.R * jnp.cos(ta) + self.beta0, self.R * jnp.sin(ta) + self.beta1, self.pitch * ta + self.beta2]
+            [
+                self.R * jnp.cos(ta) + self.beta0,
+                self.R * jnp.sin(ta) + self.beta1,
+                self.pitch * ta + self.beta2,
+            ]
         )
 
     @property
@@ -183,12 +187,21 @@ def from_spec(kind: str, spec: dict) -> Trajectory:
     """Build a trajectory from a robot file's `[trajectory.<kind>]` table (see `robot_file`)."""
     if kind == "helix":
         return Helix(
-            R=spec["R"], pitch=spec["pitch"], beta0=spec["beta0"], beta1=spec["beta1"], beta2=spec["beta2"],
-            t_sim=spec["t_sim"], coeffs=tuple(spec["coeffs"]),
+            R=spec["R"],
+            pitch=spec["pitch"],
+            beta0=spec["beta0"],
+            beta1=spec["beta1"],
+            beta2=spec["beta2"],
+            t_sim=spec["t_sim"],
+            coeffs=tuple(spec["coeffs"]),
         )
     if kind == "trapezoid":
         return Trapezoid(
-            start_p=spec["start"], accel=spec["accel"], v_max=spec["v_max"], t_move=spec["t_move"],
-            stop=spec.get("stop", "instant"), decel=spec.get("decel"),
+            start_p=spec["start"],
+            accel=spec["accel"],
+            v_max=spec["v_max"],
+            t_move=spec["t_move"],
+            stop=spec.get("stop", "instant"),
+            decel=spec.get("decel"),
         )
     raise ValueError(f"unknown trajectory kind {kind!r}; expected 'helix' or 'trapezoid'")

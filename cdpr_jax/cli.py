@@ -1,0 +1,112 @@
+"""Command line: `cdpr-jax run | simulate | robots`.
+
+All argument validation happens here and in `study`/`robot_file`, before anything is jitted; errors are
+printed as one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .cable.tension import LAWS
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cdpr-jax", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    r = sub.add_parser("run", help="the built-in default study (writes figures and summary.json)")
+    r.add_argument("--out", default="cdpr-out", help="output directory (default ./cdpr-out)")
+
+    sub.add_parser("robots", help="list the built-in robot presets")
+
+    s = sub.add_parser("simulate", help="simulate tension laws on a robot along a trajectory")
+    s.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")
+    s.add_argument("--trajectory", choices=["helix", "trapezoid"], default=None)
+    s.add_argument("--law", nargs="+", default=["log"], help=f"one or more of {', '.join(LAWS)}")
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--E", type=float, default=None, help="Young's modulus (Pa) on the robot's cable area")
+    g.add_argument(
+        "--E-dma",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="use E'(f) and c(f) from the DMA Table 1 at this frequency",
+    )
+    s.add_argument(
+        "--damping-hz",
+        type=float,
+        default=2.0,
+        help="DMA frequency for c when log-damped is asked and the robot has no damping",
+    )
+    s.add_argument("--unilateral", action="store_true", help="cables cannot push: T = max(T, 0)")
+    s.add_argument("--n-out", type=int, default=501, help="number of output times")
+    s.add_argument("--rtol", type=float, default=1e-8)
+    s.add_argument("--atol", type=float, default=1e-10)
+    s.add_argument("--no-figures", action="store_true")
+    s.add_argument("--out", default="cdpr-out")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from .robot_file import RobotFileError, list_presets, load_robot
+
+    try:
+        if args.cmd == "robots":
+            for name, desc in list_presets():
+                print(f"{name:14s} {desc}")
+            return 0
+        from .study import default_study, run_laws, write_outputs
+
+        out = Path(args.out)
+        if args.cmd == "run":
+            summary = default_study(out)
+        else:
+            unknown = [x for x in args.law if x not in LAWS]
+            if unknown:
+                raise ValueError(f"--law: unknown tension law(s) {unknown}; expected {list(LAWS)}")
+            spec = load_robot(args.robot)
+            kind, _, runs = run_laws(
+                spec,
+                tuple(args.law),
+                trajectory=args.trajectory,
+                E=args.E,
+                E_dma_hz=args.E_dma,
+                damping_hz=args.damping_hz,
+                unilateral=args.unilateral,
+                n_out=args.n_out,
+                rtol=args.rtol,
+                atol=args.atol,
+            )
+            summary = write_outputs(out, spec, kind, runs, figures=not args.no_figures)
+    except (RobotFileError, ValueError) as e:
+        print(f"cdpr-jax: error: {e}", file=sys.stderr)
+        return 2
+    _print_summary(summary, out)
+    return 0
+
+
+def _print_summary(summary: dict, out: Path) -> None:
+    for run in summary["runs"]:
+        e = run["max_error_mm"]
+        print(
+            f"{run['robot']:>13s} {run['trajectory']:9s} {run['law']:14s} max|err| {e['norm']:8.2f} mm "
+            f"(x {e['x']:.2f}, y {e['y']:.2f}, z {e['z']:.2f})  max elong "
+            f"{max(run['max_elongation_mm']):7.2f} mm  Tmin {run['min_tension_N']:9.1f} N  "
+            f"f {run['natural_frequency_hz']['min']:.2f}-{run['natural_frequency_hz']['max']:.2f} Hz  "
+            f"slack {run['slack']}  ok {run['solver']['ok']}"
+        )
+    for c in summary.get("comparisons", []):
+        print(
+            f"{c['law']} vs {c['reference']}: "
+            + json.dumps({k: [round(x, 3) for x in v] for k, v in c.items() if isinstance(v, list)})
+        )
+    print(f"wrote {out}/summary.json, timeseries.npz and figures")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
