@@ -81,7 +81,8 @@ class SimulationResult(eqx.Module):
     strain: Float[Array, "n m"]  # r / l, as the paper defines it
     length: Float[Array, "n m"]
     slack: Bool[Array, "n m"]  # bilateral tension <= 0: the cable would push
-    frequency_hz: Float[Array, "n 3"]  # natural frequencies along the motion (modal.py)
+    frequency_hz: Float[Array, "n 3"]  # natural frequencies along the motion (modal.py), ascending
+    mode_shapes: Float[Array, "n 3 3"]  # columns: mass-normalised mode shapes, same order
     T0: Float[Array, " m"]
     l0: Float[Array, " m"]
     equilibrium_feasible: Bool[Array, ""]
@@ -158,10 +159,11 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result) -> SimulationResult:
         s = cable_state(robot, traj, eq, t, p_t, v_t)
         T = law(s)
         u = cable_vectors(robot, p_t) / s.l[:, None]
-        f = natural_modes(robot.mass, u, T, s.l, axial_stiffness(law, s)).frequency_hz
-        return traj.desired(robot, t), T, s.elongation, s.elongation / s.l, s.l, law.bilateral(s) <= 0.0, f
+        modes = natural_modes(robot.mass, u, T, s.l, axial_stiffness(law, s))
+        slack = law.bilateral(s) <= 0.0
+        return traj.desired(robot, t), T, s.elongation, s.elongation / s.l, s.l, slack, modes
 
-    p_d, T, r, eps, l, slack, freq = jax.vmap(at)(ts, p, v)
+    p_d, T, r, eps, l, slack, modes = jax.vmap(at)(ts, p, v)
     return SimulationResult(
         ts=ts,
         p=p,
@@ -173,7 +175,8 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result) -> SimulationResult:
         strain=eps,
         length=l,
         slack=slack,
-        frequency_hz=freq,
+        frequency_hz=modes.frequency_hz,
+        mode_shapes=modes.shapes,
         T0=eq.T0,
         l0=eq.l0,
         equilibrium_feasible=eq.feasible,
