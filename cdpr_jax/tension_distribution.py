@@ -6,8 +6,9 @@ three multipliers `lam` with `tau(lam) = clip(W^T lam, tau_min, tau_max)`; we so
 condition `W clip(W^T lam) = f` by a semismooth Newton method with a backtracking line search on the dual
 objective, which is exact for any number of cables `m >= 3` (it terminates on the active set). The
 start is the unconstrained minimum-norm solution, so a pose whose minimum-norm tensions already lie in
-the window takes no iteration. A pose with no feasible tensions is flagged (`feasible=False`), and the
-returned `tau` is then the dual iterate, not a clipped guess presented as a solution.
+the window takes no iteration. Gradients come from one differentiable re-solve of the KKT system on the
+converged active set (the iterations are not differentiated). A pose with no feasible tensions is
+flagged (`feasible=False`); the returned `tau` is then not a solution and must not be used as one.
 """
 
 from __future__ import annotations
@@ -36,12 +37,34 @@ def distribute_tensions(
 ) -> TensionDistribution:
     """Minimum-norm tensions with `W tau = f` inside the window (see module docstring)."""
     n = W.shape[0]
+    W0, f0, lo0, hi0 = (jax.lax.stop_gradient(x) for x in (W, f, tau_min, tau_max))
+    lam, k = _dual_newton(W0, f0, lo0, hi0, max_iter, tol)
+    # Differentiable re-solve on the converged active set (implicit function theorem of the KKT system):
+    # the loop itself is not differentiated.
+    s = W0.T @ lam
+    free = jax.lax.stop_gradient((s > lo0) & (s < hi0))
+    fixed = jnp.where(s <= lo0, tau_min, tau_max)
+    Wf = W * free
+    J = Wf @ W.T + jnp.where(jnp.sum(free) < n, 1.0, 0.0) * jnp.eye(n)
+    lam_f = jnp.linalg.solve(J, f - W @ jnp.where(free, 0.0, fixed))
+    tau = jnp.where(free, W.T @ lam_f, fixed)
+    tau = jnp.where(jnp.sum(free) < n, jnp.clip(W.T @ lam, tau_min, tau_max), tau)
+    scale = jnp.maximum(jnp.linalg.norm(f0), 1.0)
+    r = jnp.linalg.norm(W @ tau - f)
+    return TensionDistribution(tau=tau, feasible=r <= 1e-8 * scale, residual=r, iterations=k)
+
+
+def _dual_newton(W, f, tau_min, tau_max, max_iter, tol):
+    """Semismooth Newton on `W clip(W^T lam) = f` with a backtracking line search on the dual."""
+    n = W.shape[0]
     scale = jnp.maximum(jnp.linalg.norm(f), 1.0)
+    eye = jnp.eye(n)
+    reg = 1e-6 * jnp.trace(W @ W.T) / n
 
     def tau_of(lam):
         return jnp.clip(W.T @ lam, tau_min, tau_max)
 
-    def dual(lam):  # concave dual objective: min over the box of 1/2|tau|^2 - lam.(W tau - f)
+    def dual(lam):  # minus the concave dual: -(min over the box of 1/2|tau|^2 - lam.(W tau - f))
         t = tau_of(lam)
         return -(0.5 * t @ t - lam @ (W @ t - f))
 
@@ -52,9 +75,8 @@ def distribute_tensions(
         lam, k = carry
         s = W.T @ lam
         free = ((s > tau_min) & (s < tau_max)).astype(W.dtype)
-        J = (W * free) @ W.T + 1e-12 * scale * jnp.eye(n)
-        # Levenberg-style fallback when fewer than n cables are free
-        J = J + jnp.where(jnp.sum(free) < n, 1e-6 * jnp.trace(W @ W.T), 0.0) * jnp.eye(n)
+        # Levenberg-style regularisation when fewer than n cables are free (J is then singular)
+        J = (W * free) @ W.T + jnp.where(jnp.sum(free) < n, reg, 1e-14 * reg) * eye
         step = jnp.linalg.solve(J, -res(lam))
         q0 = dual(lam)
 
@@ -70,7 +92,4 @@ def distribute_tensions(
         return (jnp.linalg.norm(res(lam)) > tol * scale) & (k < max_iter)
 
     lam0 = jnp.linalg.solve(W @ W.T, f)
-    lam, k = jax.lax.while_loop(cond, body, (lam0, 0))
-    tau = tau_of(lam)
-    r = jnp.linalg.norm(W @ tau - f)
-    return TensionDistribution(tau=tau, feasible=r <= 1e-8 * scale, residual=r, iterations=k)
+    return jax.lax.while_loop(cond, body, (lam0, 0))
