@@ -21,7 +21,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .cable.tension import CableState, TensionLaw
-from .kinematics import cable_lengths, cable_vectors, wrench_matrix
+from .kinematics import cable_components, cable_lengths, cable_vectors, wrench_matrix
 from .modal import axial_stiffness, natural_modes
 from .robot import Robot
 from .tension_distribution import distribute_tensions
@@ -44,28 +44,21 @@ def static_equilibrium(robot: Robot, p: Float[Array, "3"]) -> Equilibrium:
 
 
 def cable_state(robot: Robot, traj: Trajectory, eq: Equilibrium, t, p, v) -> CableState:
-    d = cable_vectors(robot, p)
-    l = jnp.linalg.norm(d, axis=-1)
-    l_dot = -(d @ v) / l
+    dx, dy, dz = cable_components(robot, p)
+    l = cable_lengths(robot, p)
+    l_dot = -(dx * v[0] + dy * v[1] + dz * v[2]) / l
     l_ref, l_ref_dot = traj.lengths_and_rates(robot, t)
     return CableState(
-        l=l,
-        l_dot=l_dot,
-        l_ref=l_ref,
-        l_ref_dot=l_ref_dot,
-        l0=eq.l0,
-        T0=eq.T0,
-        EA=robot.EA,
+        l=l, l_dot=l_dot, l_ref=l_ref, l_ref_dot=l_ref_dot, l0=eq.l0, T0=eq.T0, EA=robot.EA,
         cA=robot.damping * robot.area,
     )
 
 
 def acceleration(robot: Robot, traj: Trajectory, law: TensionLaw, eq: Equilibrium, t, p, v):
-    """Right-hand side of dyn. Eq. 5 divided by `m`."""
+    """Right-hand side of dyn. Eq. 5 divided by `m`: `sum_i T_i u_i / m + g`."""
     s = cable_state(robot, traj, eq, t, p, v)
-    u = cable_vectors(robot, p) / s.l[:, None]
-    T = law(s)
-    return (T @ u) / robot.mass + robot.gravity
+    f = law(s) / s.l
+    return jnp.stack([jnp.sum(f * d) for d in cable_components(robot, p)]) / robot.mass + robot.gravity
 
 
 class SimulationResult(eqx.Module):
@@ -81,8 +74,8 @@ class SimulationResult(eqx.Module):
     strain: Float[Array, "n m"]  # r / l, as the paper defines it
     length: Float[Array, "n m"]
     slack: Bool[Array, "n m"]  # bilateral tension <= 0: the cable would push
-    frequency_hz: Float[Array, "n 3"]  # natural frequencies along the motion (modal.py), ascending
-    mode_shapes: Float[Array, "n 3 3"]  # columns: mass-normalised mode shapes, same order
+    frequency_hz: Float[Array, "n 3"] | None  # natural frequencies along the motion (modal.py), ascending
+    mode_shapes: Float[Array, "n 3 3"] | None  # columns: mass-normalised mode shapes; None if modal=False
     T0: Float[Array, " m"]
     l0: Float[Array, " m"]
     equilibrium_feasible: Bool[Array, ""]
@@ -134,13 +127,15 @@ def simulate(
     dp0: Float[Array, "3"] | None = None,
     v0: Float[Array, "3"] | None = None,
     t1: float | None = None,
+    modal: bool = True,
 ) -> SimulationResult:
     """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with Dopri5 (ode45's
     method), adaptive steps with the given tolerances.
 
     `dp0`, `v0` perturb the initial state (free oscillations); `ts` are the output times, `t1` the end
     of the integration (default `ts[-1]`). The integrator steps exactly onto the trajectory's
-    non-smooth times (`traj.jump_times`).
+    non-smooth times (`traj.jump_times`). `modal=False` skips the natural frequencies and mode shapes
+    at the output times (a 3x3 eigenproblem per output time, about a third of a batched call).
     """
     ts = jnp.asarray(ts, dtype=float)
     eq, y0 = _initial_state(robot, traj, dp0, v0)
@@ -151,15 +146,15 @@ def simulate(
 
     t1 = ts[-1] if t1 is None else t1
     sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm)
-    return _outputs(robot, traj, law, eq, ts, *sol.ys, sol.stats, sol.result)
+    return _outputs(robot, traj, law, eq, ts, *sol.ys, sol.stats, sol.result, modal)
 
 
-def _outputs(robot, traj, law, eq, ts, p, v, stats, result) -> SimulationResult:
+def _outputs(robot, traj, law, eq, ts, p, v, stats, result, modal=True) -> SimulationResult:
     def at(t, p_t, v_t):
         s = cable_state(robot, traj, eq, t, p_t, v_t)
         T = law(s)
         u = cable_vectors(robot, p_t) / s.l[:, None]
-        modes = natural_modes(robot.mass, u, T, s.l, axial_stiffness(law, s))
+        modes = natural_modes(robot.mass, u, T, s.l, axial_stiffness(law, s)) if modal else None
         slack = law.bilateral(s) <= 0.0
         return traj.desired(robot, t), T, s.elongation, s.elongation / s.l, s.l, slack, modes
 
@@ -175,8 +170,8 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result) -> SimulationResult:
         strain=eps,
         length=l,
         slack=slack,
-        frequency_hz=modes.frequency_hz,
-        mode_shapes=modes.shapes,
+        frequency_hz=None if modes is None else modes.frequency_hz,
+        mode_shapes=None if modes is None else modes.shapes,
         T0=eq.T0,
         l0=eq.l0,
         equilibrium_feasible=eq.feasible,
@@ -207,6 +202,7 @@ def simulate_batch(
     atol: float = 1e-10,
     max_steps: int = 200_000,
     t1: float | None = None,
+    modal: bool = True,
 ) -> SimulationResult:
     """`simulate` over a batch of robot parameters in one compiled call.
 
@@ -234,7 +230,7 @@ def simulate_batch(
     sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm)
     p, v = (jnp.moveaxis(x, 1, 0) for x in sol.ys)
     out = jax.vmap(
-        lambda r, eq, p_, v_: _outputs(r, traj, law, eq, ts, p_, v_, sol.stats, sol.result),
+        lambda r, eq, p_, v_: _outputs(r, traj, law, eq, ts, p_, v_, sol.stats, sol.result, modal),
         (batch_axes, 0, 0, 0),
     )
     return out(robots, eqs, p, v)

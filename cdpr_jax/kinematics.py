@@ -18,9 +18,16 @@ def cable_vectors(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "m 3"]:
     return robot.exits - p
 
 
+def cable_components(robot: Robot, p: Float[Array, "3"]) -> tuple[Float[Array, " m"], ...]:
+    """`b_i - p` split by axis into three `(m,)` arrays (a vmapped RHS is ~1.3x faster than with `(m, 3)`)."""
+    return tuple(robot.exits[:, k] - p[k] for k in range(3))
+
+
 def cable_lengths(robot: Robot, p: Float[Array, "3"]) -> Float[Array, " m"]:
-    """Rigid inverse kinematics, dyn. Eq. 6."""
-    return jnp.linalg.norm(cable_vectors(robot, p), axis=-1)
+    """Rigid inverse kinematics, dyn. Eq. 6. (One formula everywhere, so that the commanded and the
+    geometric lengths of the same pose agree to the last bit and an equilibrium stays one.)"""
+    dx, dy, dz = cable_components(robot, p)
+    return jnp.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 def unit_vectors(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "m 3"]:

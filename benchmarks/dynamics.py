@@ -1,0 +1,316 @@
+"""Batched dynamics benchmark: `cdpr_jax.dynamics.simulate_batch` against scipy `solve_ivp` (RK45).
+
+The illustrative 3-cable robot of the dynamics paper follows its helix (Eq. 13, t in [0, 50] s, outputs at
+501 times) with the logarithmic tension law (Eq. 3), for batches of Young's moduli E drawn uniformly in
+[0.7, 1.3] * 102.2 GPa. Both sides use Dormand-Prince 5(4) with rtol = 1e-8, atol = 1e-10.
+
+- cdpr_jax: `simulate_batch(robot, helix, law, ts, {"E": E}, modal=False)`, jitted once per batch size n:
+  positions, velocities, tensions, elongations, strains and slack flags at every output time, without the
+  natural frequencies (`--modal` adds them; scipy computes none of these). `compile_s` is
+  the first call minus the steady time; the steady time is the best of several repeats.
+- scipy: `solve_ivp(method="RK45", t_eval=ts)` one trajectory at a time, with the same model written
+  independently here in plain Python/numpy (point mass `m p'' = sum T_i u_i + m g`,
+  `T_i = T0_i + E S ln(l_i / l_ref_i(t))`, `l_ref` the rigid inverse kinematics of the helix, `T0` from
+  `W T0 = -m g` at `p_d(0)`). Its rate is measured on a subset of each batch and reported per trajectory.
+
+`max_abs_diff_m` is the largest |p_cdpr_jax - p_scipy| over the compared trajectories and output times.
+
+Usage: python benchmarks/dynamics.py [--quick] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+RESULTS = Path(__file__).resolve().parent / "results"
+E_NOMINAL_PA = 102.2e9
+RTOL, ATOL = 1e-8, 1e-10
+T_END, N_OUT = 50.0, 501
+SEED = 0
+
+
+# --------------------------------------------------------------------------------------------------------
+# Independent numpy model (no cdpr_jax inside the right-hand side)
+# --------------------------------------------------------------------------------------------------------
+class NumpyModel:
+    """Point-mass CDPR on a Hencky (log) tension law, following the dynamics paper's equations.
+
+    `exits` (m, 3), `mass`, `g`, `EA` (m,) N, helix parameters of Eq. 13. The constants are plain Python
+    floats so the right-hand side is scalar `math` code (for three cables this is several times faster
+    than small-array numpy, whose per-call overhead dominates); `rhs_numpy` is the vectorised form.
+    """
+
+    def __init__(self, exits, mass, g, EA, helix: dict):
+        self.helix = dict(helix)
+        self.b = np.asarray(exits, dtype=float)
+        self.m = float(mass)
+        self.g = float(g)
+        self.EA = np.asarray(EA, dtype=float)
+        self.R, self.pitch = float(helix["R"]), float(helix["pitch"])
+        self.beta = (float(helix["beta0"]), float(helix["beta1"]), float(helix["beta2"]))
+        self.t_sim = float(helix["t_sim"])
+        self.coeffs = tuple(float(a) for a in helix["coeffs"])
+        self._horner = tuple(reversed(self.coeffs))
+        self.p0 = self.desired(0.0)
+        # static equilibrium at p_d(0): W T0 = -m g with W = [u_1 .. u_m], u_i = (b_i - p) / |b_i - p|
+        d = self.b - self.p0
+        u = d / np.linalg.norm(d, axis=1, keepdims=True)
+        weight = np.array([0.0, 0.0, -self.m * self.g])
+        if len(self.b) == 3:
+            self.T0 = np.linalg.solve(u.T, -weight)
+        else:  # minimum-norm solution (not used for the 3-cable benchmark robot)
+            self.T0 = np.linalg.lstsq(u.T, -weight, rcond=None)[0]
+        self._b = [tuple(float(x) for x in row) for row in self.b]
+        self._EA_m = [float(x) / self.m for x in self.EA]
+        self._T0_m = [float(x) / self.m for x in self.T0]
+
+    def with_EA(self, EA) -> NumpyModel:
+        """The same robot and helix with other axial rigidities (T0 does not depend on them)."""
+        return NumpyModel(self.b, self.m, self.g, np.broadcast_to(EA, self.EA.shape), self.helix)
+
+    def angle(self, t: float) -> float:
+        s = min(max(t, 0.0), self.t_sim) / self.t_sim
+        ta = 0.0
+        for a in self._horner:
+            ta = ta * s + a
+        return ta
+
+    def desired(self, t: float) -> np.ndarray:
+        ta = self.angle(t)
+        b0, b1, b2 = self.beta
+        return np.array([self.R * math.cos(ta) + b0, self.R * math.sin(ta) + b1, self.pitch * ta + b2])
+
+    def y0(self) -> np.ndarray:
+        return np.concatenate([self.p0, np.zeros(3)])
+
+    def rhs(self, t, y):
+        """`[v, a]` with `a = sum_i T_i u_i / m + g`, scalar math (fast for a handful of cables)."""
+        x, yy, z, vx, vy, vz = y
+        ta = self.angle(t)
+        b0, b1, b2 = self.beta
+        px = self.R * math.cos(ta) + b0
+        py = self.R * math.sin(ta) + b1
+        pz = self.pitch * ta + b2
+        ax = ay = 0.0
+        az = -self.g
+        for (bx, by, bz), EA_m, T0_m in zip(self._b, self._EA_m, self._T0_m, strict=True):
+            dx, dy, dz = bx - x, by - yy, bz - z
+            l2 = dx * dx + dy * dy + dz * dz
+            lr2 = (bx - px) ** 2 + (by - py) ** 2 + (bz - pz) ** 2
+            l = math.sqrt(l2)
+            # T = T0 + E S ln(l / l_ref);  force T u = T d / l
+            f = (T0_m + EA_m * 0.5 * math.log(l2 / lr2)) / l
+            ax += f * dx
+            ay += f * dy
+            az += f * dz
+        return [vx, vy, vz, ax, ay, az]
+
+    def rhs_numpy(self, t, y):
+        """The same right-hand side with numpy arrays over the cables."""
+        p, v = y[:3], y[3:]
+        d = self.b - p
+        l = np.sqrt(np.einsum("ij,ij->i", d, d))
+        dr = self.b - self.desired(t)
+        l_ref = np.sqrt(np.einsum("ij,ij->i", dr, dr))
+        T = self.T0 + self.EA * np.log(l / l_ref)
+        a = (T / l) @ d / self.m
+        a[2] -= self.g
+        return np.concatenate([v, a])
+
+    def solve(self, ts: np.ndarray, rhs=None):
+        return solve_ivp(
+            rhs or self.rhs, (float(ts[0]), float(ts[-1])), self.y0(), method="RK45", t_eval=ts, rtol=RTOL,
+            atol=ATOL,
+        )
+
+
+# --------------------------------------------------------------------------------------------------------
+def _machine_info(load_at_start: float | None) -> dict:
+    import jax
+    import scipy
+
+    dev = jax.devices()[0]
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:
+        affinity = os.cpu_count()
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": sys.version.split()[0],
+        "cpu_count": os.cpu_count(),
+        "cpu_affinity": affinity,
+        "jax_version": jax.__version__,
+        "numpy_version": np.__version__,
+        "scipy_version": scipy.__version__,
+        "device": f"{dev.platform}:{dev.device_kind}",
+        "n_devices": jax.device_count(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "load_average_1min_at_start": load_at_start,
+    }
+
+
+def _best_time(fn, arg, repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(arg).p.block_until_ready()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _scipy_run(model: NumpyModel, E: np.ndarray, area: np.ndarray, ts: np.ndarray, progress: bool):
+    """Integrate each modulus in `E` with scipy; returns (wall seconds, list of (501, 3) positions, nfev)."""
+    iterator = range(len(E))
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            iterator = tqdm(iterator, desc="scipy", leave=False, file=sys.stderr)
+        except ImportError:
+            pass
+    ps, nfev = [], []
+    t0 = time.perf_counter()
+    for k in iterator:
+        sol = model.with_EA(E[k] * area).solve(ts)
+        if sol.status != 0:
+            raise RuntimeError(f"scipy solve_ivp failed for E = {E[k]:.6g}: {sol.message}")
+        ps.append(sol.y[:3].T)
+        nfev.append(sol.nfev)
+    return time.perf_counter() - t0, ps, nfev
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="batches 1 and 64 only, 4 scipy trajectories each")
+    ap.add_argument("--json", type=Path, default=None, help="output JSON (default: benchmarks/results/"
+                    "dynamics-<UTC timestamp>.json; dynamics-latest.json is always overwritten)")
+    ap.add_argument("--modal", action="store_true",
+                    help="also compute natural frequencies and mode shapes at every output time")
+    ap.add_argument("--no-progress", action="store_true", help="no tqdm bar for the scipy loop")
+    args = ap.parse_args(argv)
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+
+    import jax
+    import jax.numpy as jnp
+
+    import cdpr_jax  # noqa: F401  (switches JAX to float64)
+    from cdpr_jax.cable.tension import make_law
+    from cdpr_jax.dynamics import simulate_batch
+    from cdpr_jax.robot_file import load_robot
+    from cdpr_jax.trajectory import from_spec
+
+    spec = load_robot("illustrative3")
+    robot = spec.robot
+    helix_spec = spec.trajectories["helix"]
+    helix = from_spec("helix", helix_spec)
+    law = make_law("log")
+    ts_np = np.linspace(0.0, T_END, N_OUT)
+    ts = jnp.asarray(ts_np)
+
+    ns = (1, 64) if args.quick else (1, 64, 256, 1024)
+    n_scipy_max = 4 if args.quick else 8
+    rng = np.random.default_rng(SEED)
+    area = np.asarray(robot.area)
+    exits = np.asarray(robot.exits)
+    model = NumpyModel(exits, float(robot.mass), float(robot.g), np.asarray(robot.EA), helix_spec)
+
+    # sanity: the scalar (timed) and the vectorised numpy right-hand sides agree
+    y_test = model.y0() + np.array([0.01, -0.02, 0.03, 0.1, 0.2, -0.1])
+    assert np.allclose(model.rhs(3.7, y_test), model.rhs_numpy(3.7, y_test), rtol=1e-12, atol=1e-9)
+
+    cases = []
+    print(f"illustrative3 helix, log law, t in [0, {T_END:g}] s, {N_OUT} outputs, "
+          f"rtol {RTOL:g}, atol {ATOL:g}")
+    print(f"jax {jax.__version__} on {jax.devices()[0]} ({os.cpu_count()} CPUs)")
+    header = (
+        f"{'n':>6} {'compile_s':>10} {'jax_s':>9} {'jax traj/s':>11} {'scipy traj/s':>13} {'ratio':>8} "
+        f"{'max diff (m)':>13} {'steps':>6}"
+    )
+    print(header)
+    print("-" * len(header))
+    for n in ns:
+        E = rng.uniform(0.7, 1.3, size=n) * E_NOMINAL_PA
+        fn = jax.jit(lambda E_: simulate_batch(robot, helix, law, ts, {"E": E_}, modal=args.modal))
+        E_j = jnp.asarray(E)
+        t0 = time.perf_counter()
+        res = fn(E_j)
+        res.p.block_until_ready()
+        first = time.perf_counter() - t0
+        repeats = 5 if n <= 64 else (3 if n <= 256 else 2)
+        steady = _best_time(fn, E_j, repeats)
+        if not bool(np.all(np.asarray(res.ok))):
+            raise RuntimeError(f"cdpr_jax simulation failed for n = {n}")
+        p_jax = np.asarray(res.p)
+
+        k = min(n, n_scipy_max)
+        scipy_s, p_sp, nfev = _scipy_run(model, E[:k], area, ts_np, progress=not args.no_progress)
+        diff = max(float(np.max(np.abs(p_jax[i] - p_sp[i]))) for i in range(k))
+
+        case = {
+            "n": n,
+            "cdpr_jax_traj_per_s": n / steady,
+            "scipy_traj_per_s": k / scipy_s,
+            "ratio": (n / steady) / (k / scipy_s),
+            "max_abs_diff_m": diff,
+            "compile_s": max(first - steady, 0.0),
+            "steps": int(np.asarray(res.num_steps).reshape(-1)[0]),
+            "cdpr_jax_steady_s": steady,
+            "cdpr_jax_first_call_s": first,
+            "cdpr_jax_repeats": repeats,
+            "scipy_trajectories": k,
+            "scipy_s": scipy_s,
+            "scipy_nfev_mean": float(np.mean(nfev)),
+        }
+        cases.append(case)
+        print(f"{n:>6} {case['compile_s']:>10.2f} {steady:>9.4f} {case['cdpr_jax_traj_per_s']:>11.1f} "
+              f"{case['scipy_traj_per_s']:>13.3f} {case['ratio']:>8.1f} {diff:>13.2e} {case['steps']:>6}",
+              flush=True)
+
+    out = {
+        "benchmark": "dynamics",
+        "timestamp_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "machine": _machine_info(load0),
+        "settings": {
+            "robot": "illustrative3",
+            "trajectory": "helix",
+            "tension_law": "log",
+            "t_span_s": [0.0, T_END],
+            "n_outputs": N_OUT,
+            "rtol": RTOL,
+            "atol": ATOL,
+            "E_nominal_pa": E_NOMINAL_PA,
+            "E_range_factor": [0.7, 1.3],
+            "E_sampling": f"numpy default_rng({SEED}).uniform, one draw per batch size in order {list(ns)}",
+            "batch_sizes": list(ns),
+            "cdpr_jax": "jax.jit(simulate_batch) per n, Dopri5, shared step, max norm over the batch",
+            "scipy": "solve_ivp RK45 per trajectory, t_eval = ts, scalar-math Python RHS",
+            "scipy_trajectories_max": n_scipy_max,
+            "quick": args.quick,
+            "modal": args.modal,
+        },
+        "cases": cases,
+    }
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = args.json or RESULTS / f"dynamics-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(out, indent=2)
+    path.write_text(text + "\n")
+    (RESULTS / "dynamics-latest.json").write_text(text + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
