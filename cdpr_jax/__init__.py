@@ -8,6 +8,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from .cable.catenary import CatenarySolution, forces, span  # noqa: E402
 from .cable.material import (  # noqa: E402,E501
     damping_coefficient,
     identify_dma,
@@ -24,10 +25,35 @@ from .tension_distribution import distribute_tensions  # noqa: E402
 from .trajectory import Helix, Stationary, Trapezoid, UserTrajectory  # noqa: E402
 
 __all__ = [
-    "CableState", "Hencky", "HenckyKelvinVoigt", "Helix", "LinearCurrent", "LinearFrozen", "Pulley", "Robot",
-    "RobotFileError", "RobotSpec", "SimulationResult", "Stationary", "Trapezoid", "UserTrajectory",
-    "damping_coefficient", "distribute_tensions", "identify_dma", "iso12076_modulus", "list_presets",
-    "load_robot", "make_law", "natural_modes", "nominal_modulus", "simulate", "simulate_batch",
-    "static_equilibrium", "storage_modulus",
+    "CableState",
+    "CatenarySolution",
+    "forces",
+    "span",
+    "Hencky",
+    "HenckyKelvinVoigt",
+    "Helix",
+    "LinearCurrent",
+    "LinearFrozen",
+    "Pulley",
+    "Robot",
+    "RobotFileError",
+    "RobotSpec",
+    "SimulationResult",
+    "Stationary",
+    "Trapezoid",
+    "UserTrajectory",
+    "damping_coefficient",
+    "distribute_tensions",
+    "identify_dma",
+    "iso12076_modulus",
+    "list_presets",
+    "load_robot",
+    "make_law",
+    "natural_modes",
+    "nominal_modulus",
+    "simulate",
+    "simulate_batch",
+    "static_equilibrium",
+    "storage_modulus",
 ]
 __version__ = "0.1.0"
