@@ -83,10 +83,15 @@ def main(argv: list[str] | None = None) -> int:
                 atol=args.atol,
             )
             summary = write_outputs(out, spec, kind, runs, figures=not args.no_figures)
-    except (RobotFileError, ValueError) as e:
+    except (RobotFileError, ValueError, OSError) as e:
         print(f"cdpr-jax: error: {e}", file=sys.stderr)
         return 2
     _print_summary(summary, out)
+    failed = [r["law"] for r in summary["runs"] if not r["solver"]["ok"]]
+    if failed:
+        print(f"cdpr-jax: {len(failed)} run(s) failed ({', '.join(failed)}): see solver in summary.json",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -38,8 +38,17 @@ class Equilibrium(eqx.Module):
 
 
 def static_equilibrium(robot: Robot, p: Float[Array, "3"]) -> Equilibrium:
-    """Tensions balancing the weight at `p` with straight rigid cables (`W T = -m g`)."""
-    td = distribute_tensions(wrench_matrix(robot, p), -robot.weight, robot.tension_min, robot.tension_max)
+    """Tensions balancing the weight at `p` with straight rigid cables (`W T = -m g`).
+
+    Three cables: the unique solution `W^-1 (-m g)` (the physics, whatever the window says);
+    `feasible` then says whether it lies in the tension window. More cables: the minimum-norm tensions in
+    the window (`tension_distribution`), `feasible=False` where there are none."""
+    W, f = wrench_matrix(robot, p), -robot.weight
+    if robot.n_cables == 3:
+        T0 = jnp.linalg.solve(W, f)
+        ok = jnp.all((T0 >= robot.tension_min) & (T0 <= robot.tension_max))
+        return Equilibrium(p=p, T0=T0, l0=cable_lengths(robot, p), feasible=ok)
+    td = distribute_tensions(W, f, robot.tension_min, robot.tension_max)
     return Equilibrium(p=p, T0=td.tau, l0=cable_lengths(robot, p), feasible=td.feasible)
 
 
@@ -76,6 +85,7 @@ class SimulationResult(eqx.Module):
     slack: Bool[Array, "n m"]  # bilateral tension <= 0: the cable would push
     frequency_hz: Float[Array, "n 3"] | None  # natural frequencies along the motion (modal.py), ascending
     mode_shapes: Float[Array, "n 3 3"] | None  # columns: mass-normalised mode shapes; None if modal=False
+    desired_residual: Float[Array, " n"]  # max_i |l_i(p_d) - l_ref,i| / l_ref,i: p_d reaches the inputs?
     T0: Float[Array, " m"]
     l0: Float[Array, " m"]
     equilibrium_feasible: Bool[Array, ""]
@@ -85,8 +95,16 @@ class SimulationResult(eqx.Module):
     status: Int[Array, ""]  # 0: success (diffrax RESULTS), otherwise the solver failed
 
     @property
+    def reachable(self) -> Bool[Array, ""]:
+        """The desired pose reproduces the commanded lengths at every output time (to 1e-9 relative)."""
+        return jnp.all(self.desired_residual <= 1e-9, axis=-1)
+
+    @property
     def ok(self) -> Bool[Array, ""]:
-        return (self.status == 0) & self.equilibrium_feasible
+        """Solver succeeded, the initial equilibrium is in the tension window, the inputs are reachable,
+        and every output is finite."""
+        finite = jnp.all(jnp.isfinite(self.p), axis=(-2, -1))
+        return (self.status == 0) & self.equilibrium_feasible & self.reachable & finite
 
 
 def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm):
@@ -154,11 +172,18 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result, modal=True) -> Simul
         s = cable_state(robot, traj, eq, t, p_t, v_t)
         T = law(s)
         u = cable_vectors(robot, p_t) / s.l[:, None]
-        modes = natural_modes(robot.mass, u, T, s.l, axial_stiffness(law, s)) if modal else None
         slack = law.bilateral(s) <= 0.0
-        return traj.desired(robot, t), T, s.elongation, s.elongation / s.l, s.l, slack, modes
+        modes = None
+        if modal:  # a slack cable of a unilateral law has no axial stiffness
+            k = jnp.where(slack & law.unilateral, 0.0, axial_stiffness(law, s))
+            modes = natural_modes(robot.mass, u, T, s.l, k)
+        p_d = traj.desired(robot, t)
+        # how well p_d reproduces the commanded lengths (0 for Cartesian trajectories; the forward
+        # kinematics residual for cable-space inputs such as the trapezoid)
+        reach = jnp.max(jnp.abs(cable_lengths(robot, p_d) - s.l_ref) / s.l_ref)
+        return p_d, T, s.elongation, s.elongation / s.l, s.l, slack, modes, reach
 
-    p_d, T, r, eps, l, slack, modes = jax.vmap(at)(ts, p, v)
+    p_d, T, r, eps, l, slack, modes, reach = jax.vmap(at)(ts, p, v)
     return SimulationResult(
         ts=ts,
         p=p,
@@ -170,6 +195,7 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result, modal=True) -> Simul
         strain=eps,
         length=l,
         slack=slack,
+        desired_residual=reach,
         frequency_hz=None if modes is None else modes.frequency_hz,
         mode_shapes=None if modes is None else modes.shapes,
         T0=eq.T0,
@@ -214,7 +240,10 @@ def simulate_batch(
     size shared by the batch and the error measured in the max norm over it, so every sample meets the
     tolerances (its steps are a refinement of the ones it would take alone). This is about twice as
     fast on a CPU as vmapping `simulate` (which runs a masked, per-sample adaptive loop). The solver
-    statistics are then those of the shared integration.
+    statistics are then those of the shared integration, and so is a failure: one sample that exhausts
+    `max_steps` (e.g. an absurdly stiff modulus) fails the whole batch (status != 0 for every sample);
+    every sample pays for the stiffest one's steps. Use `jax.vmap(simulate)` for very heterogeneous
+    batches.
     """
     ts = jnp.asarray(ts, dtype=float)
     batch_axes = _batch_axes(robot, params)

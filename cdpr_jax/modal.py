@@ -30,7 +30,11 @@ def cartesian_stiffness(
 
 
 def axial_stiffness(law: TensionLaw, s: CableState) -> Float[Array, " m"]:
-    """`dT_i / dl_i` of the bilateral law (elementwise, by forward-mode autodiff)."""
+    """`dT_i / dl_i` of the elastic part of the bilateral law (elementwise, forward-mode autodiff).
+
+    The damping term is switched off first: it is not a stiffness (its derivative in `l` at fixed `l_dot`
+    would add a spurious `-c S l'/l^2`)."""
+    s = eqx.tree_at(lambda c: c.cA, s, jnp.zeros_like(s.cA))
     f = lambda l: law.bilateral(eqx.tree_at(lambda c: c.l, s, l))  # noqa: E731
     return jax.jvp(f, (s.l,), (jnp.ones_like(s.l),))[1]
 

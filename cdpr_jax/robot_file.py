@@ -364,7 +364,11 @@ def load_robot(name_or_path: str | os.PathLike) -> RobotSpec:
         p = Path(s)
         if not p.is_file():
             raise RobotFileError(f"file: robot file not found (in {s})")
-        return load_robot_dict(_parse(p.read_text(encoding="utf-8"), s), origin=s, path=str(p.resolve()))
+        try:
+            text = p.read_text(encoding="utf-8")
+        except (UnicodeDecodeError, OSError) as e:
+            raise RobotFileError(f"file: cannot read the robot file as UTF-8 TOML: {e} (in {s})") from e
+        return load_robot_dict(_parse(text, s), origin=s, path=str(p.resolve()))
     presets = _presets()
     if s not in presets:
         raise RobotFileError(f"preset: unknown preset {s!r}; available presets: {', '.join(sorted(presets))}")

@@ -66,10 +66,21 @@ def run_laws(
     """Simulate each law on the robot; validation of every argument happens here, before jit."""
     for name in laws:
         make_law(name)  # raises on an unknown name
+    if len(set(laws)) != len(laws):
+        raise ValueError(f"law: each tension law at most once, got {list(laws)}")
     if E is not None and E_dma_hz is not None:
         raise ValueError("give either E or E_dma_hz, not both")
-    if E is not None and not E > 0:
-        raise ValueError(f"E: the modulus must be > 0 Pa, got {E}")
+    if E is not None and not (np.isfinite(E) and E > 0):
+        raise ValueError(f"E: the modulus must be finite and > 0 Pa, got {E}")
+    if not (np.isfinite(rtol) and rtol >= 0 and np.isfinite(atol) and atol > 0):
+        raise ValueError(f"rtol/atol: need finite rtol >= 0 and atol > 0, got rtol={rtol}, atol={atol}")
+    undamped = not np.any(np.asarray(spec.robot.damping))
+    needs_table = E_dma_hz is not None or ("log-damped" in laws and undamped)
+    if needs_table and spec.robot.area_kind != "metallic":
+        raise ValueError(
+            "E_dma_hz/log-damped: Table 1's E' and c are on the metallic area A_c; this robot's cable area "
+            f"is {spec.robot.area_kind!r} (give its damping_pa_s and --E on that area instead)"
+        )
     if n_out < 2:
         raise ValueError(f"n_out: need at least 2 output times, got {n_out}")
     kind, traj = resolve_trajectory(spec, trajectory)
@@ -152,6 +163,7 @@ def summarise(spec: RobotSpec, kind: str, run: Run) -> dict:
             "status": int(r.status),
             "ok": bool(r.ok),
             "equilibrium_feasible": bool(r.equilibrium_feasible),
+            "inputs_reachable": bool(r.reachable),
         },
         "t_end_s": float(ts[-1]),
         "wall_s": run.wall_s,
@@ -179,6 +191,7 @@ def compare(a: Run, b: Run) -> dict:
         "elongation_diff_mm": (d[k, cols] * 1e3).tolist(),
         "elongation_diff_at_s": ts[k].tolist(),
         "elongation_diff_pct_of_instantaneous": (100 * d[k, cols] / np.abs(rb[k, cols])).tolist(),
+        "elongation_diff_pct_of_max": (100 * d[k, cols] / np.abs(rb).max(axis=0)).tolist(),
         "error_diff_mm": (de.max(axis=0) * 1e3).tolist(),
         "error_diff_pct_of_max_error": (100 * de.max(axis=0) / np.abs(eb).max(axis=0)).tolist(),
     }
@@ -202,8 +215,19 @@ def write_outputs(out: Path, spec: RobotSpec, kind: str, runs: list[Run], *, fig
         from .plotting import dynamics_figures
 
         summary["figures"] = [p.name for p in dynamics_figures(out, spec.robot.name, kind, runs)]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2, allow_nan=False))
     return summary
+
+
+def _finite(x):
+    """JSON-safe copy: non-finite numbers (a failed run) become null; `solver.ok` says why."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
 
 
 def default_study(out: Path) -> dict:

@@ -69,7 +69,7 @@ def test_robots_lists_presets(capsys):
     [
         (["--robot", "nosuchrobot"], "unknown preset"),
         (["--robot", "illustrative3", "--law", "cubic"], "unknown tension law"),
-        (["--robot", "illustrative3", "--E", "-1"], "must be > 0"),
+        (["--robot", "illustrative3", "--E", "-1"], "> 0 Pa"),
         (["--robot", "/nonexistent/robot.toml"], "file"),
         (["--robot", "am15"], "no default trajectory"),
         (["--robot", "illustrative3", "--E-dma", "500"], "f"),
@@ -79,3 +79,44 @@ def test_bad_input_is_one_clear_error(tmp_path, capsys, args, needle):
     assert main(["simulate", *args, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("cdpr-jax: error:") and needle in err
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--robot", "caroca3", "--rtol", "-1"], "rtol/atol"),
+        (["--robot", "caroca3", "--atol", "0"], "rtol/atol"),
+        (["--robot", "caroca3", "--E", "inf"], "finite"),
+        (["--robot", "caroca3", "--law", "log", "log"], "at most once"),
+    ],
+)
+def test_bad_numerics_are_refused_before_running(tmp_path, capsys, args, needle):
+    assert main(["simulate", *args, "--out", str(tmp_path)]) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_out_path_that_is_a_file_is_a_clean_error(tmp_path, capsys):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    assert main(["simulate", "--robot", "caroca3", "--no-figures", "--out", str(f)]) == 2
+    assert capsys.readouterr().err.startswith("cdpr-jax: error:")
+
+
+def test_unreachable_trapezoid_is_flagged_not_ok(tmp_path):
+    """Cable-space inputs that no pose can realise (cables reeled in past what the geometry allows) must
+    come back flagged: the desired pose's lengths are compared with the commanded ones."""
+    import tomllib
+    from importlib import resources
+
+    d = tomllib.loads(resources.files("cdpr_jax").joinpath("presets/illustrative3.toml").read_text())
+    d["trajectory"]["trapezoid"]["t_move_s"] = 40.0
+    import cdpr_jax as cj
+    from cdpr_jax.robot_file import load_robot_dict
+    from cdpr_jax.trajectory import from_spec
+
+    spec = load_robot_dict(d)
+    traj = from_spec("trapezoid", spec.trajectories["trapezoid"])
+    import jax.numpy as jnp
+
+    res = cj.simulate(spec.robot, traj, cj.make_law("log", unilateral=True), jnp.linspace(0.0, 40.0, 41))
+    assert not bool(res.reachable) and not bool(res.ok)
