@@ -133,12 +133,13 @@ class Trapezoid(Trajectory):
     )
 
     def _decel(self):
-        return jnp.abs(self.accel) if self.decel is None else self.decel
+        """Deceleration of each cable for `stop="decelerate"` (default `|accel|`; concrete inputs)."""
+        return np.abs(np.asarray(self.accel)) if self.decel is None else np.asarray(self.decel)
 
     def _t_stop(self):
-        """End of the commanded motion of each cable (numpy: the inputs are concrete)."""
+        """End of the commanded motion of each cable."""
         a = np.abs(np.asarray(self.accel))
-        dec = a if self.decel is None else np.asarray(self.decel)
+        dec = self._decel()
         v_end = np.minimum(self.v_max, a * self.t_move)
         return self.t_move + (v_end / dec if self.stop == "decelerate" else 0.0 * a)
 
