@@ -25,7 +25,8 @@ class Pulley(eqx.Module):
     `kind="point"`: the cable leaves the frame at the exit point itself (dynamics paper, Sec. 2.2).
     `kind="universal"`: universal-joint pulley of the accuracy paper (Sec. 2.1, Fig. 1-2) with sheave
     radius `r_p`, lever arm `|h_i|`, weight of the moving parts and their centre of gravity `G_i` in the
-    pulley frame.
+    pulley frame (centred at the sheave centre `H_i`, `x` along the lever arm), and the largest pulley
+    azimuth `|alpha_i|` (rad) about the vertical, measured from the direction towards the robot's centre.
     """
 
     kind: str = eqx.field(static=True, default="point")
@@ -33,6 +34,9 @@ class Pulley(eqx.Module):
     lever_arm: Float[Array, ""] = eqx.field(default_factory=lambda: jnp.asarray(0.0), converter=jnp.asarray)
     weight: Float[Array, ""] = eqx.field(default_factory=lambda: jnp.asarray(0.0), converter=jnp.asarray)
     cog: Float[Array, "3"] = eqx.field(default_factory=lambda: jnp.zeros(3), converter=jnp.asarray)
+    alpha_max: Float[Array, ""] = eqx.field(
+        default_factory=lambda: jnp.asarray(jnp.pi), converter=jnp.asarray
+    )
 
 
 class Robot(eqx.Module):

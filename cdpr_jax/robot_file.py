@@ -59,7 +59,7 @@ _KEYS = {
         "tension_max_n",
         "damping_pa_s",
     ),
-    "pulley": ("kind", "radius_m", "lever_arm_m", "weight_n", "cog_m"),
+    "pulley": ("kind", "radius_m", "lever_arm_m", "weight_n", "cog_m", "alpha_max_deg"),
     "winch": ("dead_length", "exits_m"),
     "trajectory": ("helix", "trapezoid"),
     "trajectory.helix": ("radius_m", "pitch_m", "beta_m", "t_sim_s", "coeffs"),
@@ -242,15 +242,32 @@ def load_robot_dict(d: dict, origin: str = "<dict>", path: str | None = None) ->
             pul.num("weight_n", cond="nonneg"),
             pul.vec("cog_m"),
         )
+        if pulley_vals[3][1] != 0:
+            pul.fail("cog_m", f"the y component must be 0 (sheave plane x-z), got {pulley_vals[3][1]:g}")
+        alpha_max = pul.num("alpha_max_deg", 180.0, cond="pos")
+        if alpha_max > 180:
+            pul.fail("alpha_max_deg", f"must be in (0, 180], got {alpha_max:g}")
     else:
         pulley_vals = (0.0, 0.0, 0.0, (0.0, 0.0, 0.0))
-        for key in (k for k in ("radius_m", "lever_arm_m", "weight_n", "cog_m") if k in pul.data):
+        alpha_max = 180.0
+        keys = ("radius_m", "lever_arm_m", "weight_n", "cog_m", "alpha_max_deg")
+        for key in (k for k in keys if k in pul.data):
             if any(x != 0 for x in (pul.vec(key) if key == "cog_m" else (pul.num(key),))):
                 pul.fail(key, f"must be absent or zero for kind = 'point', got {pul.data[key]!r}")
 
     win = top.sub("winch", required=False) or _Section({}, "winch", origin)
     dead_length = win.choice("dead_length", DEAD_LENGTH_MODELS, "none")
-    if dead_length == "none":
+    if kind == "universal":
+        # the dead segment's direction matters for the pulley equilibrium even when it is not modelled
+        winch_exits = win.points("exits_m", m)
+        for i, (c, b) in enumerate(zip(winch_exits, exits, strict=True)):
+            if math.hypot(c[0] - b[0], c[1] - b[1]) > 1e-6 or c[2] >= b[2]:
+                win.fail(
+                    f"exits_m[{i}]",
+                    f"must be straight below its universal joint geometry.exits_m[{i}] {_fmt(b)} (the "
+                    f"accuracy paper's a_i along z_b), got {_fmt(c)}",
+                )
+    elif dead_length == "none":
         if "exits_m" in win.data:
             win.fail(
                 "exits_m", "must be absent when dead_length = 'none' (the winch exits are the cable exits)"
@@ -320,7 +337,8 @@ def load_robot_dict(d: dict, origin: str = "<dict>", path: str | None = None) ->
         frame_min=f64(fmin),
         frame_max=f64(fmax),
         pulley=Pulley(
-            kind=kind, radius=f64(radius), lever_arm=f64(lever_arm), weight=f64(weight), cog=f64(cog)
+            kind=kind, radius=f64(radius), lever_arm=f64(lever_arm), weight=f64(weight), cog=f64(cog),
+            alpha_max=f64(math.radians(alpha_max)),
         ),
         name=name,
         area_kind=area_kind,

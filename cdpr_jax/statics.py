@@ -1,0 +1,481 @@
+"""Inverse geometric model and direct geometrico-catenary model (accuracy paper, Sec. 2.1-2.2, Eq. 1-20).
+
+This file owns the two static models of a point-mass CDPR with universal-joint (or point) pulleys:
+
+- `inverse_geometry(robot, p)`: rigid, weightless, straight cables; tensions from the tension distribution
+  (Eq. 7-10), pulley angles from the moment balance (Eq. 6), total unstrained lengths
+  `L_T = l_u + l_d + r_p (gamma - theta)` (Eq. 11-13). A fixed point in the lever elevations `beta`
+  (`optimistix.fixed_point`).
+- `direct_geometry(robot, lengths, E)`: the platform position for given `L_T` and moduli, every segment an
+  Irvine elastic catenary (Eq. 14-19), solved as the square root-finding problem of the unknowns of Eq. 20
+  with `optimistix.Newton`, warm-started from the inverse model; derivatives with respect to `lengths`, `E`
+  and any robot leaf come from the implicit function theorem (`optimistix.ImplicitAdjoint`).
+
+The equations, unknowns and sign conventions are in `docs/statics-model.md`. Both functions take one pose
+and are `jit`/`vmap`-able over poses, lengths and moduli; batch drivers live in `cdpr_jax.workspace`.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from . import pulley as pl
+from .cable.catenary import _span_parts
+from .kinematics import forward_kinematics
+from .robot import Robot
+from .tension_distribution import distribute_tensions
+
+STATUS = ("converged", "not_converged", "slack", "tension_window", "pulley_limit")
+"""Names of the `status` codes of `DirectGeometry` (and of `InverseGeometry`, where `slack` is unused)."""
+
+_EZ = jnp.array([0.0, 0.0, 1.0])
+
+
+class InverseGeometry(eqx.Module):
+    """Result of `inverse_geometry` (per-cable arrays have a leading axis `m`; base-frame vectors `m 3`)."""
+
+    p: Float[Array, "3"]
+    lengths: Float[Array, " m"]  # L_T (Eq. 11)
+    tension: Float[Array, " m"]  # tau_u (Eq. 10)
+    useful_length: Float[Array, " m"]  # l_u = |D_i P|
+    dead_length: Float[Array, " m"]  # l_d = |C_i K_i|
+    wrap_length: Float[Array, " m"]  # r_p (gamma - theta)
+    alpha: Float[Array, " m"]
+    beta: Float[Array, " m"]
+    gamma: Float[Array, " m"]
+    theta: Float[Array, " m"]
+    sheave_centre: Float[Array, "m 3"]  # H_i
+    entry: Float[Array, "m 3"]  # K_i
+    exit: Float[Array, "m 3"]  # D_i
+    f_c: Float[Array, "m 3"]  # resultant cable force on each sheave (Eq. 4)
+    f_p: Float[Array, "m 3"]  # force on each lever arm at A_i (Eq. 5)
+    t_useful: Float[Array, "m 2"]  # in-plane unit tangent D -> P
+    t_dead: Float[Array, "m 2"]  # in-plane unit tangent C -> K
+    feasible: Bool[Array, ""]  # tensions inside the window exist (Eq. 9)
+    pulley_ok: Bool[Array, ""]  # |alpha_i| <= alpha_max
+    inside_frame: Bool[Array, ""]
+    converged: Bool[Array, ""]
+    iterations: Int[Array, ""]
+    status: Int[Array, ""]
+
+    @property
+    def accessible(self) -> Bool[Array, ""]:
+        """In the accessible static workspace: inside the frame, tensions in the window, pulleys in range."""
+        return self.feasible & self.pulley_ok & self.inside_frame & self.converged
+
+
+class DirectGeometry(eqx.Module):
+    """Result of `direct_geometry` (forces as in `cdpr_jax.cable.catenary`: useful D -> P, dead C -> K)."""
+
+    p: Float[Array, "3"]
+    tension: Float[Array, " m"]  # at the sheave exit D (= at K, frictionless)
+    tension_platform: Float[Array, " m"]  # at P
+    H_u: Float[Array, " m"]
+    V_uD: Float[Array, " m"]
+    V_uP: Float[Array, " m"]
+    H_d: Float[Array, " m"]
+    V_dC: Float[Array, " m"]
+    V_dK: Float[Array, " m"]
+    useful_length: Float[Array, " m"]  # unstrained L_u
+    dead_length: Float[Array, " m"]  # unstrained L_d
+    wrap_length: Float[Array, " m"]
+    alpha: Float[Array, " m"]
+    beta: Float[Array, " m"]
+    gamma: Float[Array, " m"]
+    theta: Float[Array, " m"]
+    f_c: Float[Array, "m 3"]
+    f_p: Float[Array, "m 3"]
+    slack: Bool[Array, " m"]
+    window_ok: Bool[Array, ""]
+    pulley_ok: Bool[Array, ""]
+    residual: Float[Array, ""]  # max-norm of the scaled residual at the returned point
+    iterations: Int[Array, ""]
+    converged: Bool[Array, ""]
+    status: Int[Array, ""]
+
+    @property
+    def ok(self) -> Bool[Array, ""]:
+        return self.status == 0
+
+
+def _status(converged, slack, window_ok, pulley_ok):
+    return jnp.where(
+        ~converged, 1, jnp.where(slack, 2, jnp.where(~window_ok, 3, jnp.where(~pulley_ok, 4, 0)))
+    ).astype(jnp.int32)
+
+
+def _dead_terms(robot: Robot):
+    """`(EA_d, w_d, counted)` of the dead segments for the robot's `dead_length` model."""
+    w = robot.linear_mass * robot.g
+    model = robot.dead_length
+    EA_d = robot.EA if model == "elastic" else jnp.full_like(robot.EA, jnp.inf)
+    w_d = jnp.zeros_like(w) if model == "none" else w
+    return EA_d, w_d, (0.0 if model == "none" else 1.0)
+
+
+def _point_dead_chord(robot: Robot) -> tuple[Float[Array, " m"], Float[Array, " m"]]:
+    """Fixed dead span `(X, Z)` from `C_i` to `A_i` of point pulleys (in the dead segment's own plane)."""
+    d = robot.exits - robot.winch_exits
+    return jnp.hypot(d[:, 0], d[:, 1]), d[:, 2]
+
+
+def _alphas(robot: Robot, e_rho: Float[Array, "m 3"]) -> Float[Array, " m"]:
+    return jax.vmap(pl.azimuth)(pl.zero_directions(robot), e_rho)
+
+
+def _in_frame(robot: Robot, p, tol: float = 1e-9):
+    return jnp.all((p >= robot.frame_min - tol) & (p <= robot.frame_max + tol))
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Inverse geometric model (Sec. 2.1)
+
+
+def _straight_cables(robot: Robot, p, beta):
+    """Rigid straight segments for lever elevations `beta`: per-cable in-plane geometry."""
+    pul = robot.pulley
+    Cz = robot.winch_exits[:, 2] - robot.exits[:, 2]
+
+    def one(A, cz, b):
+        P, e_rho = pl.cable_plane(A, p)
+        H, _, _ = pl.lever(b, pul.lever_arm)
+        D, l_u = pl.tangent_from(H, pul.radius, P, True)
+        C = jnp.stack([0.0 * cz, cz])
+        K, l_d = pl.tangent_from(H, pul.radius, C, False)
+        t_D = (P - D) / l_u
+        t_K = (K - C) / jnp.where(l_d > 0, l_d, 1.0)
+        return dict(P=P, e_rho=e_rho, H=H, D=D, K=K, l_u=l_u, l_d=l_d, t_D=t_D, t_K=t_K)
+
+    g = jax.vmap(one)(robot.exits, Cz, beta)
+    if pul.kind == "point":
+        l_d = jnp.linalg.norm(robot.exits - robot.winch_exits, axis=-1)
+        g["l_d"] = l_d if robot.dead_length != "none" else jnp.zeros_like(l_d)
+    return g
+
+
+def _distribution(robot: Robot, g):
+    u = -jax.vmap(pl.to_base)(g["t_D"], g["e_rho"])  # unit pull on P per unit tension
+    return distribute_tensions(u.T, -robot.weight, robot.tension_min, robot.tension_max)
+
+
+def _sheave_load_plane(g, tau, robot: Robot):
+    """Resultant cable force on each sheave in its cable plane (frictionless: equal tensions)."""
+    has_dead = 0.0 if (robot.pulley.kind == "point" and robot.dead_length == "none") else 1.0
+    return tau[:, None] * (g["t_D"] - has_dead * g["t_K"])
+
+
+def inverse_geometry(
+    robot: Robot, p: ArrayLike, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 64
+) -> InverseGeometry:
+    """Inverse geometric model at platform position `p` (acc. Sec. 2.1). See `InverseGeometry`."""
+    p = jnp.asarray(p, dtype=float)
+    pul = robot.pulley
+    m = robot.n_cables
+
+    def step(beta, robot):
+        g = _straight_cables(robot, p, beta)
+        td = _distribution(robot, g)
+        f = _sheave_load_plane(g, td.tau, robot)
+        return jax.vmap(pl.lever_elevation, in_axes=(0, None, None, None))(
+            f, pul.lever_arm, pul.weight, pul.cog
+        )
+
+    beta0 = jnp.full((m,), -0.25 * jnp.pi)
+    if pul.kind == "point":
+        beta, converged, iterations = jnp.zeros(m), jnp.asarray(True), jnp.asarray(0)
+    else:
+        sol = optx.fixed_point(
+            step,
+            optx.FixedPointIteration(rtol=rtol, atol=atol),
+            beta0,
+            args=robot,
+            max_steps=max_steps,
+            throw=False,
+        )
+        beta, converged = sol.value, sol.result == optx.RESULTS.successful
+        iterations = sol.stats["num_steps"]
+
+    g = _straight_cables(robot, p, beta)
+    td = _distribution(robot, g)
+    tau = td.tau
+    _, _, counted = _dead_terms(robot)
+    gamma, theta = jax.vmap(pl.tangency_angles)(g["H"], g["K"], g["D"])
+    wrap = pul.radius * (gamma - theta) if pul.kind == "universal" else jnp.zeros(m)
+    lengths = g["l_u"] + counted * g["l_d"] + wrap
+
+    to_base = jax.vmap(pl.to_base)
+    A = robot.exits
+    f_plane = _sheave_load_plane(g, tau, robot)
+    if pul.kind == "point":
+        e_P = (p - A) / jnp.linalg.norm(p - A, axis=-1, keepdims=True)
+        dC = robot.winch_exits - A
+        nC = jnp.linalg.norm(dC, axis=-1, keepdims=True)
+        e_C = jnp.where(nC > 0, dC / jnp.where(nC > 0, nC, 1.0), 0.0)
+        f_c = tau[:, None] * (e_P + (0.0 if robot.dead_length == "none" else 1.0) * e_C)
+    else:
+        f_c = to_base(f_plane, g["e_rho"])
+    w_pul = pul.weight * jnp.array([0.0, 0.0, -1.0])
+    alpha = _alphas(robot, g["e_rho"])
+    pulley_ok = jnp.all(jnp.abs(alpha) <= pul.alpha_max + 1e-12)
+    inside = _in_frame(robot, p)
+    status = _status(converged, jnp.asarray(False), td.feasible, pulley_ok)
+    return InverseGeometry(
+        p=p,
+        lengths=lengths,
+        tension=tau,
+        useful_length=g["l_u"],
+        dead_length=g["l_d"],
+        wrap_length=wrap,
+        alpha=alpha,
+        beta=beta,
+        gamma=gamma,
+        theta=theta,
+        sheave_centre=A + to_base(g["H"], g["e_rho"]),
+        entry=A + to_base(g["K"], g["e_rho"]),
+        exit=A + to_base(g["D"], g["e_rho"]),
+        f_c=f_c,
+        f_p=-(f_c + w_pul),
+        t_useful=g["t_D"],
+        t_dead=g["t_K"],
+        feasible=td.feasible,
+        pulley_ok=pulley_ok,
+        inside_frame=inside,
+        converged=converged,
+        iterations=iterations,
+        status=status,
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Direct geometrico-catenary model (Sec. 2.2)
+
+
+def _span_signed(H, V_A, L, EA, w):
+    """Irvine span for a horizontal force of either sign: `(sign(H) X(|H|), Z(|H|))`, smooth through 0."""
+    pos = H >= 0
+    X, Z = _span_parts(jnp.where(pos, H, -H), V_A, L, EA, w)
+    return jnp.where(pos, X, -X), Z
+
+
+def _force_scale(robot: Robot):
+    return robot.mass * robot.g
+
+
+def _unpack(y, m):
+    P = y[:3]
+    rest = y[3:].reshape(7, m)
+    return P, rest
+
+
+def _cable_state(robot: Robot, P, rest, lengths):
+    """Per-cable residuals and quantities for the unknowns `(beta, h_u, v_u, L_u, h_d, v_d, L_d)`."""
+    pul = robot.pulley
+    F = _force_scale(robot)
+    w = robot.linear_mass * robot.g
+    EA = robot.EA
+    EA_d, w_d, counted = _dead_terms(robot)
+    Cz = robot.winch_exits[:, 2] - robot.exits[:, 2]
+    Xp, Zp = _point_dead_chord(robot)
+    point = pul.kind == "point"
+    no_dead = robot.dead_length == "none"
+
+    def one(A, cz, xp, zp, EA_i, w_i, EAd_i, wd_i, LT, beta, hu, vu, Lu, hd, vd, Ld):
+        Pp, e_rho = pl.cable_plane(A, P)
+        H, _, _ = pl.lever(beta, pul.lever_arm)
+        Hu, VuD, Hd, VdC = hu * F, vu * F, hd * F, vd * F
+        TuD = jnp.hypot(Hu, VuD)
+        t_D = jnp.stack([Hu, VuD]) / TuD
+        D = pl.contact_point(H, t_D, pul.radius)
+        Xu, Zu = _span_parts(Hu, VuD, Lu, EA_i, w_i)
+        VdK = VdC + wd_i * Ld
+        if point:
+            K, t_K, wrap_len = H, jnp.zeros(2), jnp.zeros(())
+            if no_dead:
+                r_dead = jnp.stack([hd, vd, Ld])
+            else:
+                TdK = jnp.hypot(Hd, VdK)
+                Xd, Zd = _span_signed(Hd, VdC, Ld, EAd_i, wd_i)
+                r_dead = jnp.stack([Xd - xp, Zd - zp, (TdK - TuD) / F])
+        else:
+            TdK = jnp.hypot(Hd, VdK)
+            t_K = jnp.stack([Hd, VdK]) / TdK
+            K = pl.contact_point(H, t_K, pul.radius)
+            Xd, Zd = _span_signed(Hd, VdC, Ld, EAd_i, wd_i)
+            wrap_len = pul.radius * pl.wrap_angle(t_K, t_D)
+            r_dead = jnp.stack([Xd - K[0], Zd - (K[1] - cz), (TdK - TuD) / F])
+        r_useful = jnp.stack([Xu - (Pp[0] - D[0]), Zu - (Pp[1] - D[1])])
+        if point:
+            r_moment = beta
+        else:
+            M = pl.sheave_moment(
+                D, jnp.stack([Hu, VuD]), K, -jnp.stack([Hd, VdK]), beta, pul.lever_arm, pul.weight, pul.cog
+            )
+            r_moment = M / (F * pul.lever_arm)
+        r_len = Lu + counted * Ld + wrap_len - LT
+        VuP = VuD + w_i * Lu
+        pull = -Hu * e_rho - VuP * _EZ  # force of the cable on P
+        res = jnp.concatenate([r_useful, r_dead, r_moment[None], r_len[None]])
+        out = dict(
+            e_rho=e_rho,
+            H=H,
+            D=D,
+            K=K,
+            TuD=TuD,
+            TuP=jnp.hypot(Hu, VuP),
+            Hu=Hu,
+            VuD=VuD,
+            VuP=VuP,
+            Hd=Hd,
+            VdC=VdC,
+            VdK=VdK,
+            wrap_len=wrap_len,
+            t_D=t_D,
+            t_K=t_K,
+        )
+        return res, pull, out
+
+    return jax.vmap(one)(robot.exits, Cz, Xp, Zp, EA, w, EA_d, w_d, lengths, *rest)
+
+
+def _residual(y, args):
+    robot, lengths = args
+    m = robot.n_cables
+    P, rest = _unpack(y, m)
+    res, pull, _ = _cable_state(robot, P, rest, lengths)
+    balance = (jnp.sum(pull, axis=0) + robot.weight) / _force_scale(robot)
+    return jnp.concatenate([balance, res.reshape(-1)])
+
+
+def _initial_unknowns(robot: Robot, guess: InverseGeometry):
+    """Unknown vector from the rigid solution: straight tensions, unstrained lengths `l / (1 + T / EA)`."""
+    F = _force_scale(robot)
+    EA_d, w_d, _ = _dead_terms(robot)
+    T = guess.tension
+    hu, vu = (T * guess.t_useful[:, 0]) / F, (T * guess.t_useful[:, 1]) / F
+    Lu = guess.useful_length / (1.0 + T / robot.EA)
+    Ld = guess.dead_length / (1.0 + T / EA_d)
+    if robot.pulley.kind == "point":
+        d = robot.exits - robot.winch_exits
+        nd = jnp.linalg.norm(d, axis=-1)
+        nd = jnp.where(nd > 0, nd, 1.0)
+        t_K = jnp.stack([jnp.hypot(d[:, 0], d[:, 1]) / nd, d[:, 2] / nd], axis=-1)
+    else:
+        t_K = guess.t_dead
+    hd = T * t_K[:, 0] / F
+    vd = (T * t_K[:, 1] - w_d * Ld) / F
+    if robot.pulley.kind == "point" and robot.dead_length == "none":
+        hd, vd, Ld = jnp.zeros_like(hd), jnp.zeros_like(vd), jnp.zeros_like(Ld)
+    return jnp.concatenate([guess.p, jnp.stack([guess.beta, hu, vu, Lu, hd, vd, Ld]).reshape(-1)])
+
+
+def rigid_guess(robot: Robot, lengths: ArrayLike, *, sweeps: int = 4) -> InverseGeometry:
+    """The inverse model at the pose whose rigid lengths `L_T` match `lengths` (the default warm start).
+
+    Point-to-point forward kinematics (`|p - A_i|`) on `L_T` minus the part of `L_T` that is not the chord
+    `|p - A_i|` (dead length, wrap, tangency offset), that part re-evaluated with the inverse model at the
+    new pose, `sweeps` times (it varies by millimetres over metres, so each sweep gains ~2 digits).
+    """
+    lengths = jnp.asarray(lengths, dtype=float)
+    _, _, counted = _dead_terms(robot)
+    chord = jnp.linalg.norm(robot.exits - robot.winch_exits, axis=-1)
+    offset = counted * chord + 0.5 * jnp.pi * robot.pulley.radius
+    p = 0.5 * (robot.frame_min + robot.frame_max)
+    for _ in range(sweeps):
+        p, _ = forward_kinematics(robot, lengths - offset, p)
+        offset = inverse_geometry(robot, p).lengths - jnp.linalg.norm(p - robot.exits, axis=-1)
+    return inverse_geometry(robot, p)
+
+
+def direct_geometry(
+    robot: Robot,
+    lengths: ArrayLike,
+    E: ArrayLike | None = None,
+    guess: InverseGeometry | None = None,
+    *,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+    max_steps: int = 32,
+    window_tol: float = 1e-2,
+) -> DirectGeometry:
+    """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium for unstrained total lengths
+    `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
+
+    `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`).
+    Newton (`optimistix.Newton`, `throw=False`) on the `7 m + 3` scaled equations of
+    `docs/statics-model.md`; gradients by the implicit function theorem. `status` (see `STATUS`) flags
+    non-convergence, slack useful segments, tensions outside the window by more than `window_tol`
+    (relative) and pulley angles beyond `alpha_max`; check it before using `p`.
+    """
+    lengths = jnp.asarray(lengths, dtype=float)
+    if E is not None:
+        robot = robot.with_modulus(E)
+    if guess is None:
+        guess = rigid_guess(robot, lengths)
+    guess = jax.lax.stop_gradient(guess)
+    y0 = _initial_unknowns(robot, guess)
+    sol = optx.root_find(
+        _residual,
+        optx.Newton(rtol=rtol, atol=atol),
+        y0,
+        args=(robot, lengths),
+        max_steps=max_steps,
+        throw=False,
+    )
+    y = sol.value
+    m = robot.n_cables
+    P, rest = _unpack(y, m)
+    _, _, out = _cable_state(robot, P, rest, lengths)
+    residual = jax.lax.stop_gradient(jnp.max(jnp.abs(_residual(y, (robot, lengths)))))
+    converged = (sol.result == optx.RESULTS.successful) & (residual <= 1e-8) & jnp.all(jnp.isfinite(y))
+    beta, Lu, Ld = rest[0], rest[3], rest[6]
+    gamma, theta = jax.vmap(pl.tangency_angles)(out["H"], out["K"], out["D"])
+    to_base = jax.vmap(pl.to_base)
+    pul = robot.pulley
+    f_c = to_base(
+        jnp.stack([out["Hu"], out["VuD"]], -1) - jnp.stack([out["Hd"], out["VdK"]], -1), out["e_rho"]
+    )
+    if pul.kind == "point":
+        # the dead segment lies in its own plane; its pull on the (fixed) point pulley at A_i
+        d = robot.winch_exits - robot.exits
+        e_h = d[:, :2] / jnp.maximum(jnp.hypot(d[:, 0], d[:, 1]), 1e-300)[:, None]
+        dead_pull = jnp.concatenate([out["Hd"][:, None] * e_h, -out["VdK"][:, None]], -1)
+        f_c = to_base(jnp.stack([out["Hu"], out["VuD"]], -1), out["e_rho"]) + dead_pull
+    w_pul = pul.weight * jnp.array([0.0, 0.0, -1.0])
+    alpha = _alphas(robot, out["e_rho"])
+    pulley_ok = jnp.all(jnp.abs(alpha) <= pul.alpha_max + 1e-12)
+    slack = (out["VuP"] > 0) | (out["Hu"] <= 0)
+    lo = robot.tension_min * (1 - window_tol)
+    hi = robot.tension_max * (1 + window_tol)
+    T_ends = jnp.stack([out["TuD"], out["TuP"]])
+    window_ok = jnp.all((T_ends >= lo) & (T_ends <= hi))
+    return DirectGeometry(
+        p=P,
+        tension=out["TuD"],
+        tension_platform=out["TuP"],
+        H_u=out["Hu"],
+        V_uD=out["VuD"],
+        V_uP=out["VuP"],
+        H_d=out["Hd"],
+        V_dC=out["VdC"],
+        V_dK=out["VdK"],
+        useful_length=Lu,
+        dead_length=Ld,
+        wrap_length=out["wrap_len"],
+        alpha=alpha,
+        beta=beta,
+        gamma=gamma,
+        theta=theta,
+        f_c=f_c,
+        f_p=-(f_c + w_pul),
+        slack=slack,
+        window_ok=window_ok,
+        pulley_ok=pulley_ok,
+        residual=residual,
+        iterations=sol.stats["num_steps"],
+        converged=converged,
+        status=_status(converged, jnp.any(slack), window_ok, pulley_ok),
+    )
