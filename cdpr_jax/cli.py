@@ -1,4 +1,4 @@
-"""Command line: `cdpr-jax run | simulate | robots`.
+"""Command line: `cdpr-jax run | simulate | statics | map | robots`.
 
 All argument validation happens here and in `study`/`robot_file`, before anything is jitted; errors are
 printed as one line and exit with status 2.
@@ -48,7 +48,37 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--atol", type=float, default=1e-10)
     s.add_argument("--no-figures", action="store_true")
     s.add_argument("--out", default="cdpr-out")
+
+    st = sub.add_parser("statics", help="inverse and direct geometrico-catenary models at one pose")
+    _statics_args(st)
+    st.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    st.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    mp = sub.add_parser("map", help="Delta p_n and the accessible static workspace over a grid")
+    _statics_args(mp)
+    mp.add_argument("--grid", required=True, metavar="NX,NY[,NZ]", help="grid points per axis")
+    mp.add_argument("--bounds", default=None, metavar="X0,X1,Y0,Y1,Z0,Z1", help="grid box (default: frame)")
+    mp.add_argument(
+        "--plane", type=float, default=None, metavar="Z", help="a horizontal plane at this height"
+    )
+    mp.add_argument("--chunk", type=int, default=4096, help="poses per jitted call (and per saved chunk)")
+    mp.add_argument("--no-progress", action="store_true")
+    mp.add_argument("--no-figures", action="store_true")
+    mp.add_argument("--out", default="cdpr-map")
     return p
+
+
+def _statics_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")
+    p.add_argument(
+        "--E", default=None, metavar="E1[,E2,...]", help="Young's moduli (Pa): one, or one per cable"
+    )
+    p.add_argument(
+        "--dead-length",
+        choices=["elastic", "rigid", "none"],
+        default=None,
+        help="override the robot file's dead-length model",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,6 +90,10 @@ def main(argv: list[str] | None = None) -> int:
             for name, desc in list_presets():
                 print(f"{name:14s} {desc}")
             return 0
+        if args.cmd in ("statics", "map"):
+            from .statics_cli import run_map, run_statics
+
+            return run_statics(args) if args.cmd == "statics" else run_map(args)
         from .study import default_study, run_laws, write_outputs
 
         out = Path(args.out)
@@ -89,8 +123,10 @@ def main(argv: list[str] | None = None) -> int:
     _print_summary(summary, out)
     failed = [r["law"] for r in summary["runs"] if not r["solver"]["ok"]]
     if failed:
-        print(f"cdpr-jax: {len(failed)} run(s) failed ({', '.join(failed)}): see solver in summary.json",
-              file=sys.stderr)
+        print(
+            f"cdpr-jax: {len(failed)} run(s) failed ({', '.join(failed)}): see solver in summary.json",
+            file=sys.stderr,
+        )
         return 1
     return 0
 

@@ -93,7 +93,7 @@ def tangent_from(H: _V2, radius: _S, Q: _V2, exit_side: bool) -> tuple[_V2, _S]:
     v = Q - H
     d = jnp.sqrt(v[0] * v[0] + v[1] * v[1])
     psi = jnp.arctan2(v[1], v[0])
-    delta = jnp.arccos(jnp.clip(radius / d, -1.0, 1.0))
+    delta = jnp.arccos(jnp.clip(radius / jnp.where(d > 0, d, 1.0), -1.0, 1.0))
     ang = psi + delta if exit_side else psi - delta
     return H + radius * jnp.stack([jnp.cos(ang), jnp.sin(ang)]), jnp.sqrt(
         jnp.maximum(d * d - radius * radius, 0.0)

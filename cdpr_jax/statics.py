@@ -203,8 +203,11 @@ def inverse_geometry(
     td = _distribution(robot, g)
     tau = td.tau
     _, _, counted = _dead_terms(robot)
-    gamma, theta = jax.vmap(pl.tangency_angles)(g["H"], g["K"], g["D"])
-    wrap = pul.radius * (gamma - theta) if pul.kind == "universal" else jnp.zeros(m)
+    if pul.kind == "universal":
+        gamma, theta = jax.vmap(pl.tangency_angles)(g["H"], g["K"], g["D"])
+        wrap = pul.radius * (gamma - theta)
+    else:
+        gamma = theta = wrap = jnp.zeros(m)
     lengths = g["l_u"] + counted * g["l_d"] + wrap
 
     to_base = jax.vmap(pl.to_base)
@@ -432,7 +435,10 @@ def direct_geometry(
     residual = jax.lax.stop_gradient(jnp.max(jnp.abs(_residual(y, (robot, lengths)))))
     converged = (sol.result == optx.RESULTS.successful) & (residual <= 1e-8) & jnp.all(jnp.isfinite(y))
     beta, Lu, Ld = rest[0], rest[3], rest[6]
-    gamma, theta = jax.vmap(pl.tangency_angles)(out["H"], out["K"], out["D"])
+    if robot.pulley.kind == "universal":
+        gamma, theta = jax.vmap(pl.tangency_angles)(out["H"], out["K"], out["D"])
+    else:
+        gamma = theta = jnp.zeros(m)
     to_base = jax.vmap(pl.to_base)
     pul = robot.pulley
     f_c = to_base(
