@@ -21,12 +21,17 @@ from .dynamics import SimulationResult, simulate, simulate_batch, static_equilib
 from .modal import natural_modes  # noqa: E402
 from .robot import Pulley, Robot  # noqa: E402
 from .robot_file import RobotFileError, RobotSpec, list_presets, load_robot  # noqa: E402
+from .statics import DirectGeometry, InverseGeometry, direct_geometry, inverse_geometry  # noqa: E402
 from .tension_distribution import distribute_tensions  # noqa: E402
 from .trajectory import Helix, Stationary, Trapezoid, UserTrajectory  # noqa: E402
 
 __all__ = [
     "CableState",
     "CatenarySolution",
+    "DirectGeometry",
+    "InverseGeometry",
+    "direct_geometry",
+    "inverse_geometry",
     "forces",
     "span",
     "Hencky",

@@ -174,10 +174,50 @@ def run_chunked(
 
 
 @lru_cache(maxsize=16)
-def _batched(kind: str):
+def _batched(kind: str, max_steps: int = 32):
     if kind == "igm":
         return jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
-    return jax.jit(jax.vmap(lambda robot, L, E, g: direct_geometry(robot, L, E, g), in_axes=(None, 0, 0, 0)))
+
+    def dgm(robot, L, E, g):
+        return direct_geometry(robot, L, E, g, max_steps=max_steps)
+
+    return jax.jit(jax.vmap(dgm, in_axes=(None, 0, 0, 0)))
+
+
+FAST_STEPS = 8  # Newton steps of the first pass (converged poses need 4-6 from the inverse model's start)
+
+
+def direct_batch(robot: Robot, lengths: np.ndarray, E: np.ndarray, guess, *, sharding=None, bucket: int = 0):
+    """`direct_geometry` over a batch (host arrays), in two passes so that a few hard poses do not hold the
+    whole vmapped batch in lockstep for `max_steps` Newton steps: every pose with `FAST_STEPS`, then the
+    poses that did not converge again with 32 steps (a small batch)."""
+    n_dev = 1 if sharding is None else sharding.mesh.devices.size
+    flat, tree = jax.tree_util.tree_flatten(guess)
+
+    def run(idx, steps, size):
+        size = -(-size // n_dev) * n_dev
+        take = np.concatenate([idx, np.repeat(idx[:1], max(size - len(idx), 0))])
+        fn = _batched("dgm", steps)
+        leaves = [np.asarray(x)[take] for x in flat]
+        out = device_map(
+            lambda L, Eb, *lv: fn(robot, L, Eb, jax.tree_util.tree_unflatten(tree, lv)),
+            lengths[take], E[take], *leaves, sharding=sharding,
+        )
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(idx)], out)
+
+    n = len(lengths)
+    out = run(np.arange(n), FAST_STEPS, _buckets(n, max(bucket, n), n_dev))
+    again = np.flatnonzero(out.status == 1)
+    if len(again):
+        retry = run(again, 32, max(8, 1 << (len(again) - 1).bit_length()))  # power of two: few compiles
+        out = jax.tree_util.tree_map(lambda a, b: _put(a, again, b), out, retry)
+    return out
+
+
+def _put(a, idx, b):
+    a = np.array(a)
+    a[idx] = b
+    return a
 
 
 def _buckets(n: int, chunk: int, n_dev: int) -> int:
@@ -195,7 +235,6 @@ def statics_chunk(robot: Robot, pts: np.ndarray, E: np.ndarray | None = None, *,
     `NOT_COMPUTED` outside the accessible workspace.
     """
     sharding = batch_sharding()
-    n_dev = 1 if sharding is None else sharding.mesh.devices.size
     n = len(pts)
     igm_fn = _batched("igm")
     inv = device_map(lambda P: igm_fn(robot, P), pts, sharding=sharding)
@@ -220,25 +259,14 @@ def statics_chunk(robot: Robot, pts: np.ndarray, E: np.ndarray | None = None, *,
     }
     idx = np.flatnonzero(acc)
     if len(idx):
-        size = _buckets(len(idx), chunk or n, n_dev)
-        take = np.concatenate([idx, np.repeat(idx[:1], max(size - len(idx), 0))])
-        guess = jax.tree_util.tree_map(lambda x: np.asarray(x)[take], inv)
-        E_b = np.broadcast_to(np.asarray(robot.E if E is None else E, dtype=float), (len(take), m)).copy()
-        dgm_fn = _batched("dgm")
-        flat, tree = jax.tree_util.tree_flatten(guess)
-        out = device_map(
-            lambda L, Eb, *leaves: dgm_fn(robot, L, Eb, jax.tree_util.tree_unflatten(tree, leaves)),
-            guess.lengths,
-            E_b,
-            *flat,
-            sharding=sharding,
-        )
-        k = len(idx)
-        res["p"][idx] = out.p[:k]
-        res["tension"][idx] = out.tension[:k]
-        res["dgm_status"][idx] = out.status[:k]
-        res["iterations"][idx] = out.iterations[:k]
-        res["residual"][idx] = out.residual[:k]
+        guess = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], inv)
+        E_b = np.broadcast_to(np.asarray(robot.E if E is None else E, dtype=float), (len(idx), m)).copy()
+        out = direct_batch(robot, guess.lengths, E_b, guess, sharding=sharding, bucket=chunk or n)
+        res["p"][idx] = out.p
+        res["tension"][idx] = out.tension
+        res["dgm_status"][idx] = out.status
+        res["iterations"][idx] = out.iterations
+        res["residual"][idx] = out.residual
     res["dp_n"] = res["p"] - pts
     res["dp_n_mm"] = 1e3 * np.linalg.norm(res["dp_n"], axis=-1)
     return res
