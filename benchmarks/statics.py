@@ -143,7 +143,8 @@ def main(argv=None) -> int:
         cases.append(case)
         print(
             f"n={n:>7d}  cdpr_jax {case['cdpr_jax_per_s']:10.0f}/s ({case['us_per_pose']:.2f} us/pose, "
-            f"compile {case['compile_s']:.1f} s)  scipy {case['scipy_per_s']:7.1f}/s  ratio {case['ratio']:8.1f}  "
+            f"compile {case['compile_s']:.1f} s)  scipy {case['scipy_per_s']:7.1f}/s  "
+            f"ratio {case['ratio']:8.1f}  "
             f"max|dp| {diff:.1e} m  rss {case['peak_rss_mb']:.0f} MB",
             flush=True,
         )
