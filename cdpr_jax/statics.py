@@ -433,7 +433,10 @@ def direct_geometry(
     P, rest = _unpack(y, m)
     _, _, out = _cable_state(robot, P, rest, lengths)
     residual = jax.lax.stop_gradient(jnp.max(jnp.abs(_residual(y, (robot, lengths)))))
-    converged = (sol.result == optx.RESULTS.successful) & (residual <= 1e-8) & jnp.all(jnp.isfinite(y))
+    # a solve that stalls on round-off (very stiff cables make the step criterion unreachable) with the
+    # equations met to 1e-12 (m, m g) counts as converged
+    solved = (sol.result == optx.RESULTS.successful) | (residual <= 1e-12)
+    converged = solved & (residual <= 1e-8) & jnp.all(jnp.isfinite(y))
     beta, Lu, Ld = rest[0], rest[3], rest[6]
     if robot.pulley.kind == "universal":
         gamma, theta = jax.vmap(pl.tangency_angles)(out["H"], out["K"], out["D"])
