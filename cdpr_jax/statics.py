@@ -353,6 +353,74 @@ def _residual(y, args):
     return jnp.concatenate([balance, res.reshape(-1)])
 
 
+# ----------------------------------------------------------------------------------------------------------
+# Newton step for the block-arrow Jacobian
+
+_NX = 7  # per-cable unknowns (beta, h_u, v_u, L_u, h_d, v_d, L_d)
+
+
+def _block_jacobian(robot: Robot, y, lengths):
+    """Residual and block-arrow Jacobian of `_residual` at `y` (one pose), 10 forward-mode directions.
+
+    Cable i's 7 equations and its pull on P depend only on P and its own 7 unknowns, so the directions
+    e_P0..2 and "unknown j of every cable at once" give all blocks:
+    r_b (3,), r (m,7), A (m,7,7) = dr_i/dx_i, C (m,7,3) = dr_i/dP, B (m,3,7) = dr_b/dx_i, D (3,3) = dr_b/dP.
+    """
+    m = robot.n_cables
+    F = _force_scale(robot)
+    P, rest = _unpack(y, m)
+
+    def f(P, rest):
+        res, pull, _ = _cable_state(robot, P, rest, lengths)
+        return res, pull
+
+    (res, pull), lin = jax.linearize(f, P, rest)
+    tP = jnp.concatenate([jnp.eye(3), jnp.zeros((_NX, 3))])
+    tR = jnp.concatenate([jnp.zeros((3, _NX, m)), jnp.broadcast_to(jnp.eye(_NX)[:, :, None], (_NX, _NX, m))])
+    dres, dpull = jax.vmap(lin)(tP, tR)  # (10, m, 7), (10, m, 3)
+    r_b = (jnp.sum(pull, 0) + robot.weight) / F
+    A = jnp.transpose(dres[3:], (1, 2, 0))
+    C = jnp.transpose(dres[:3], (1, 2, 0))
+    B = jnp.transpose(dpull[3:], (1, 2, 0)) / F
+    D = jnp.sum(dpull[:3], 1).T / F
+    return r_b, res, A, C, B, D
+
+
+def _block_arrow_solve(r_b, r, A, C, B, D):
+    """`(d, f)` with `J d = f` in the layout of `y`: per-cable 7x7 LU, 3x3 Schur complement on P."""
+    X = jnp.linalg.solve(A, jnp.concatenate([r[..., None], C], -1))  # (m, 7, 4)
+    u, U = X[..., 0], X[..., 1:]
+    S = D - jnp.einsum("mij,mjk->ik", B, U)
+    dP = jnp.linalg.solve(S, r_b - jnp.einsum("mij,mj->i", B, u))
+    dx = u - jnp.einsum("mij,j->mi", U, dP)
+    return jnp.concatenate([dP, dx.T.reshape(-1)]), jnp.concatenate([r_b, r.T.reshape(-1)])
+
+
+class _BlockArrowNewton(optx.Newton):
+    """`optimistix.Newton` whose step solves the block-arrow system of `_residual` (args `(robot, lengths)`)
+    by a Schur complement instead of materialising the dense `(7m+3)^2` Jacobian (measured ~3x faster on
+    CPU under vmap); termination, results and the implicit adjoint are optimistix's."""
+
+    def step(self, fn, y, args, options, state, tags):
+        del options, tags
+        robot, lengths = args
+        diff, fx = _block_arrow_solve(*_block_jacobian(robot, y, lengths))
+        _, aux = fn(y, args)  # aux only; the unused residual is eliminated by XLA
+        new_y = y - diff
+        diffsize = self.norm(diff / (self.atol + self.rtol * jnp.abs(new_y)))
+        new_state = type(state)(
+            f=fx if self.cauchy_termination else None,
+            linear_state=state.linear_state,
+            diff=diff,
+            diffsize=jnp.asarray(diffsize, dtype=state.diffsize.dtype),
+            diffsize_prev=state.diffsize,
+            result=state.result,
+            step=state.step + 1,
+        )
+        return new_y, new_state, aux
+
+
+
 def _initial_unknowns(robot: Robot, guess: InverseGeometry):
     """Unknown vector from the rigid solution: straight tensions, unstrained lengths `l / (1 + T / EA)`."""
     F = _force_scale(robot)
@@ -408,8 +476,9 @@ def direct_geometry(
     `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
 
     `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`).
-    Newton (`optimistix.Newton`, `throw=False`) on the `7 m + 3` scaled equations of
-    `docs/statics-model.md`; gradients by the implicit function theorem. `status` (see `STATUS`) flags
+    Newton (`optimistix.Newton` with a block-arrow Schur-complement step, `throw=False`) on the `7 m + 3`
+    scaled equations of `docs/statics-model.md`; gradients by the implicit function theorem. `status`
+    (see `STATUS`) flags
     non-convergence, slack useful segments, tensions outside the window by more than `window_tol`
     (relative) and pulley angles beyond `alpha_max`; check it before using `p`.
     """
@@ -422,7 +491,7 @@ def direct_geometry(
     y0 = _initial_unknowns(robot, guess)
     sol = optx.root_find(
         _residual,
-        optx.Newton(rtol=rtol, atol=atol),
+        _BlockArrowNewton(rtol=rtol, atol=atol),
         y0,
         args=(robot, lengths),
         max_steps=max_steps,

@@ -184,12 +184,12 @@ def _batched(kind: str, max_steps: int = 32):
     return jax.jit(jax.vmap(dgm, in_axes=(None, 0, 0, 0)))
 
 
-FAST_STEPS = 8  # Newton steps of the first pass (converged poses need 4-6 from the inverse model's start)
+FAST_STEPS = 6  # Newton steps of the first pass (converged poses need 4-6 from the inverse model's start)
 
 
 def direct_batch(robot: Robot, lengths: np.ndarray, E: np.ndarray, guess, *, sharding=None, bucket: int = 0):
     """`direct_geometry` over a batch (host arrays), in two passes so that a few hard poses do not hold the
-    whole vmapped batch in lockstep for `max_steps` Newton steps: every pose with `FAST_STEPS`, then the
+    whole vmapped batch in lockstep for `max_steps` Newton steps: every pose with `FAST_STEPS` (6), then the
     poses that did not converge again with 32 steps (a small batch)."""
     n_dev = 1 if sharding is None else sharding.mesh.devices.size
     flat, tree = jax.tree_util.tree_flatten(guess)

@@ -1,0 +1,248 @@
+"""Young's-modulus (and other parameter) uncertainty: worst-case errors and uncertainty regions
+(accuracy paper, Sec. 2.2.3 and 2.3, Eq. 21-25).
+
+This file owns:
+
+- `Box`: bounds on any robot leaves (`{"E": (lo, hi), "exits": (lo, hi), ...}`), with `modulus_box`
+  (`E_nom +- 30 %`, Eq. 23); the search works in normalised coordinates `u in [0, 1]^k`;
+- `worst_case`: `Delta p_max = max over the box of |p(theta) - p_ini|` (Eq. 25), or the max / min of one
+  component, by projected gradient ascent with optax from several starts at once (vmapped), gradients
+  from the implicit adjoint of `statics.direct_geometry`; with a vertex-enumeration certificate where
+  the box has at most `2^12` vertices;
+- `omega_points` / `omega_volume`: the uncertainty region Omega (positions over the vertices plus interior
+  samples, convex-hull volume).
+
+`Delta p = Delta p_n + delta p` (Eq. 24): `Delta p_n = p(theta_nom) - p_ini` (the statics' map),
+`delta p = p(theta) - p(theta_nom)`.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jaxtyping import Array, Float
+
+from .robot import Robot
+from .statics import InverseGeometry, direct_geometry
+
+BOUNDABLE = ("E", "linear_mass", "mass", "exits", "winch_exits", "area", "g")
+
+
+class Box(eqx.Module):
+    """Bounds `lo <= theta <= hi` on robot leaves; `names` are `Robot` field names (static)."""
+
+    lo: dict
+    hi: dict
+    names: tuple[str, ...] = eqx.field(static=True)
+
+    @property
+    def size(self) -> int:
+        return int(sum(np.size(self.lo[k]) for k in self.names))
+
+    def nominal(self) -> dict:
+        return {k: 0.5 * (self.lo[k] + self.hi[k]) for k in self.names}
+
+    def from_unit(self, u: Float[Array, " k"]) -> dict:
+        """Parameters at normalised coordinates `u in [0, 1]^k` (flattened in `names` order)."""
+        out, i = {}, 0
+        for k in self.names:
+            lo, hi = jnp.asarray(self.lo[k]), jnp.asarray(self.hi[k])
+            n = lo.size
+            out[k] = lo + u[i : i + n].reshape(lo.shape) * (hi - lo)
+            i += n
+        return out
+
+    def to_unit(self, theta: Mapping) -> Float[Array, " k"]:
+        parts = []
+        for k in self.names:
+            lo, hi = jnp.asarray(self.lo[k]), jnp.asarray(self.hi[k])
+            span = jnp.where(hi > lo, hi - lo, 1.0)
+            parts.append(((jnp.asarray(theta[k]) - lo) / span).reshape(-1))
+        return jnp.concatenate(parts)
+
+    def widths(self) -> Float[Array, " k"]:
+        return jnp.concatenate(
+            [(jnp.asarray(self.hi[k]) - jnp.asarray(self.lo[k])).reshape(-1) for k in self.names]
+        )
+
+
+def make_box(robot: Robot, bounds: Mapping[str, tuple]) -> Box:
+    """Validated `Box` from `{name: (lo, hi)}` (each broadcast to the field's shape). Raises ValueError."""
+    if not bounds:
+        raise ValueError("bounds: give at least one parameter")
+    lo, hi = {}, {}
+    for k, v in bounds.items():
+        if k not in BOUNDABLE:
+            raise ValueError(f"bounds: unknown parameter {k!r}; expected one of {BOUNDABLE}")
+        try:
+            a, b = v
+        except (TypeError, ValueError):
+            raise ValueError(f"bounds[{k!r}]: expected a pair (lo, hi)") from None
+        shape = np.shape(getattr(robot, k))
+        try:
+            a = np.broadcast_to(np.asarray(a, dtype=float), shape).copy()
+            b = np.broadcast_to(np.asarray(b, dtype=float), shape).copy()
+        except ValueError:
+            raise ValueError(f"bounds[{k!r}]: cannot broadcast to the robot's shape {shape}") from None
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+            raise ValueError(f"bounds[{k!r}]: bounds must be finite")
+        if np.any(a > b):
+            raise ValueError(f"bounds[{k!r}]: min > max at {np.argwhere(a > b).tolist()}")
+        if k in ("E", "area", "mass", "g") and np.any(a <= 0):
+            raise ValueError(f"bounds[{k!r}]: must be > 0, got min {a.min():g}")
+        if k == "linear_mass" and np.any(a < 0):
+            raise ValueError(f"bounds[{k!r}]: must be >= 0, got min {a.min():g}")
+        lo[k], hi[k] = jnp.asarray(a), jnp.asarray(b)
+    return Box(lo=lo, hi=hi, names=tuple(bounds))
+
+
+def modulus_box(robot: Robot, rel: float = 0.3, E_nom=None) -> Box:
+    """`E_i in [(1 - rel) E_nom, (1 + rel) E_nom]` (acc. Eq. 23: `rel = 0.3`), `E_nom` default `robot.E`."""
+    if not (0 <= rel < 1):
+        raise ValueError(f"rel: must be in [0, 1), got {rel}")
+    E = np.asarray(robot.E if E_nom is None else E_nom, dtype=float)
+    return make_box(robot, {"E": ((1 - rel) * E, (1 + rel) * E)})
+
+
+def apply(robot: Robot, theta: Mapping) -> Robot:
+    """The robot with the leaves in `theta` replaced."""
+    names = tuple(theta)
+    return eqx.tree_at(lambda r: tuple(getattr(r, k) for k in names), robot, tuple(theta[k] for k in names))
+
+
+def position(robot: Robot, box: Box, u, lengths, guess: InverseGeometry):
+    """`(p, status)` of the direct model at normalised parameters `u`."""
+    d = direct_geometry(apply(robot, box.from_unit(u)), lengths, None, guess)
+    return d.p, d.status
+
+
+def _objective(robot, box, lengths, guess, p_ini, component: int | None, sign: float):
+    def f(u):
+        p, status = position(robot, box, u, lengths, guess)
+        d = p - p_ini
+        val = jnp.sqrt(jnp.sum(d * d)) if component is None else sign * d[component]
+        return val, (p, status)
+
+    return f
+
+
+def vertices(k: int) -> np.ndarray:
+    """All `2^k` vertices of the unit box, `(2^k, k)`."""
+    return np.array(list(itertools.product((0.0, 1.0), repeat=k)))
+
+
+class WorstCase(eqx.Module):
+    value: Float[Array, ""]  # max of the objective (m): |Delta p| or +-Delta p_c
+    u_star: Float[Array, " k"]  # maximiser in normalised coordinates
+    p_star: Float[Array, "3"]
+    status: Array  # direct-model status at the maximiser
+    iterations: Array
+    history: Float[Array, "s n"]  # objective per start and iteration
+    u_path_min: Float[Array, ""]  # min and max of every iterate (stays in [0, 1])
+    u_path_max: Float[Array, ""]
+
+
+def worst_case(
+    robot: Robot,
+    box: Box,
+    lengths,
+    guess: InverseGeometry,
+    p_ini,
+    *,
+    component: int | None = None,
+    sign: float = 1.0,
+    n_random: int = 2,
+    steps: int = 24,
+    learning_rate: float = 0.15,
+    key=None,
+) -> WorstCase:
+    """Projected gradient ascent (optax Adam, clipped to the box) of `|p - p_ini|` (or `sign * (p - p_ini)_c`)
+    over the box, from the centre, the vertex the linearisation at the centre points to, and `n_random`
+    random starts, all at once under vmap. `lengths`, `guess`: the inverse model at `p_ini` (nominal robot).
+    """
+    k = box.size
+    key = jax.random.PRNGKey(0) if key is None else key
+    f = _objective(robot, box, jnp.asarray(lengths), guess, jnp.asarray(p_ini), component, sign)
+    grad = jax.value_and_grad(f, has_aux=True)
+    centre = jnp.full((k,), 0.5)
+    (_, _), g0 = grad(centre)
+    lin_vertex = jnp.where(g0 >= 0, 1.0, 0.0)
+    starts = jnp.concatenate(
+        [centre[None], 0.5 + 0.45 * (2 * lin_vertex[None] - 1), jax.random.uniform(key, (n_random, k))]
+    )
+    opt = optax.adam(learning_rate)
+
+    def run(u0):
+        def body(carry, _):
+            u, st, best_v, best_u = carry
+            (v, _), g = grad(u)
+            better = v > best_v
+            best_v, best_u = jnp.where(better, v, best_v), jnp.where(better, u, best_u)
+            upd, st = opt.update(jax.tree_util.tree_map(jnp.negative, g), st, u)
+            u = jnp.clip(optax.apply_updates(u, upd), 0.0, 1.0)
+            return (u, st, best_v, best_u), (v, jnp.min(u), jnp.max(u))
+
+        init = (u0, opt.init(u0), -jnp.inf, u0)
+        (u, _, best_v, best_u), (hist, lo, hi) = jax.lax.scan(body, init, None, length=steps)
+        v, _ = f(u)
+        better = v > best_v
+        return jnp.where(better, v, best_v), jnp.where(better, u, best_u), hist, jnp.min(lo), jnp.max(hi)
+
+    vals, us, hist, lo, hi = jax.vmap(run)(starts)
+    i = jnp.argmax(vals)
+    u_star = us[i]
+    # snap to the nearest vertex when it is at least as good (the maximum of a near-linear map is there)
+    snap = jnp.round(u_star)
+    v_snap, (p_snap, st_snap) = f(snap)
+    v_best, (p_best, st_best) = f(u_star)
+    use_snap = v_snap >= v_best
+    return WorstCase(
+        value=jnp.where(use_snap, v_snap, v_best),
+        u_star=jnp.where(use_snap, snap, u_star),
+        p_star=jnp.where(use_snap, p_snap, p_best),
+        status=jnp.where(use_snap, st_snap, st_best),
+        iterations=jnp.asarray(steps * starts.shape[0]),
+        history=hist,
+        u_path_min=jnp.min(lo),
+        u_path_max=jnp.max(hi),
+    )
+
+
+def vertex_values(robot: Robot, box: Box, lengths, guess, p_ini, *, component=None, sign=1.0, chunk=4096):
+    """Objective at every vertex of the box (exhaustive, vmapped in chunks): `(values, positions, status)`."""
+    V = vertices(box.size)
+    f = jax.jit(
+        jax.vmap(_objective(robot, box, jnp.asarray(lengths), guess, jnp.asarray(p_ini), component, sign))
+    )
+    vals, ps, sts = [], [], []
+    for s in range(0, len(V), chunk):
+        v, (p, st) = f(jnp.asarray(V[s : s + chunk]))
+        vals.append(np.asarray(v))
+        ps.append(np.asarray(p))
+        sts.append(np.asarray(st))
+    return np.concatenate(vals), np.concatenate(ps), np.concatenate(sts)
+
+
+def omega_points(robot: Robot, box: Box, lengths, guess, *, n_interior: int = 256, key=None):
+    """Platform positions over the box's vertices (if at most 2^12) and `n_interior` uniform samples."""
+    key = jax.random.PRNGKey(1) if key is None else key
+    k = box.size
+    U = [jax.random.uniform(key, (n_interior, k))]
+    if k <= 12:
+        U.insert(0, jnp.asarray(vertices(k)))
+    U = jnp.concatenate(U)
+    p, st = jax.jit(jax.vmap(lambda u: position(robot, box, u, lengths, guess)))(U)
+    return np.asarray(p), np.asarray(st), np.asarray(U)
+
+
+def omega_volume(points: np.ndarray) -> float:
+    """Convex-hull volume (m^3) of the uncertainty region's points (scipy.spatial)."""
+    from scipy.spatial import ConvexHull
+
+    return float(ConvexHull(np.asarray(points), qhull_options="QJ").volume)
