@@ -7,9 +7,9 @@ pulley limits), as in a workspace map. Both sides solve the same 7 m + 3 = 31 eq
 start (the inverse model at p_ini: straight-cable tensions, unstrained lengths l / (1 + T / EA)):
 
 - cdpr_jax: `cdpr_jax.workspace.direct_batch`, i.e. `jax.jit(jax.vmap(direct_geometry))` over the whole
-  batch of n poses (optimistix Newton, block-arrow step) with at most 6 steps, then the poses that did not converge again
-  with 32 (a small batch), sharded over all local devices; `compile_s` is the first call minus the steady
-  time, the steady time the best of 3 calls.
+  batch of n poses (optimistix Newton, block-arrow step) with at most 6 steps, then the poses that did
+  not converge again with 32 (a small batch), sharded over all local devices; `compile_s` is the first
+  call minus the steady time, the steady time the best of 3 calls.
 - scipy: `benchmarks/scipy_statics.py` (independent numpy implementation), `root(method="hybr")` per pose,
   on a subset of each batch (its rate is per pose). Its inverse model (the warm start) is not timed, and
   neither is cdpr_jax's.
