@@ -83,6 +83,9 @@ def _statics_args(p: argparse.ArgumentParser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only, whatever the environment
     from .robot_file import RobotFileError, list_presets, load_robot
 
     try:

@@ -1,17 +1,15 @@
 """Figures of dynamics runs in the spirit of the dynamics paper's Figs. 7-8, 10-11 and 13-18.
 
-Matplotlib with the non-interactive Agg backend; called only from the I/O edge (`study`, CLI).
+Matplotlib; called only from the I/O edge (`study`, CLI, notebooks). The CLI selects the non-interactive
+Agg backend; importing this module leaves the backend alone (so notebooks keep inline figures).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 STYLES = {"linear-frozen": "-.", "linear-current": ":", "log": "-", "log-damped": "--"}
 

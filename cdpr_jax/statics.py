@@ -169,9 +169,13 @@ def _sheave_load_plane(g, tau, robot: Robot):
 
 
 def inverse_geometry(
-    robot: Robot, p: ArrayLike, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 64
+    robot: Robot, p: ArrayLike, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 16
 ) -> InverseGeometry:
-    """Inverse geometric model at platform position `p` (acc. Sec. 2.1). See `InverseGeometry`."""
+    """Inverse geometric model at platform position `p` (acc. Sec. 2.1). See `InverseGeometry`.
+
+    The fixed point in `beta` contracts by ~`|h| / l` per sweep: 6-8 sweeps reach `rtol`; `max_steps` is
+    small so that a degenerate pose (cables horizontal) does not hold a vmapped batch for long.
+    """
     p = jnp.asarray(p, dtype=float)
     pul = robot.pulley
     m = robot.n_cables
