@@ -14,7 +14,8 @@ start (the inverse model at p_ini: straight-cable tensions, unstrained lengths l
   on a subset of each batch (its rate is per pose). Its inverse model (the warm start) is not timed, and
   neither is cdpr_jax's.
 
-`max_abs_diff_m`: the largest |p_cdpr_jax - p_scipy| over the compared poses. `peak_rss_mb`: the process's
+`max_abs_diff_m`: the largest |p_cdpr_jax - p_scipy| over the compared poses where both converged (the
+poses where only one converged are counted in the JSON). `peak_rss_mb`: the process's
 peak resident memory after the case (monotonic over the run). Results go to benchmarks/results/.
 
 Usage: python benchmarks/statics.py [--quick] [--json PATH] [--sizes 1000,10000,100000]
@@ -120,9 +121,8 @@ def main(argv=None) -> int:
         sols = [direct_geometry_np(par, g["L_T"], par["E"], g) for g in guesses]
         t_scipy = time.perf_counter() - t0
         ok_sc = np.array([s["success"] for s in sols])
-        diff = max(
-            float(np.max(np.abs(s["p"] - p_jax[i]))) for s, i in zip(sols, idx, strict=True) if s["success"]
-        )
+        both = [(s, i) for s, i in zip(sols, idx, strict=True) if s["success"] and status[i] != 1]
+        diff = max(float(np.max(np.abs(s["p"] - p_jax[i]))) for s, i in both)
         case = {
             "n": n,
             "cdpr_jax_per_s": n / best,
@@ -138,6 +138,8 @@ def main(argv=None) -> int:
             "cdpr_jax_newton_steps_mean": float(np.mean(np.asarray(out.iterations))),
             "scipy_poses": int(len(idx)),
             "scipy_converged": int(ok_sc.sum()),
+            "compared_poses": len(both),
+            "cdpr_jax_not_converged_in_subset": int(np.sum(status[idx] == 1)),
             "scipy_nfev_mean": float(np.mean([s["nfev"] for s in sols])),
         }
         cases.append(case)

@@ -424,7 +424,6 @@ class _BlockArrowNewton(optx.Newton):
         return new_y, new_state, aux
 
 
-
 def _initial_unknowns(robot: Robot, guess: InverseGeometry):
     """Unknown vector from the rigid solution: straight tensions, unstrained lengths `l / (1 + T / EA)`."""
     F = _force_scale(robot)
@@ -475,17 +474,24 @@ def direct_geometry(
     atol: float = 1e-10,
     max_steps: int = 32,
     window_tol: float = 1e-2,
+    solver: str = "newton",
 ) -> DirectGeometry:
     """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium for unstrained total lengths
     `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
 
     `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`).
-    Newton (`optimistix.Newton` with a block-arrow Schur-complement step, `throw=False`) on the `7 m + 3`
-    scaled equations of `docs/statics-model.md`; gradients by the implicit function theorem. `status`
-    (see `STATUS`) flags
-    non-convergence, slack useful segments, tensions outside the window by more than `window_tol`
-    (relative) and pulley angles beyond `alpha_max`; check it before using `p`.
+    The `7 m + 3` scaled equations of `docs/statics-model.md` are solved with `solver`:
+    `"newton"`: `optimistix.Newton` with a block-arrow Schur-complement step (fast, 4-6 steps from the
+    inverse model; it can diverge where a cable nearly slackens, e.g. at the edge of the workspace);
+    `"dogleg"`: `optimistix.Dogleg` (trust region, robust, ~3x the steps); `"auto"`: Newton, then Dogleg
+    from the same start where Newton failed (`lax.cond`: under `vmap` both run; batch drivers use
+    `cdpr_jax.workspace.direct_batch` instead). Gradients by the implicit function theorem whatever the
+    solver. `status` (see `STATUS`) flags non-convergence, slack useful segments, tensions outside the
+    window by more than `window_tol` (relative) and pulley angles beyond `alpha_max`; check it before
+    using `p`.
     """
+    if solver not in ("newton", "dogleg", "auto"):
+        raise ValueError(f"solver: expected 'newton', 'dogleg' or 'auto', got {solver!r}")
     lengths = jnp.asarray(lengths, dtype=float)
     if E is not None:
         robot = robot.with_modulus(E)
@@ -493,22 +499,31 @@ def direct_geometry(
         guess = rigid_guess(robot, lengths)
     guess = jax.lax.stop_gradient(guess)
     y0 = _initial_unknowns(robot, guess)
-    sol = optx.root_find(
-        _residual,
-        _BlockArrowNewton(rtol=rtol, atol=atol),
-        y0,
-        args=(robot, lengths),
-        max_steps=max_steps,
-        throw=False,
+    args = (robot, lengths)
+
+    def solve(kind, steps):
+        method = (
+            _BlockArrowNewton(rtol=rtol, atol=atol) if kind == "newton" else optx.Dogleg(rtol=rtol, atol=atol)
+        )
+        sol = optx.root_find(_residual, method, y0, args=args, max_steps=steps, throw=False)
+        return sol.value, sol.result == optx.RESULTS.successful, sol.stats["num_steps"]
+
+    y, solved, steps = solve(
+        "newton" if solver == "auto" else solver, max_steps * (1 + 3 * (solver == "dogleg"))
     )
-    y = sol.value
+    if solver == "auto":
+        y, solved, steps = jax.lax.cond(
+            solved & jnp.all(jnp.isfinite(y)),
+            lambda: (y, solved, steps),
+            lambda: solve("dogleg", 4 * max_steps),
+        )
     m = robot.n_cables
     P, rest = _unpack(y, m)
     _, _, out = _cable_state(robot, P, rest, lengths)
     residual = jax.lax.stop_gradient(jnp.max(jnp.abs(_residual(y, (robot, lengths)))))
     # a solve that stalls on round-off (very stiff cables make the step criterion unreachable) with the
     # equations met to 1e-12 (m, m g) counts as converged
-    solved = (sol.result == optx.RESULTS.successful) | (residual <= 1e-12)
+    solved = solved | (residual <= 1e-12)
     converged = solved & (residual <= 1e-8) & jnp.all(jnp.isfinite(y))
     beta, Lu, Ld = rest[0], rest[3], rest[6]
     if robot.pulley.kind == "universal":
@@ -557,7 +572,7 @@ def direct_geometry(
         window_ok=window_ok,
         pulley_ok=pulley_ok,
         residual=residual,
-        iterations=sol.stats["num_steps"],
+        iterations=steps,
         converged=converged,
         status=_status(converged, jnp.any(slack), window_ok, pulley_ok),
     )

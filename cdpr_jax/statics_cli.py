@@ -67,7 +67,9 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     from .statics import direct_geometry, inverse_geometry
 
     inv = jax.jit(inverse_geometry)(robot, np.asarray(p_ini, dtype=float))
-    dg = jax.jit(direct_geometry)(robot, inv.lengths, None if E is None else np.asarray(E), inv)
+    dg = jax.jit(lambda L, E, g: direct_geometry(robot, L, E, g, solver="auto"))(
+        inv.lengths, None if E is None else np.asarray(E), inv
+    )
     deg = lambda x: np.degrees(np.asarray(x)).tolist()  # noqa: E731
     dp = 1e3 * (np.asarray(dg.p) - np.asarray(p_ini, dtype=float))
     return {

@@ -174,12 +174,12 @@ def run_chunked(
 
 
 @lru_cache(maxsize=16)
-def _batched(kind: str, max_steps: int = 32):
+def _batched(kind: str, max_steps: int = 32, solver: str = "newton"):
     if kind == "igm":
         return jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
 
     def dgm(robot, L, E, g):
-        return direct_geometry(robot, L, E, g, max_steps=max_steps)
+        return direct_geometry(robot, L, E, g, max_steps=max_steps, solver=solver)
 
     return jax.jit(jax.vmap(dgm, in_axes=(None, 0, 0, 0)))
 
@@ -189,19 +189,22 @@ FAST_STEPS = 6  # Newton steps of the first pass (converged poses need 4-6 from 
 
 def direct_batch(robot: Robot, lengths: np.ndarray, E: np.ndarray, guess, *, sharding=None, bucket: int = 0):
     """`direct_geometry` over a batch (host arrays), in two passes so that a few hard poses do not hold the
-    whole vmapped batch in lockstep for `max_steps` Newton steps: every pose with `FAST_STEPS` (6), then the
-    poses that did not converge again with 32 steps (a small batch)."""
+    whole vmapped batch in lockstep: every pose with Newton and `FAST_STEPS` (6) steps, then the poses that
+    did not converge again with the robust Dogleg solver (128 steps; a small batch)."""
     n_dev = 1 if sharding is None else sharding.mesh.devices.size
     flat, tree = jax.tree_util.tree_flatten(guess)
 
-    def run(idx, steps, size):
+    def run(idx, steps, size, solver="newton"):
         size = -(-size // n_dev) * n_dev
         take = np.concatenate([idx, np.repeat(idx[:1], max(size - len(idx), 0))])
-        fn = _batched("dgm", steps)
+        fn = _batched("dgm", steps, solver)
         leaves = [np.asarray(x)[take] for x in flat]
         out = device_map(
             lambda L, Eb, *lv: fn(robot, L, Eb, jax.tree_util.tree_unflatten(tree, lv)),
-            lengths[take], E[take], *leaves, sharding=sharding,
+            lengths[take],
+            E[take],
+            *leaves,
+            sharding=sharding,
         )
         return jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(idx)], out)
 
@@ -209,7 +212,9 @@ def direct_batch(robot: Robot, lengths: np.ndarray, E: np.ndarray, guess, *, sha
     out = run(np.arange(n), FAST_STEPS, _buckets(n, max(bucket, n), n_dev))
     again = np.flatnonzero(out.status == 1)
     if len(again):
-        retry = run(again, 32, max(8, 1 << (len(again) - 1).bit_length()))  # power of two: few compiles
+        retry = run(
+            again, 32, max(8, 1 << (len(again) - 1).bit_length()), "dogleg"
+        )  # powers of 2: few compiles
         out = jax.tree_util.tree_map(lambda a, b: _put(a, again, b), out, retry)
     return out
 
