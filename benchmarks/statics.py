@@ -2,9 +2,10 @@
 scipy `root("hybr")` (fsolve) pose by pose on the same equations written in numpy.
 
 Robot `am15` (accuracy paper: 4 cables, universal-joint pulleys, elastic dead lengths, E = E_nom). Poses are
-drawn uniformly in the frame and kept where the inverse model says they are accessible (tension window,
-pulley limits), as in a workspace map. Both sides solve the same 7 m + 3 = 31 equations from the same warm
-start (the inverse model at p_ini: straight-cable tensions, unstrained lengths l / (1 + T / EA)):
+drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m and kept where the inverse model says they are accessible
+(tension window, pulley limits), as in a workspace map. Both sides solve the same 7 m + 3 = 31 equations
+from the same warm start (the inverse model at p_ini: straight-cable tensions, unstrained lengths
+l / (1 + T / EA)):
 
 - cdpr_jax: `cdpr_jax.workspace.direct_batch`, i.e. `jax.jit(jax.vmap(direct_geometry))` over the whole
   batch of n poses (optimistix Newton, block-arrow step) with at most 6 steps, then the poses that did
@@ -44,22 +45,23 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _accessible_poses(robot, n: int, rng) -> tuple[np.ndarray, object]:
+def _accessible_poses(robot, n: int, rng, chunk: int = 32768) -> tuple[np.ndarray, object]:
+    """`n` accessible poses drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m (where most of the accessible
+    workspace is), with their inverse models (host arrays), in fixed-size chunks (one compile)."""
     import jax
 
     from cdpr_jax.statics import inverse_geometry
 
     igm = jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
-    lo, hi = np.asarray(robot.frame_min), np.asarray(robot.frame_max)
-    keep = []
-    while sum(len(k) for k in keep) < n:
-        P = rng.uniform(lo + [0.5, 0.5, 0.0], hi - [0.5, 0.5, 1.0], size=(max(4 * n, 4096), 3))
-        acc = np.asarray(igm(robot, P).accessible)
-        keep.append(P[acc])
-    P = np.concatenate(keep)[:n]
-    inv = igm(robot, P)
-    jax.block_until_ready(inv)
-    return P, inv
+    keep, total = [], 0
+    while total < n:
+        P = rng.uniform([-6.5, -6.5, 3.0], [6.5, 6.5, 14.0], size=(chunk, 3))
+        inv = jax.tree_util.tree_map(np.asarray, igm(robot, P))
+        acc = inv.accessible
+        keep.append(jax.tree_util.tree_map(lambda x, acc=acc: x[acc], inv))
+        total += int(acc.sum())
+    inv = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *keep)
+    return inv.p, inv
 
 
 def main(argv=None) -> int:
@@ -97,7 +99,6 @@ def main(argv=None) -> int:
     cases = []
     for n in sizes:
         P, inv = _accessible_poses(robot, n, rng)
-        inv = jax.tree_util.tree_map(np.asarray, inv)
         E = np.broadcast_to(np.asarray(robot.E), inv.lengths.shape).copy()
 
         def dgm(L, inv, E=E, n=n):
