@@ -246,3 +246,49 @@ def omega_volume(points: np.ndarray) -> float:
     from scipy.spatial import ConvexHull
 
     return float(ConvexHull(np.asarray(points), qhull_options="QJ").volume)
+
+
+def pose_accuracy(
+    robot: Robot, box: Box, p_ini, *, n_interior: int = 256, certificate: bool = True, **search
+) -> dict:
+    """Everything the accuracy paper reports at one pose (Table 1, Fig. 10), as host numpy values:
+
+    `dp_n` (vector, Eq. 24 with the box's nominal parameters), `dp_max` (Eq. 25, value and vector),
+    `delta_p` (= `Delta p - Delta p_n` at the maximiser) and `delta_p_max` (the largest `|delta p|` over
+    the Omega points), the maximiser `theta_star`, the vertex maximum and `gap = vertex - search` (when the
+    box has at most 2^12 vertices), the Omega points and their convex-hull volume, statuses.
+    """
+    from .statics import inverse_geometry
+
+    p_ini = jnp.asarray(p_ini, dtype=float)
+    inv = inverse_geometry(robot, p_ini)
+    nominal = apply(robot, box.nominal())
+    d_n = direct_geometry(nominal, inv.lengths, None, inv)
+    wc = jax.jit(lambda inv: worst_case(robot, box, inv.lengths, inv, p_ini, **search))(inv)
+    pts, st, _ = omega_points(robot, box, inv.lengths, inv, n_interior=n_interior)
+    p_n = np.asarray(d_n.p)
+    out = {
+        "p_ini": np.asarray(p_ini),
+        "accessible": bool(inv.accessible),
+        "igm_status": int(inv.status),
+        "lengths": np.asarray(inv.lengths),
+        "p_n": p_n,
+        "dp_n": p_n - np.asarray(p_ini),
+        "dgm_status_nominal": int(d_n.status),
+        "dp_max": float(wc.value),
+        "dp_max_vector": np.asarray(wc.p_star) - np.asarray(p_ini),
+        "delta_p": np.asarray(wc.p_star) - p_n,
+        "delta_p_max": float(np.max(np.linalg.norm(pts - p_n, axis=1))),
+        "theta_star": {k: np.asarray(v) for k, v in box.from_unit(wc.u_star).items()},
+        "u_star": np.asarray(wc.u_star),
+        "status_star": int(wc.status),
+        "iterations": int(wc.iterations),
+        "omega_points": pts,
+        "omega_status": st,
+        "omega_volume": omega_volume(pts[st != 1]),
+    }
+    if certificate and box.size <= 12:
+        vals, _, vst = vertex_values(robot, box, inv.lengths, inv, p_ini)
+        out["vertex_max"] = float(np.max(vals[vst != 1]))
+        out["gap"] = out["vertex_max"] - out["dp_max"]
+    return out
