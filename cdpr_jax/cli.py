@@ -1,4 +1,4 @@
-"""Command line: `cdpr-jax run | simulate | statics | map | robots`.
+"""Command line: `cdpr-jax run | simulate | statics | worst-case | map | robots`.
 
 All argument validation happens here and in `study`/`robot_file`, before anything is jitted; errors are
 printed as one line and exit with status 2.
@@ -54,6 +54,14 @@ def _parser() -> argparse.ArgumentParser:
     st.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
     st.add_argument("--json", action="store_true", help="print the result as JSON")
 
+    wc = sub.add_parser("worst-case", help="worst-case error Delta p_max over a modulus box at one pose")
+    _statics_args(wc)
+    wc.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    g = wc.add_mutually_exclusive_group()
+    g.add_argument("--bounds", default=None, metavar="EMIN,EMAX", help="modulus bounds (Pa) for every cable")
+    g.add_argument("--rel", type=float, default=0.3, help="E_nom +- rel (acc. Eq. 23; default 0.3)")
+    wc.add_argument("--json", action="store_true", help="print the result as JSON")
+
     mp = sub.add_parser("map", help="Delta p_n and the accessible static workspace over a grid")
     _statics_args(mp)
     mp.add_argument("--grid", required=True, metavar="NX,NY[,NZ]", help="grid points per axis")
@@ -93,10 +101,10 @@ def main(argv: list[str] | None = None) -> int:
             for name, desc in list_presets():
                 print(f"{name:14s} {desc}")
             return 0
-        if args.cmd in ("statics", "map"):
-            from .statics_cli import run_map, run_statics
+        if args.cmd in ("statics", "map", "worst-case"):
+            from .statics_cli import run_map, run_statics, run_worst_case
 
-            return run_statics(args) if args.cmd == "statics" else run_map(args)
+            return {"statics": run_statics, "map": run_map, "worst-case": run_worst_case}[args.cmd](args)
         from .study import default_study, run_laws, write_outputs
 
         out = Path(args.out)

@@ -213,3 +213,85 @@ def run_map(args) -> int:
     )
     print(f"wrote {out}/map.npz, summary.json" + ("" if args.no_figures else " and figures"))
     return 0 if summary["solver_failures"] == 0 else 1
+
+
+def box_from_args(robot: Robot, args):
+    from .uncertainty import make_box, modulus_box
+
+    if getattr(args, "bounds", None) is not None:
+        lo, hi = parse_floats(args.bounds, "--bounds", 2)
+        if lo <= 0 or hi <= 0:
+            raise ValueError(f"--bounds: moduli must be > 0 Pa, got {args.bounds}")
+        if lo > hi:
+            raise ValueError(f"--bounds: EMIN > EMAX ({lo:g} > {hi:g})")
+        return make_box(robot, {"E": (lo, hi)})
+    if not (0 <= args.rel < 1):
+        raise ValueError(f"--rel: must be in [0, 1), got {args.rel}")
+    return modulus_box(robot, args.rel)
+
+
+def run_worst_case(args) -> int:
+    from .uncertainty import pose_accuracy
+
+    _, robot, E = robot_from_args(args)
+    if E is not None:
+        robot = robot.with_modulus(E)
+    p_ini = parse_floats(args.at, "--at", 3)
+    if not _inside(robot, p_ini):
+        raise ValueError(
+            f"--at: {p_ini} is outside the frame {np.asarray(robot.frame_min).tolist()}.."
+            f"{np.asarray(robot.frame_max).tolist()} of robot {robot.name!r}"
+        )
+    box = box_from_args(robot, args)
+    r = pose_accuracy(robot, box, p_ini)
+    mm = lambda v: (1e3 * np.asarray(v)).tolist()  # noqa: E731
+    rep = {
+        "robot": robot.name,
+        "dead_length": robot.dead_length,
+        "p_ini_m": list(map(float, p_ini)),
+        "E_min_pa": np.asarray(box.lo["E"]).tolist(),
+        "E_max_pa": np.asarray(box.hi["E"]).tolist(),
+        "accessible": r["accessible"],
+        "dp_max_mm": 1e3 * r["dp_max"],
+        "dp_max_vector_mm": mm(r["dp_max_vector"]),
+        "dp_n_mm": float(1e3 * np.linalg.norm(r["dp_n"])),
+        "dp_n_vector_mm": mm(r["dp_n"]),
+        "delta_p_mm": float(1e3 * np.linalg.norm(r["delta_p"])),
+        "delta_p_vector_mm": mm(r["delta_p"]),
+        "delta_p_max_mm": 1e3 * r["delta_p_max"],
+        "E_star_pa": np.asarray(r["theta_star"]["E"]).tolist(),
+        "omega_volume_m3": r["omega_volume"],
+        "vertex_max_mm": 1e3 * r["vertex_max"] if "vertex_max" in r else None,
+        "gap_mm": 1e3 * r["gap"] if "gap" in r else None,
+        "iterations": r["iterations"],
+        "status": STATUS[r["status_star"]],
+        "status_nominal": STATUS[r["dgm_status_nominal"]],
+    }
+    if args.json:
+        print(json.dumps(rep, indent=2, allow_nan=False))
+    else:
+        print(
+            f"robot {rep['robot']} (dead length {rep['dead_length']}), p_ini {rep['p_ini_m']} m, "
+            f"accessible {rep['accessible']}"
+        )
+        print(
+            f"E box       {np.min(rep['E_min_pa']):.4g} .. {np.max(rep['E_max_pa']):.4g} Pa"
+        )
+        print(
+            f"dp_max_mm   {rep['dp_max_mm']:.3f}"
+            + (
+                f"  (vertex max {rep['vertex_max_mm']:.3f}, gap {rep['gap_mm']:.2e})"
+                if rep["vertex_max_mm"] is not None
+                else ""
+            )
+        )
+        print(
+            f"dp_n_mm     {rep['dp_n_mm']:.3f}   delta_p_mm {rep['delta_p_mm']:.3f}   "
+            f"max |delta p| over Omega {rep['delta_p_max_mm']:.3f}"
+        )
+        print(f"E_star_pa   {', '.join(f'{e:.4g}' for e in rep['E_star_pa'])}")
+        print(
+            f"omega_volume_m3 {rep['omega_volume_m3']:.4e}   iterations {rep['iterations']}   "
+            f"status {rep['status']}"
+        )
+    return 0 if rep["status"] != "not_converged" else 1
