@@ -70,6 +70,14 @@ def _parser() -> argparse.ArgumentParser:
         "--plane", type=float, default=None, metavar="Z", help="a horizontal plane at this height"
     )
     mp.add_argument("--chunk", type=int, default=4096, help="poses per jitted call (and per saved chunk)")
+    mp.add_argument(
+        "--worst-case",
+        action="store_true",
+        help="also Delta p_max and delta p over the modulus box (with --plane: Delta p_z min and max too)",
+    )
+    g = mp.add_mutually_exclusive_group()
+    g.add_argument("--E-bounds", dest="bounds_E", default=None, metavar="EMIN,EMAX", help="modulus box (Pa)")
+    g.add_argument("--rel", type=float, default=0.3, help="modulus box E_nom +- rel (default 0.3)")
     mp.add_argument("--no-progress", action="store_true")
     mp.add_argument("--no-figures", action="store_true")
     mp.add_argument("--out", default="cdpr-map")

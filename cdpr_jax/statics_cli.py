@@ -179,6 +179,26 @@ def map_points(robot: Robot, args) -> tuple[np.ndarray, tuple[int, int, int], np
     return box_grid(bounds, shape), shape, bounds
 
 
+def summarise_fields(res: dict, fields) -> dict:
+    """min / median / max (and where) of per-pose fields over the accessible poses where they are finite."""
+    out = {}
+    for f in fields:
+        v = res.get(f)
+        if v is None:
+            continue
+        ok = res["accessible"] & np.isfinite(v)
+        if ok.any():
+            d, pts = v[ok], res["p_ini"][ok]
+            out[f] = {
+                "min": float(d.min()),
+                "median": float(np.median(d)),
+                "max": float(d.max()),
+                "argmin_m": pts[np.argmin(d)].tolist(),
+                "argmax_m": pts[np.argmax(d)].tolist(),
+            }
+    return out
+
+
 def run_map(args) -> int:
     from .workspace import statics_map, summarise_map
 
@@ -191,7 +211,24 @@ def run_map(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     key = {"grid": list(shape), "bounds": bounds.tolist(), "command": "map"}
-    res = statics_map(robot, pts, out_dir=out, key=key, chunk=args.chunk, progress=not args.no_progress)
+    if args.worst_case:
+        from .uncertainty import worst_case_chunk
+        from .workspace import _digest, run_chunked
+
+        box = box_from_args(robot, args, args.bounds_E)
+        key.update(worst_case=True, box=_digest(box), robot=_digest(robot), dead_length=robot.dead_length)
+        z_range = args.plane is not None
+        res = run_chunked(
+            lambda p: worst_case_chunk(robot, box, p, z_range=z_range, chunk=args.chunk),
+            pts,
+            out_dir=out,
+            key=key,
+            chunk=args.chunk,
+            progress=not args.no_progress,
+            desc="worst case",
+        )
+    else:
+        res = statics_map(robot, pts, out_dir=out, key=key, chunk=args.chunk, progress=not args.no_progress)
     np.savez(out / "map.npz", shape=np.asarray(shape), bounds=bounds, **res)
     summary = {
         "robot": robot.name,
@@ -200,10 +237,17 @@ def run_map(args) -> int:
         "bounds_m": bounds.tolist(),
         **summarise_map(res),
     }
+    if args.worst_case:
+        summary.update(summarise_fields(res, ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm")))
     if not args.no_figures:
         from .plotting import map_figures
 
-        summary["figures"] = [p.name for p in map_figures(out, robot.name, res, shape)]
+        figs = map_figures(out, robot.name, res, shape)
+        if args.worst_case:
+            figs += map_figures(
+                out, robot.name, res, shape, field="dp_max_mm", label=r"$\Delta p_{max}$ (mm)"
+            )
+        summary["figures"] = [p.name for p in figs]
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False))
     d = summary.get("dp_n_mm")
     print(
@@ -215,13 +259,14 @@ def run_map(args) -> int:
     return 0 if summary["solver_failures"] == 0 else 1
 
 
-def box_from_args(robot: Robot, args):
+def box_from_args(robot: Robot, args, text: str | None = None):
     from .uncertainty import make_box, modulus_box
 
-    if getattr(args, "bounds", None) is not None:
-        lo, hi = parse_floats(args.bounds, "--bounds", 2)
+    text = text if text is not None else getattr(args, "bounds", None)
+    if text is not None:
+        lo, hi = parse_floats(text, "--bounds", 2)
         if lo <= 0 or hi <= 0:
-            raise ValueError(f"--bounds: moduli must be > 0 Pa, got {args.bounds}")
+            raise ValueError(f"--bounds: moduli must be > 0 Pa, got {text}")
         if lo > hi:
             raise ValueError(f"--bounds: EMIN > EMAX ({lo:g} > {hi:g})")
         return make_box(robot, {"E": (lo, hi)})
@@ -274,9 +319,7 @@ def run_worst_case(args) -> int:
             f"robot {rep['robot']} (dead length {rep['dead_length']}), p_ini {rep['p_ini_m']} m, "
             f"accessible {rep['accessible']}"
         )
-        print(
-            f"E box       {np.min(rep['E_min_pa']):.4g} .. {np.max(rep['E_max_pa']):.4g} Pa"
-        )
+        print(f"E box       {np.min(rep['E_min_pa']):.4g} .. {np.max(rep['E_max_pa']):.4g} Pa")
         print(
             f"dp_max_mm   {rep['dp_max_mm']:.3f}"
             + (

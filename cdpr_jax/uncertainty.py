@@ -18,6 +18,7 @@ This file owns:
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Mapping
 
@@ -292,3 +293,69 @@ def pose_accuracy(
         out["vertex_max"] = float(np.max(vals[vst != 1]))
         out["gap"] = out["vertex_max"] - out["dp_max"]
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _batched_search(component, sign, steps, n_random):
+    def one(robot, box, inv, p):
+        return worst_case(
+            robot, box, inv.lengths, inv, p, component=component, sign=sign, steps=steps, n_random=n_random
+        )
+
+    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0)))
+
+
+def worst_case_chunk(
+    robot: Robot,
+    box: Box,
+    pts: np.ndarray,
+    *,
+    z_range: bool = False,
+    steps: int = 24,
+    n_random: int = 2,
+    chunk: int | None = None,
+) -> dict:
+    """The statics map fields of `workspace.statics_chunk` plus, on the accessible poses, `dp_max_mm`
+    (Eq. 25), `delta_p_mm` (`|Delta p - Delta p_n|` at the maximiser), `wc_status`, and with `z_range`
+    the min and max of `Delta p_z` over the box (`dp_z_min_mm`, `dp_z_max_mm`, acc. Fig. 13)."""
+    from .workspace import _buckets, batch_sharding, device_map, statics_chunk
+
+    nominal = apply(robot, box.nominal())
+    res = statics_chunk(nominal, pts, chunk=chunk)
+    n = len(pts)
+    for k in ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm"):
+        res[k] = np.full(n, np.nan)
+    res["wc_status"] = np.full(n, -1, dtype=np.int32)
+    idx = np.flatnonzero(res["accessible"])
+    if len(idx) == 0:
+        return res
+    from .statics import inverse_geometry
+
+    sharding = batch_sharding()
+    n_dev = 1 if sharding is None else sharding.mesh.devices.size
+    size = _buckets(len(idx), max(chunk or n, len(idx)), n_dev)
+    take = np.concatenate([idx, np.repeat(idx[:1], size - len(idx))])
+    P = pts[take]
+    igm = jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
+    inv = jax.tree_util.tree_map(np.asarray, igm(robot, P))
+    flat, tree = jax.tree_util.tree_flatten(inv)
+
+    def search(component, sign):
+        fn = _batched_search(component, sign, steps, n_random)
+        out = device_map(
+            lambda p, *lv: fn(robot, box, jax.tree_util.tree_unflatten(tree, lv), p),
+            P,
+            *flat,
+            sharding=sharding,
+        )
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(idx)], out)
+
+    wc = search(None, 1.0)
+    res["dp_max_mm"][idx] = 1e3 * wc.value
+    res["delta_p_mm"][idx] = 1e3 * np.linalg.norm(wc.p_star - res["p"][idx], axis=-1)
+    res["wc_status"][idx] = wc.status
+    if z_range:
+        hi, lo = search(2, 1.0), search(2, -1.0)
+        res["dp_z_max_mm"][idx] = 1e3 * hi.value
+        res["dp_z_min_mm"][idx] = -1e3 * lo.value
+    return res
