@@ -20,6 +20,13 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="the built-in default study (writes figures and summary.json)")
     r.add_argument("--out", default="cdpr-out", help="output directory (default ./cdpr-out)")
+    r.add_argument(
+        "--study",
+        choices=["dynamics", "accuracy"],
+        default="dynamics",
+        help="dynamics: the illustrative helix with every tension law (default); accuracy: the accuracy "
+        "paper's study on am15 (Table 1 points, workspace, helix, planes, Omega; ~5 min on 2 CPU cores)",
+    )
 
     sub.add_parser("robots", help="list the built-in robot presets")
 
@@ -116,6 +123,13 @@ def main(argv: list[str] | None = None) -> int:
         from .study import default_study, run_laws, write_outputs
 
         out = Path(args.out)
+        if args.cmd == "run" and args.study == "accuracy":
+            from .accuracy_study import accuracy_study
+
+            accuracy_study(out)
+            print((out / "report.md").read_text())
+            print(f"wrote {out}/summary.json, report.md, accuracy.npz and figures")
+            return 0
         if args.cmd == "run":
             summary = default_study(out)
         else:

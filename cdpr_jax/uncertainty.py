@@ -326,6 +326,7 @@ def worst_case_chunk(
     for k in ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm"):
         res[k] = np.full(n, np.nan)
     res["wc_status"] = np.full(n, -1, dtype=np.int32)
+    res["dp_max_vec"] = np.full((n, 3), np.nan)
     idx = np.flatnonzero(res["accessible"])
     if len(idx) == 0:
         return res
@@ -354,6 +355,7 @@ def worst_case_chunk(
     res["dp_max_mm"][idx] = 1e3 * wc.value
     res["delta_p_mm"][idx] = 1e3 * np.linalg.norm(wc.p_star - res["p"][idx], axis=-1)
     res["wc_status"][idx] = wc.status
+    res["dp_max_vec"][idx] = wc.p_star - pts[idx]
     if z_range:
         hi, lo = search(2, 1.0), search(2, -1.0)
         res["dp_z_max_mm"][idx] = 1e3 * hi.value
