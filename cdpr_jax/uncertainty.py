@@ -108,6 +108,8 @@ def modulus_box(robot: Robot, rel: float = 0.3, E_nom=None) -> Box:
     if not (0 <= rel < 1):
         raise ValueError(f"rel: must be in [0, 1), got {rel}")
     E = np.asarray(robot.E if E_nom is None else E_nom, dtype=float)
+    if np.any(E <= 0) or not np.all(np.isfinite(E)):
+        raise ValueError(f"bounds['E']: E_nom must be > 0 Pa and finite, got {E.tolist()}")
     return make_box(robot, {"E": ((1 - rel) * E, (1 + rel) * E)})
 
 
@@ -182,8 +184,8 @@ def worst_case(
     def run(u0):
         def body(carry, _):
             u, st, best_v, best_u = carry
-            (v, _), g = grad(u)
-            better = v > best_v
+            (v, (_, st_u)), g = grad(u)
+            better = (v > best_v) & (st_u != 1)  # an unconverged solve never counts as the maximum
             best_v, best_u = jnp.where(better, v, best_v), jnp.where(better, u, best_u)
             upd, st = opt.update(jax.tree_util.tree_map(jnp.negative, g), st, u)
             u = jnp.clip(optax.apply_updates(u, upd), 0.0, 1.0)
@@ -191,8 +193,8 @@ def worst_case(
 
         init = (u0, opt.init(u0), -jnp.inf, u0)
         (u, _, best_v, best_u), (hist, lo, hi) = jax.lax.scan(body, init, None, length=steps)
-        v, _ = f(u)
-        better = v > best_v
+        v, (_, st_u) = f(u)
+        better = (v > best_v) & (st_u != 1)
         return jnp.where(better, v, best_v), jnp.where(better, u, best_u), hist, jnp.min(lo), jnp.max(hi)
 
     vals, us, hist, lo, hi = jax.vmap(run)(starts)
@@ -202,7 +204,7 @@ def worst_case(
     snap = jnp.round(u_star)
     v_snap, (p_snap, st_snap) = f(snap)
     v_best, (p_best, st_best) = f(u_star)
-    use_snap = v_snap >= v_best
+    use_snap = (v_snap >= v_best) & (st_snap != 1)
     return WorstCase(
         value=jnp.where(use_snap, v_snap, v_best),
         u_star=jnp.where(use_snap, snap, u_star),
@@ -279,7 +281,7 @@ def pose_accuracy(
         "dp_max": float(wc.value),
         "dp_max_vector": np.asarray(wc.p_star) - np.asarray(p_ini),
         "delta_p": np.asarray(wc.p_star) - p_n,
-        "delta_p_max": float(np.max(np.linalg.norm(pts - p_n, axis=1))),
+        "delta_p_max": float(np.max(np.linalg.norm(pts[st != 1] - p_n, axis=1))),
         "theta_star": {k: np.asarray(v) for k, v in box.from_unit(wc.u_star).items()},
         "u_star": np.asarray(wc.u_star),
         "status_star": int(wc.status),
