@@ -40,7 +40,7 @@ def helix_points(n: int) -> np.ndarray:
 
 
 def accuracy_study(
-    out: Path, *, grid=(7, 7, 8), plane=(7, 7), n_helix=40, n_interior=128, progress=True
+    out: Path, *, grid=(7, 7, 8), plane=(7, 7), n_helix=40, n_interior=128, progress=True, dead_length=None
 ) -> dict:
     """Run the study into `out` (resumable: rerunning reuses finished chunks). Returns the summary dict."""
     import jax
@@ -54,6 +54,10 @@ def accuracy_study(
     out.mkdir(parents=True, exist_ok=True)
     spec = load_robot("am15")
     robot = spec.robot
+    if dead_length is not None:
+        import dataclasses
+
+        robot = dataclasses.replace(robot, dead_length=dead_length)
     box = modulus_box(robot, 0.3)
     bounds = frame_bounds(robot)
     sets = {
@@ -64,7 +68,13 @@ def accuracy_study(
         "plane_7.5": plane_grid(bounds, plane, 7.5),
     }
     pts = np.concatenate(list(sets.values()))
-    key = {"study": "accuracy", "grid": list(grid), "plane": list(plane), "n_helix": n_helix}
+    key = {
+        "study": "accuracy",
+        "grid": list(grid),
+        "plane": list(plane),
+        "n_helix": n_helix,
+        "dead_length": robot.dead_length,
+    }
     res = run_chunked(
         lambda p: worst_case_chunk(robot, box, p, z_range=True, chunk=256),
         pts,

@@ -167,6 +167,11 @@ def test_cli_statics_point_pulleys(capsys):
         (["map", "--robot", "am15", "--grid", "0,2,2"], "--grid"),
         (["map", "--robot", "am15", "--grid", "2,2,2", "--bounds", "0,1,0,1,0,20"], "leaves the frame"),
         (["map", "--robot", "am15", "--grid", "2,2", "--plane", "-1"], "leaves the frame"),
+        (["worst-case", "--robot", "am15", "--at", "0,0,1", "--bounds", "2e11,1e11"], "EMIN > EMAX"),
+        (["worst-case", "--robot", "am15", "--at", "0,0,1", "--bounds=-1,1e11"], "must be > 0"),
+        (["worst-case", "--robot", "am15", "--at", "0,0,1", "--rel", "1.5"], "--rel"),
+        (["worst-case", "--robot", "am15", "--at", "9,0,1"], "outside the frame"),
+        (["map", "--robot", "am15", "--grid", "2,2,2", "--worst-case", "--rel", "-0.1"], "--rel"),
     ],
 )
 def test_cli_bad_input(argv, msg, capsys):
