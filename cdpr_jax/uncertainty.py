@@ -161,7 +161,7 @@ def worst_case(
     component: int | None = None,
     sign: float = 1.0,
     n_random: int = 2,
-    steps: int = 24,
+    steps: int = 10,
     learning_rate: float = 0.15,
     key=None,
 ) -> WorstCase:
@@ -313,7 +313,7 @@ def worst_case_chunk(
     pts: np.ndarray,
     *,
     z_range: bool = False,
-    steps: int = 24,
+    steps: int = 10,
     n_random: int = 2,
     chunk: int | None = None,
 ) -> dict:
