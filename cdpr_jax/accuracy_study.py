@@ -95,7 +95,7 @@ def accuracy_study(
         inv = jax.jit(inverse_geometry)(robot, p)
         pts_o, st, _ = omega_points(robot, box, inv.lengths, inv, n_interior=n_interior)
         vals, _, vst = vertex_values(robot, box, inv.lengths, inv, p)
-        p_n = np.asarray(direct_geometry(robot, inv.lengths, None, inv).p)
+        p_n = np.asarray(jax.jit(direct_geometry)(robot, inv.lengths, None, inv).p)
         omegas[tag] = {
             "points": pts_o,
             "p_n": p_n,

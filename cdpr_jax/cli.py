@@ -23,9 +23,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--study",
         choices=["dynamics", "accuracy"],
-        default="dynamics",
-        help="dynamics: the illustrative helix with every tension law (default); accuracy: the accuracy "
-        "paper's study on am15 (Table 1 points, workspace, helix, planes, Omega; ~5 min on 2 CPU cores)",
+        default="accuracy",
+        help="accuracy (default): the accuracy paper's study on am15 (Table 1 points, workspace, helix, "
+        "planes, Omega; ~1 min on 2 CPU cores); dynamics: the illustrative helix with every tension law",
     )
 
     sub.add_parser("robots", help="list the built-in robot presets")

@@ -125,11 +125,22 @@ def position(robot: Robot, box: Box, u, lengths, guess: InverseGeometry):
     return d.p, d.status
 
 
-def _objective(robot, box, lengths, guess, p_ini, component: int | None, sign: float):
+def objective_weights(component: int | None = None, sign: float = 1.0) -> Float[Array, "4"]:
+    """`w` of the objective `w_0 |d| + (w_1, w_2, w_3) . d`, `d = p - p_ini`: norm or `sign * d_component`."""
+    if component is None:
+        return jnp.array([1.0, 0.0, 0.0, 0.0])
+    return jnp.zeros(4).at[1 + component].set(sign)
+
+
+def _objective(robot, box, lengths, guess, p_ini, component: int | None, sign: float, weights=None):
+    """The search objective at normalised parameters `u`; `weights` (traced, see `objective_weights`) lets one
+    compiled function serve every objective."""
+    w = objective_weights(component, sign) if weights is None else jnp.asarray(weights)
+
     def f(u):
         p, status = position(robot, box, u, lengths, guess)
         d = p - p_ini
-        val = jnp.sqrt(jnp.sum(d * d)) if component is None else sign * d[component]
+        val = w[0] * jnp.sqrt(jnp.sum(d * d)) + jnp.dot(w[1:], d)
         return val, (p, status)
 
     return f
@@ -164,6 +175,7 @@ def worst_case(
     steps: int = 10,
     learning_rate: float = 0.15,
     key=None,
+    weights=None,
 ) -> WorstCase:
     """Projected gradient ascent (optax Adam, clipped to the box) of `|p - p_ini|` (or `sign * (p - p_ini)_c`)
     over the box, from the centre, the vertex the linearisation at the centre points to, and `n_random`
@@ -171,7 +183,7 @@ def worst_case(
     """
     k = box.size
     key = jax.random.PRNGKey(0) if key is None else key
-    f = _objective(robot, box, jnp.asarray(lengths), guess, jnp.asarray(p_ini), component, sign)
+    f = _objective(robot, box, jnp.asarray(lengths), guess, jnp.asarray(p_ini), component, sign, weights)
     grad = jax.value_and_grad(f, has_aux=True)
     centre = jnp.full((k,), 0.5)
     (_, _), g0 = grad(centre)
@@ -217,31 +229,44 @@ def worst_case(
     )
 
 
+@functools.lru_cache(maxsize=4)
+def _batched_position():
+    return jax.jit(jax.vmap(position, in_axes=(None, None, 0, None, None)))
+
+
+def positions(robot: Robot, box: Box, U, lengths, guess, *, chunk: int = 256):
+    """`(p, status)` of the direct model at every row of normalised parameters `U` (host arrays), in padded
+    chunks of `chunk` rows: one compiled function for any number of rows, robot, box and pose."""
+    U = np.asarray(U, dtype=float)
+    fn = _batched_position()
+    ps, sts = [], []
+    for s in range(0, len(U), chunk):
+        part = U[s : s + chunk]
+        padded = np.concatenate([part, np.repeat(part[:1], chunk - len(part), axis=0)])
+        p, st = fn(robot, box, jnp.asarray(padded), jnp.asarray(lengths), guess)
+        ps.append(np.asarray(p)[: len(part)])
+        sts.append(np.asarray(st)[: len(part)])
+    return np.concatenate(ps), np.concatenate(sts)
+
+
 def vertex_values(robot: Robot, box: Box, lengths, guess, p_ini, *, component=None, sign=1.0, chunk=4096):
     """Objective at every vertex of the box (exhaustive, vmapped in chunks): `(values, positions, status)`."""
-    V = vertices(box.size)
-    f = jax.jit(
-        jax.vmap(_objective(robot, box, jnp.asarray(lengths), guess, jnp.asarray(p_ini), component, sign))
-    )
-    vals, ps, sts = [], [], []
-    for s in range(0, len(V), chunk):
-        v, (p, st) = f(jnp.asarray(V[s : s + chunk]))
-        vals.append(np.asarray(v))
-        ps.append(np.asarray(p))
-        sts.append(np.asarray(st))
-    return np.concatenate(vals), np.concatenate(ps), np.concatenate(sts)
+    w = np.asarray(objective_weights(component, sign))
+    p, st = positions(robot, box, vertices(box.size), lengths, guess, chunk=min(chunk, 2**box.size))
+    d = p - np.asarray(p_ini, dtype=float)
+    return w[0] * np.linalg.norm(d, axis=-1) + d @ w[1:], p, st
 
 
 def omega_points(robot: Robot, box: Box, lengths, guess, *, n_interior: int = 256, key=None):
     """Platform positions over the box's vertices (if at most 2^12) and `n_interior` uniform samples."""
     key = jax.random.PRNGKey(1) if key is None else key
     k = box.size
-    U = [jax.random.uniform(key, (n_interior, k))]
+    U = [np.asarray(jax.random.uniform(key, (n_interior, k)))]
     if k <= 12:
-        U.insert(0, jnp.asarray(vertices(k)))
-    U = jnp.concatenate(U)
-    p, st = jax.jit(jax.vmap(lambda u: position(robot, box, u, lengths, guess)))(U)
-    return np.asarray(p), np.asarray(st), np.asarray(U)
+        U.insert(0, vertices(k))
+    U = np.concatenate(U)
+    p, st = positions(robot, box, U, lengths, guess)
+    return p, st, U
 
 
 def omega_volume(points: np.ndarray) -> float:
@@ -298,13 +323,11 @@ def pose_accuracy(
 
 
 @functools.lru_cache(maxsize=8)
-def _batched_search(component, sign, steps, n_random):
-    def one(robot, box, inv, p):
-        return worst_case(
-            robot, box, inv.lengths, inv, p, component=component, sign=sign, steps=steps, n_random=n_random
-        )
+def _batched_search(steps, n_random):
+    def one(robot, box, inv, p, w):
+        return worst_case(robot, box, inv.lengths, inv, p, weights=w, steps=steps, n_random=n_random)
 
-    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0)))
+    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0)))
 
 
 def worst_case_chunk(
@@ -334,32 +357,36 @@ def worst_case_chunk(
         return res
     from .statics import inverse_geometry
 
+    # every objective (the norm; with z_range also +-Delta p_z) in ONE vmapped call of one compiled search
+    W = [objective_weights()] + ([objective_weights(2, 1.0), objective_weights(2, -1.0)] if z_range else [])
+    k = len(idx)
+    rows = np.tile(idx, len(W))
+    w_rows = np.repeat(np.stack([np.asarray(w) for w in W]), k, axis=0)
     sharding = batch_sharding()
     n_dev = 1 if sharding is None else sharding.mesh.devices.size
-    size = _buckets(len(idx), max(chunk or n, len(idx)), n_dev)
-    take = np.concatenate([idx, np.repeat(idx[:1], size - len(idx))])
-    P = pts[take]
+    size = _buckets(len(rows), max((chunk or n) * len(W), len(rows)), n_dev)
+    pad = size - len(rows)
+    rows = np.concatenate([rows, np.repeat(rows[:1], pad)])
+    w_rows = np.concatenate([w_rows, np.repeat(w_rows[:1], pad, axis=0)])
+    P = pts[rows]
     igm = jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
     inv = jax.tree_util.tree_map(np.asarray, igm(robot, P))
     flat, tree = jax.tree_util.tree_flatten(inv)
-
-    def search(component, sign):
-        fn = _batched_search(component, sign, steps, n_random)
-        out = device_map(
-            lambda p, *lv: fn(robot, box, jax.tree_util.tree_unflatten(tree, lv), p),
-            P,
-            *flat,
-            sharding=sharding,
-        )
-        return jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(idx)], out)
-
-    wc = search(None, 1.0)
-    res["dp_max_mm"][idx] = 1e3 * wc.value
-    res["delta_p_mm"][idx] = 1e3 * np.linalg.norm(wc.p_star - res["p"][idx], axis=-1)
-    res["wc_status"][idx] = wc.status
-    res["dp_max_vec"][idx] = wc.p_star - pts[idx]
+    fn = _batched_search(steps, n_random)
+    out = device_map(
+        lambda p, w, *lv: fn(robot, box, jax.tree_util.tree_unflatten(tree, lv), p, w),
+        P,
+        w_rows,
+        *flat,
+        sharding=sharding,
+    )
+    value = np.asarray(out.value)
+    res["dp_max_mm"][idx] = 1e3 * value[:k]
+    p_star = np.asarray(out.p_star)[:k]
+    res["delta_p_mm"][idx] = 1e3 * np.linalg.norm(p_star - res["p"][idx], axis=-1)
+    res["wc_status"][idx] = np.asarray(out.status)[:k]
+    res["dp_max_vec"][idx] = p_star - pts[idx]
     if z_range:
-        hi, lo = search(2, 1.0), search(2, -1.0)
-        res["dp_z_max_mm"][idx] = 1e3 * hi.value
-        res["dp_z_min_mm"][idx] = -1e3 * lo.value
+        res["dp_z_max_mm"][idx] = 1e3 * value[k : 2 * k]
+        res["dp_z_min_mm"][idx] = -1e3 * value[2 * k : 3 * k]
     return res

@@ -19,8 +19,25 @@ def _statics_numpy(robot, p):
     return np.linalg.lstsq(u.T, -w, rcond=None)[0]
 
 
-def test_run_default_study(tmp_path, capsys):
+def test_run_accuracy_study_is_the_default(tmp_path, capsys):
+    """`cdpr-jax run` (the README's main job) runs the accuracy study on am15."""
     assert main(["run", "--out", str(tmp_path)]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["robot"] == "am15" and [r["point"] for r in s["table1"]] == ["P1", "P2"]
+    for row in s["table1"]:
+        assert row["accessible"] and row["status"] == "converged"
+        # Delta p_max bounds Delta p_n and, with every modulus at a bound, reaches the vertex maximum
+        assert row["dp_max_mm"]["ours"] >= row["dp_n_mm"]["ours"]
+        assert row["dp_max_mm"]["ours"] == pytest.approx(row["vertex_max_mm"], rel=1e-9)
+        d = row["dp_max_mm"]
+        assert d["ratio"] == pytest.approx(d["ours"] / d["paper"])
+    for name in s["figures"]:
+        assert (tmp_path / name).stat().st_size > 10_000
+    assert "Accuracy study" in (tmp_path / "report.md").read_text() and "P2" in capsys.readouterr().out
+
+
+def test_run_dynamics_study(tmp_path, capsys):
+    assert main(["run", "--study", "dynamics", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     laws = [r["law"] for r in summary["runs"]]
     assert laws == ["linear-frozen", "linear-current", "log", "log-damped"]
