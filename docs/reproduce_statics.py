@@ -54,6 +54,9 @@ import cdpr_jax as cj
 from cdpr_jax import workspace as ws
 from cdpr_jax.statics import STATUS, direct_geometry, inverse_geometry
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from reproduce_dynamics import cell, fmt  # noqa: E402  (the same table formatting as the dynamics tables)
+
 ROOT = Path(__file__).resolve().parents[1]
 POINT_FILE = ROOT / "examples" / "am15_point_pulleys.toml"
 
@@ -110,26 +113,6 @@ DETAILS: dict = {}
 
 
 # ------------------------------------------------------------------------------------------ formatting
-
-
-def fmt(x, sig: int = 4) -> str:
-    """Ours: `sig` significant digits (one decimal from 1000 up); the paper's values: as printed."""
-    if x is None:
-        return "-"
-    if isinstance(x, str):
-        return x
-    x = float(x)
-    if sig == 0 or x == 0.0 or not np.isfinite(x):
-        return f"{x:g}"
-    if 1e3 <= abs(x) < 1e5:
-        return f"{x:.1f}"
-    if 1e-3 <= abs(x) < 1e3:
-        return f"{x:.{sig}g}"
-    return f"{x:.{sig - 1}e}"
-
-
-def cell(x) -> str:
-    return str(x).replace("|", "\\|")
 
 
 def num(x, d: int) -> str:
