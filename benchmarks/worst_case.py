@@ -7,11 +7,13 @@ Robot `am15`, poses drawn as in `benchmarks/statics.py` (`_accessible_poses`: un
 unstrained lengths and the warm start are the nominal inverse model at `p_ini`.
 
 1. Box of the 4 moduli, `E_nom +- 30 %` (`modulus_box`, Eq. 23), for n poses:
-   - `search`: `jax.jit(jax.vmap(lambda inv, p: worst_case(robot, box, inv.lengths, inv, p)))`, default
-     settings (centre + linearised vertex + 2 random starts, 24 Adam steps), compiled once and applied in
+   - `search`: `jax.jit(jax.vmap(lambda inv, p: worst_case(robot, box, inv.lengths, inv, p)))`, the
+     `worst_case` defaults (centre + linearised vertex + 1 random start, 5 Adam steps, 2 rounds of vertex
+     polish), compiled once and applied in
      fixed chunks of `--batch` poses (a vmapped Newton solve runs in lockstep until its slowest lane
      converges: one vmap over all n poses is ~3x slower per pose at n = 1000 on this machine);
-   - `search_alt`: the same with `--alt` settings (`n_random,steps`), reported when it is cheaper;
+   - `search_alt`: the same with `--alt` settings (`n_random,steps,polish`; default `2,10,0`, the
+     previous default without the vertex polish, for comparison);
    - `vertex`: `|p - p_ini|` at the 16 vertices, `direct_geometry` vmapped over (pose, vertex) pairs via
      `cdpr_jax.workspace.direct_batch` (Newton with 6 steps, then Dogleg on the pairs that did not
      converge). Its maximum over the converged vertices is the reference;
@@ -55,6 +57,16 @@ SEED = 0
 TOL = 1e-3  # |rel_gap| counted as agreement
 TARGETS = {"frac_within": 0.999, "rel_gap_tol": TOL, "search_vs_enumeration_16": 10.0}
 NOT_CONVERGED = 1
+
+
+def _search_defaults() -> dict:
+    """`worst_case`'s default search settings (read from its signature, so the JSON cannot drift)."""
+    import inspect
+
+    from cdpr_jax.uncertainty import worst_case
+
+    sig = inspect.signature(worst_case).parameters
+    return {k: sig[k].default for k in ("n_random", "steps", "learning_rate", "polish")}
 
 
 def _tree_take(tree, idx):
@@ -202,7 +214,7 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
     _print(cases[-1])
     settings = [("search", {})]
     if alt is not None:
-        settings.append(("search_alt", {"n_random": alt[0], "steps": alt[1]}))
+        settings.append(("search_alt", dict(zip(("n_random", "steps", "polish"), alt, strict=True))))
     for name, kw in settings:
         fn = _search_fn(robot, box, **kw)
         out, c_s, s_s = _chunked(fn, inv, n, args.batch)
@@ -215,7 +227,7 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
                 "per_s": n / s_s,
                 "steady_s": s_s,
                 "compile_s": c_s,
-                "settings": {"n_random": 2, "steps": 24, "learning_rate": 0.15} | kw,
+                "settings": _search_defaults() | kw,
                 "chunk_poses": args.batch,
                 "status_counts": {k: int(np.sum(out["status"] == s)) for s, k in enumerate(STATUS)},
                 "frac_same_vertex": float(np.mean(vertex_hit)),
@@ -323,7 +335,7 @@ def _box16_cases(robot, n, rng, cases) -> dict:
             "per_s": n / s_s,
             "steady_s": s_s,
             "compile_s": max(first - s_s, 0.0),
-            "settings": {"n_random": 2, "steps": 24, "learning_rate": 0.15},
+            "settings": _search_defaults(),
             "values_m": [float(x) for x in np.asarray(w.value)],
             "vertex_max_m": [float(x) for x in vmax],
             "u_star_at_vertex": [bool(np.all((u == 0) | (u == 1))) for u in np.asarray(w.u_star)],
@@ -389,7 +401,9 @@ def main(argv=None) -> int:
     ap.add_argument("--batch", type=int, default=100, help="poses per vmapped search chunk (default 100)")
     ap.add_argument("--vertex-batch", type=int, default=1000, help="poses per vertex chunk (default 1000)")
     ap.add_argument(
-        "--alt", default="2,8", help="extra search settings 'n_random,steps' ('none' to skip; default 2,8)"
+        "--alt",
+        default="2,10,0",
+        help="extra search settings 'n_random,steps,polish' ('none' to skip; default 2,10,0)",
     )
     ap.add_argument(
         "--time-cap", type=float, default=600.0, help="skip sizes once this many seconds have gone (600)"

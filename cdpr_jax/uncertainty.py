@@ -171,15 +171,18 @@ def worst_case(
     *,
     component: int | None = None,
     sign: float = 1.0,
-    n_random: int = 2,
-    steps: int = 10,
+    n_random: int = 1,
+    steps: int = 5,
     learning_rate: float = 0.15,
+    polish: int = 2,
     key=None,
     weights=None,
 ) -> WorstCase:
     """Projected gradient ascent (optax Adam, clipped to the box) of `|p - p_ini|` (or `sign * (p - p_ini)_c`)
     over the box, from the centre, the vertex the linearisation at the centre points to, and `n_random`
-    random starts, all at once under vmap. `lengths`, `guess`: the inverse model at `p_ini` (nominal robot).
+    random starts, all at once under vmap, then `polish` rounds of a vertex polish (the best one-coordinate
+    flip of the snapped maximiser, `k` solves a round). `lengths`, `guess`: the inverse model at `p_ini`
+    (nominal robot).
     """
     k = box.size
     key = jax.random.PRNGKey(0) if key is None else key
@@ -212,10 +215,32 @@ def worst_case(
     vals, us, hist, lo, hi = jax.vmap(run)(starts)
     i = jnp.argmax(vals)
     u_star = us[i]
-    # snap to the nearest vertex when it is at least as good (the maximum of a near-linear map is there)
+    v_best, (p_best, st_best) = f(u_star)
+    # vertex polish: snap to the nearest vertex, then `polish` rounds of moving to the best one-coordinate
+    # flip (k solves a round, vmapped); kept when at least as good as the ascent's point (the maximum of a
+    # near-linear map is at a vertex; the flips leave a local maximum of the ascent for a better vertex)
     snap = jnp.round(u_star)
     v_snap, (p_snap, st_snap) = f(snap)
-    v_best, (p_best, st_best) = f(u_star)
+    v_snap = jnp.where(st_snap != 1, v_snap, -jnp.inf)
+    flips = jnp.eye(k)
+
+    def flip_round(carry, _):
+        u, v, p, st = carry
+        nbrs = jnp.abs(u[None, :] - flips)
+        vn, (pn, stn) = jax.vmap(f)(nbrs)
+        vn = jnp.where(stn != 1, vn, -jnp.inf)
+        j = jnp.argmax(vn)
+        up = vn[j] > v
+        return (
+            jnp.where(up, nbrs[j], u),
+            jnp.where(up, vn[j], v),
+            jnp.where(up, pn[j], p),
+            jnp.where(up, stn[j], st),
+        ), None
+
+    (snap, v_snap, p_snap, st_snap), _ = jax.lax.scan(
+        flip_round, (snap, v_snap, p_snap, st_snap), None, length=polish
+    )
     use_snap = (v_snap >= v_best) & (st_snap != 1)
     return WorstCase(
         value=jnp.where(use_snap, v_snap, v_best),
@@ -323,9 +348,11 @@ def pose_accuracy(
 
 
 @functools.lru_cache(maxsize=8)
-def _batched_search(steps, n_random):
+def _batched_search(steps, n_random, polish):
     def one(robot, box, inv, p, w):
-        return worst_case(robot, box, inv.lengths, inv, p, weights=w, steps=steps, n_random=n_random)
+        return worst_case(
+            robot, box, inv.lengths, inv, p, weights=w, steps=steps, n_random=n_random, polish=polish
+        )
 
     return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0)))
 
@@ -336,8 +363,9 @@ def worst_case_chunk(
     pts: np.ndarray,
     *,
     z_range: bool = False,
-    steps: int = 10,
-    n_random: int = 2,
+    steps: int = 5,
+    n_random: int = 1,
+    polish: int = 2,
     chunk: int | None = None,
 ) -> dict:
     """The statics map fields of `workspace.statics_chunk` plus, on the accessible poses, `dp_max_mm`
@@ -372,7 +400,7 @@ def worst_case_chunk(
     igm = jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
     inv = jax.tree_util.tree_map(np.asarray, igm(robot, P))
     flat, tree = jax.tree_util.tree_flatten(inv)
-    fn = _batched_search(steps, n_random)
+    fn = _batched_search(steps, n_random, polish)
     out = device_map(
         lambda p, w, *lv: fn(robot, box, jax.tree_util.tree_unflatten(tree, lv), p, w),
         P,

@@ -179,6 +179,30 @@ def test_component_search_reaches_vertex_extremum(am15, E_nom, ref, poses, compo
         np.testing.assert_allclose(p_star[0], np.asarray(wc.p_star), rtol=0, atol=1e-9)
 
 
+# Low poses near the lower tension bound (DGM status tension_window), where the objective is not monotone in
+# every modulus: projected ascent from the centre and the linearised vertex ends at E_min on every cable, a
+# local maximum 0.5-0.8 % below the vertex maximum (one cable stiffer is worse). Measured with `polish=0`
+# when these poses were chosen; the vertex polish (one-coordinate flips of the snapped maximiser) finds it.
+LOW_POSES = [(1.9, -2.25, 3.8), (-2.1, -2.1, 3.7), (-2.0, -1.6, 3.3)]
+
+
+def test_search_leaves_local_maximum_for_vertex_maximum(am15, E_nom, ref, ebox):
+    P = jnp.asarray(LOW_POSES)
+    inv = jax.vmap(st.inverse_geometry, in_axes=(None, 0))(am15, P)
+    assert bool(jnp.all(inv.accessible))
+    w = jax.jit(jax.vmap(lambda i, p: unc.worst_case(am15, ebox, i.lengths, i, p)))(inv, P)
+    for j, p in enumerate(LOW_POSES):
+        one = jax.tree_util.tree_map(lambda x, j=j: x[j], inv)
+        Pv, Sv = ref(E_at(E_nom, unit_vertices(4)), one)
+        ok = Sv != 1
+        vals = np.linalg.norm(Pv[ok] - np.asarray(p), axis=1)
+        vmax = float(np.max(vals))
+        assert float(w.value[j]) >= vmax * (1 - SEARCH_TOL), (p, float(w.value[j]), vmax)
+        # the maximiser is a vertex other than "every cable at E_min" (the ascent's local maximum)
+        u = np.asarray(w.u_star[j])
+        assert np.all((u == 0) | (u == 1)) and u.sum() >= 1, (p, u)
+
+
 # ------------------------------------------------------------------------------------ 2. iterates in box
 
 
