@@ -21,10 +21,8 @@ Usage: python benchmarks/dynamics.py [--quick] [--json PATH]
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
-import platform
 import sys
 import time
 from datetime import UTC, datetime
@@ -33,7 +31,9 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
-RESULTS = Path(__file__).resolve().parent / "results"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import add_json_argument, load_average, machine_info, write_results  # noqa: E402
+
 E_NOMINAL_PA = 102.2e9
 RTOL, ATOL = 1e-8, 1e-10
 T_END, N_OUT = 50.0, 501
@@ -136,29 +136,6 @@ class NumpyModel:
 
 
 # --------------------------------------------------------------------------------------------------------
-def _machine_info(load_at_start: float | None) -> dict:
-    import jax
-    import scipy
-
-    dev = jax.devices()[0]
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = os.cpu_count()
-    return {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "python": sys.version.split()[0],
-        "cpu_count": os.cpu_count(),
-        "cpu_affinity": affinity,
-        "jax_version": jax.__version__,
-        "numpy_version": np.__version__,
-        "scipy_version": scipy.__version__,
-        "device": f"{dev.platform}:{dev.device_kind}",
-        "n_devices": jax.device_count(),
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "load_average_1min_at_start": load_at_start,
-    }
 
 
 def _best_time(fn, arg, repeats: int) -> float:
@@ -194,13 +171,12 @@ def _scipy_run(model: NumpyModel, E: np.ndarray, area: np.ndarray, ts: np.ndarra
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="batches 1 and 64 only, 4 scipy trajectories each")
-    ap.add_argument("--json", type=Path, default=None, help="output JSON (default: benchmarks/results/"
-                    "dynamics-<UTC timestamp>.json; dynamics-latest.json is always overwritten)")
+    add_json_argument(ap, "dynamics")
     ap.add_argument("--modal", action="store_true",
                     help="also compute natural frequencies and mode shapes at every output time")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar for the scipy loop")
     args = ap.parse_args(argv)
-    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    load0 = load_average()
 
     import jax
     import jax.numpy as jnp
@@ -281,7 +257,7 @@ def main(argv=None) -> int:
     out = {
         "benchmark": "dynamics",
         "timestamp_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        "machine": _machine_info(load0),
+        "machine": machine_info(load0),
         "settings": {
             "robot": "illustrative3",
             "trajectory": "helix",
@@ -302,12 +278,7 @@ def main(argv=None) -> int:
         },
         "cases": cases,
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = args.json or RESULTS / f"dynamics-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(out, indent=2)
-    path.write_text(text + "\n")
-    (RESULTS / "dynamics-latest.json").write_text(text + "\n")
+    path = write_results("dynamics", out, args.json)
     print(f"wrote {path}")
     return 0
 

@@ -25,8 +25,6 @@ Usage: python benchmarks/statics.py [--quick] [--json PATH] [--sizes 1000,10000,
 from __future__ import annotations
 
 import argparse
-import json
-import resource
 import sys
 import time
 from datetime import UTC, datetime
@@ -35,14 +33,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dynamics import RESULTS, _machine_info  # noqa: E402
+from _common import add_json_argument, load_average, machine_info, rss_mb, write_results  # noqa: E402
 from scipy_statics import direct_geometry_np, inverse_geometry_np, params_from_robot  # noqa: E402
 
 SEED = 0
-
-
-def _rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _accessible_poses(robot, n: int, rng, chunk: int = 32768) -> tuple[np.ndarray, object]:
@@ -69,21 +63,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="n = 1000 only, 20 scipy poses")
     ap.add_argument("--sizes", default=None, help="comma-separated batch sizes (default 1000,10000,100000)")
     ap.add_argument("--scipy-poses", type=int, default=200, help="scipy poses per case (default 200)")
-    ap.add_argument(
-        "--json",
-        type=Path,
-        default=None,
-        help="output JSON (default: benchmarks/results/"
-        "statics-<UTC timestamp>.json; statics-latest.json is always overwritten)",
-    )
+    add_json_argument(ap, "statics")
     args = ap.parse_args(argv)
-    load = None
-    try:
-        import os
-
-        load = os.getloadavg()[0]
-    except OSError:
-        pass
+    load = load_average()
 
     import jax
 
@@ -133,7 +115,7 @@ def main(argv=None) -> int:
             "compile_s": first - best,
             "steady_s": best,
             "us_per_pose": 1e6 * best / n,
-            "peak_rss_mb": _rss_mb(),
+            "peak_rss_mb": rss_mb(),
             "cdpr_jax_status_counts": {k: int(np.sum(status == s)) for s, k in enumerate(cj.statics.STATUS)},
             "cdpr_jax_newton_steps_max": int(np.max(np.asarray(out.iterations))),
             "cdpr_jax_newton_steps_mean": float(np.mean(np.asarray(out.iterations))),
@@ -157,16 +139,12 @@ def main(argv=None) -> int:
         "robot": "am15",
         "dead_length": robot.dead_length,
         "timestamp": datetime.now(UTC).isoformat(),
-        "machine": _machine_info(load),
+        "machine": machine_info(load),
         "targets": {"cdpr_jax_per_s": 1e5, "ratio": 100, "flat_within": 0.2, "compile_s": 10},
         "time_per_pose_spread": (max(us) - min(us)) / min(us),
         "cases": cases,
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = args.json or RESULTS / f"statics-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}.json"
-    text = json.dumps(out, indent=2)
-    path.write_text(text + "\n")
-    (RESULTS / "statics-latest.json").write_text(text + "\n")
+    path = write_results("statics", out, args.json)
     print(f"time per pose spread {100 * out['time_per_pose_spread']:.1f} %; wrote {path}")
     return 0
 

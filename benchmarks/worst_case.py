@@ -39,8 +39,6 @@ Usage: python benchmarks/worst_case.py [--quick] [--json PATH] [--sizes 1000,100
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from datetime import UTC, datetime
@@ -49,9 +47,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from dynamics import RESULTS, _machine_info  # noqa: E402
+from _common import add_json_argument, load_average, machine_info, rss_mb, write_results  # noqa: E402
 from scipy_statics import direct_geometry_np, inverse_geometry_np, params_from_robot  # noqa: E402
-from statics import _accessible_poses, _rss_mb  # noqa: E402
+from statics import _accessible_poses  # noqa: E402
 
 SEED = 0
 TOL = 1e-3  # |rel_gap| counted as agreement
@@ -408,20 +406,10 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--time-cap", type=float, default=600.0, help="skip sizes once this many seconds have gone (600)"
     )
-    ap.add_argument(
-        "--json",
-        type=Path,
-        default=None,
-        help="output JSON (default: benchmarks/results/"
-        "worst_case-<UTC timestamp>.json; worst_case-latest.json is always overwritten)",
-    )
+    add_json_argument(ap, "worst_case")
     args = ap.parse_args(argv)
     args.t_start = time.perf_counter()
-    load = None
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        pass
+    load = load_average()
 
     import cdpr_jax as cj
     from cdpr_jax.uncertainty import modulus_box
@@ -459,7 +447,7 @@ def main(argv=None) -> int:
         "benchmark": "worst_case",
         "robot": "am15",
         "timestamp": datetime.now(UTC).isoformat(),
-        "machine": _machine_info(load),
+        "machine": machine_info(load),
         "targets": TARGETS,
         "quick": args.quick,
         "sizes": sizes,
@@ -468,15 +456,11 @@ def main(argv=None) -> int:
         "box16": box16,
         "search16_vs_enumeration": speedup16,
         "wall_s": time.perf_counter() - args.t_start,
-        "peak_rss_mb": _rss_mb(),
+        "peak_rss_mb": rss_mb(),
         "note": "shared machine: timings are noisy (see machine.load_average_1min_at_start)",
         "cases": rows,
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = args.json or RESULTS / f"worst_case-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}.json"
-    text = json.dumps(out, indent=2)
-    path.write_text(text + "\n")
-    (RESULTS / "worst_case-latest.json").write_text(text + "\n")
+    path = write_results("worst_case", out, args.json)
     print(f"wall {out['wall_s']:.0f} s; wrote {path}")
     return 0
 

@@ -1,0 +1,78 @@
+"""The benchmarks' shared edges: the machine description stored with every result, the load average and
+peak memory, and the results files (`benchmarks/results/<name>-<UTC timestamp>.json` plus
+`<name>-latest.json`, always overwritten)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def load_average() -> float | None:
+    """1-minute load average (the machine may be shared: timings are noisy when it is high)."""
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+
+
+def rss_mb() -> float:
+    """Peak resident memory of this process (MB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def machine_info(load_at_start: float | None) -> dict:
+    import jax
+    import scipy
+
+    dev = jax.devices()[0]
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:
+        affinity = os.cpu_count()
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "python": sys.version.split()[0],
+        "cpu_count": os.cpu_count(),
+        "cpu_affinity": affinity,
+        "jax_version": jax.__version__,
+        "numpy_version": np.__version__,
+        "scipy_version": scipy.__version__,
+        "device": f"{dev.platform}:{dev.device_kind}",
+        "n_devices": jax.device_count(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "load_average_1min_at_start": load_at_start,
+    }
+
+
+def add_json_argument(ap: argparse.ArgumentParser, name: str) -> None:
+    ap.add_argument(
+        "--json",
+        type=Path,
+        default=None,
+        help=f"output JSON (default: benchmarks/results/{name}-<UTC timestamp>.json; "
+        f"{name}-latest.json is always overwritten)",
+    )
+
+
+def write_results(name: str, out: dict, path: Path | None = None) -> Path:
+    """Write `out` to `path` (default `RESULTS/<name>-<UTC timestamp>.json`) and to `<name>-latest.json`."""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    path = Path(path) if path is not None else RESULTS / f"{name}-{stamp}.json"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(out, indent=2) + "\n"
+    path.write_text(text)
+    (RESULTS / f"{name}-latest.json").write_text(text)
+    return path
