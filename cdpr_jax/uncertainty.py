@@ -306,7 +306,8 @@ def pose_accuracy(
 ) -> dict:
     """Everything the accuracy paper reports at one pose (Table 1, Fig. 10), as host numpy values:
 
-    `dp_n` (vector, Eq. 24 with the box's nominal parameters), `dp_max` (Eq. 25, value and vector),
+    `dp_n` (vector, Eq. 24: the direct model of `robot` itself, whose parameters are the nominal ones the
+    lengths are computed with; the box need not be centred on them), `dp_max` (Eq. 25, value and vector),
     `delta_p` (= `Delta p - Delta p_n` at the maximiser) and `delta_p_max` (the largest `|delta p|` over
     the Omega points), the maximiser `theta_star`, the vertex maximum and `gap = vertex - search` (when the
     box has at most 2^12 vertices), the Omega points and their convex-hull volume, statuses.
@@ -315,8 +316,7 @@ def pose_accuracy(
 
     p_ini = jnp.asarray(p_ini, dtype=float)
     inv = inverse_geometry(robot, p_ini)
-    nominal = apply(robot, box.nominal())
-    d_n = direct_geometry(nominal, inv.lengths, None, inv)
+    d_n = direct_geometry(robot, inv.lengths, None, inv)
     wc = jax.jit(lambda inv: worst_case(robot, box, inv.lengths, inv, p_ini, **search))(inv)
     pts, st, _ = omega_points(robot, box, inv.lengths, inv, n_interior=n_interior)
     p_n = np.asarray(d_n.p)
@@ -371,10 +371,11 @@ def worst_case_chunk(
     """The statics map fields of `workspace.statics_chunk` plus, on the accessible poses, `dp_max_mm`
     (Eq. 25), `delta_p_mm` (`|Delta p - Delta p_n|` at the maximiser), `wc_status`, and with `z_range`
     the min and max of `Delta p_z` over the box (`dp_z_min_mm`, `dp_z_max_mm`, acc. Fig. 13)."""
-    from .workspace import _buckets, batch_sharding, device_map, statics_chunk
+    from .workspace import _buckets, batch_sharding, device_map, statics_chunk_with_inverse
 
-    nominal = apply(robot, box.nominal())
-    res = statics_chunk(nominal, pts, chunk=chunk)
+    # the statics fields (IGM of the nominal robot: the commanded lengths; Delta p_n) and the inverse
+    # models that warm-start the search
+    res, inv_all = statics_chunk_with_inverse(robot, pts, chunk=chunk)
     n = len(pts)
     for k in ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm"):
         res[k] = np.full(n, np.nan)
@@ -383,8 +384,6 @@ def worst_case_chunk(
     idx = np.flatnonzero(res["accessible"])
     if len(idx) == 0:
         return res
-    from .statics import inverse_geometry
-
     # every objective (the norm; with z_range also +-Delta p_z) in ONE vmapped call of one compiled search
     W = [objective_weights()] + ([objective_weights(2, 1.0), objective_weights(2, -1.0)] if z_range else [])
     k = len(idx)
@@ -397,8 +396,7 @@ def worst_case_chunk(
     rows = np.concatenate([rows, np.repeat(rows[:1], pad)])
     w_rows = np.concatenate([w_rows, np.repeat(w_rows[:1], pad, axis=0)])
     P = pts[rows]
-    igm = jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
-    inv = jax.tree_util.tree_map(np.asarray, igm(robot, P))
+    inv = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows], inv_all)
     flat, tree = jax.tree_util.tree_flatten(inv)
     fn = _batched_search(steps, n_random, polish)
     out = device_map(

@@ -239,6 +239,12 @@ def statics_chunk(robot: Robot, pts: np.ndarray, E: np.ndarray | None = None, *,
     Returns a dict of host arrays (leading axis `len(pts)`); DGM fields are NaN and `dgm_status` is
     `NOT_COMPUTED` outside the accessible workspace.
     """
+    return statics_chunk_with_inverse(robot, pts, E, chunk=chunk)[0]
+
+
+def statics_chunk_with_inverse(robot: Robot, pts: np.ndarray, E=None, *, chunk: int | None = None):
+    """`(statics_chunk(...), inv)`: also the `InverseGeometry` of every pose (host arrays), for callers that
+    go on from the IGM (the worst-case search)."""
     sharding = batch_sharding()
     n = len(pts)
     igm_fn = _batched("igm")
@@ -274,7 +280,7 @@ def statics_chunk(robot: Robot, pts: np.ndarray, E: np.ndarray | None = None, *,
         res["residual"][idx] = out.residual
     res["dp_n"] = res["p"] - pts
     res["dp_n_mm"] = 1e3 * np.linalg.norm(res["dp_n"], axis=-1)
-    return res
+    return res, inv
 
 
 def statics_map(
