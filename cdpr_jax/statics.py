@@ -410,8 +410,13 @@ class _BlockArrowNewton(optx.Newton):
         robot, lengths = args
         diff, fx = _block_arrow_solve(*_block_jacobian(robot, y, lengths))
         _, aux = fn(y, args)  # aux only; the unused residual is eliminated by XLA
+        # a non-finite step (a diverging iterate) is not taken: the iterate stays finite, so the implicit
+        # adjoint's linear solve never sees NaN (lineax raises on it), and `diffsize = inf` keeps the solve
+        # from terminating as converged: it runs out of steps and is reported not converged
+        finite = jnp.all(jnp.isfinite(diff))
+        diff = jnp.where(finite, diff, 0.0)
         new_y = y - diff
-        diffsize = self.norm(diff / (self.atol + self.rtol * jnp.abs(new_y)))
+        diffsize = jnp.where(finite, self.norm(diff / (self.atol + self.rtol * jnp.abs(new_y))), jnp.inf)
         new_state = type(state)(
             f=fx if self.cauchy_termination else None,
             linear_state=state.linear_state,

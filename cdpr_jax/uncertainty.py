@@ -33,6 +33,7 @@ from .robot import Robot
 from .statics import InverseGeometry, direct_geometry
 
 BOUNDABLE = ("E", "linear_mass", "mass", "exits", "winch_exits", "area", "g")
+SCREEN_MAX_PARAMS = 12  # up to 2^12 vertices are ranked on the linearised objective inside the search
 
 
 class Box(eqx.Module):
@@ -132,6 +133,17 @@ def objective_weights(component: int | None = None, sign: float = 1.0) -> Float[
     return jnp.zeros(4).at[1 + component].set(sign)
 
 
+def _safe_norm(d, axis=-1):
+    """`|d|` with a finite gradient (0) at `d = 0` (e.g. at the box centre when `p_ini` is the nominal p)."""
+    ss = jnp.sum(d * d, axis=axis)
+    return jnp.where(ss > 0, jnp.sqrt(jnp.where(ss > 0, ss, 1.0)), 0.0)
+
+
+def _value(w, d):
+    """`w_0 |d| + (w_1, w_2, w_3) . d` over the last axis of `d`."""
+    return w[0] * _safe_norm(d) + d @ w[1:]
+
+
 def _objective(robot, box, lengths, guess, p_ini, component: int | None, sign: float, weights=None):
     """The search objective at normalised parameters `u`; `weights` (traced, see `objective_weights`) lets one
     compiled function serve every objective."""
@@ -139,9 +151,7 @@ def _objective(robot, box, lengths, guess, p_ini, component: int | None, sign: f
 
     def f(u):
         p, status = position(robot, box, u, lengths, guess)
-        d = p - p_ini
-        val = w[0] * jnp.sqrt(jnp.sum(d * d)) + jnp.dot(w[1:], d)
-        return val, (p, status)
+        return _value(w, p - p_ini), (p, status)
 
     return f
 
@@ -175,22 +185,43 @@ def worst_case(
     steps: int = 5,
     learning_rate: float = 0.15,
     polish: int = 2,
+    n_screen: int = 4,
     key=None,
     weights=None,
 ) -> WorstCase:
     """Projected gradient ascent (optax Adam, clipped to the box) of `|p - p_ini|` (or `sign * (p - p_ini)_c`)
     over the box, from the centre, the vertex the linearisation at the centre points to, and `n_random`
-    random starts, all at once under vmap, then `polish` rounds of a vertex polish (the best one-coordinate
-    flip of the snapped maximiser, `k` solves a round). `lengths`, `guess`: the inverse model at `p_ini`
-    (nominal robot).
+    random starts, all at once under vmap; `n_screen` vertices picked on the linearisation at the centre
+    (see `SCREEN_MAX_PARAMS`) are solved exactly beside them; then `polish` rounds of a vertex polish (the
+    best one-coordinate flip, `k` solves a round) from the better of the snapped ascent maximiser and the
+    best screened vertex. `lengths`, `guess`: the inverse model at `p_ini` (nominal robot).
     """
     k = box.size
     key = jax.random.PRNGKey(0) if key is None else key
-    f = _objective(robot, box, jnp.asarray(lengths), guess, jnp.asarray(p_ini), component, sign, weights)
+    lengths, p_ini = jnp.asarray(lengths), jnp.asarray(p_ini)
+    w = objective_weights(component, sign) if weights is None else jnp.asarray(weights)
+    f = _objective(robot, box, lengths, guess, p_ini, component, sign, w)
     grad = jax.value_and_grad(f, has_aux=True)
     centre = jnp.full((k,), 0.5)
-    (_, _), g0 = grad(centre)
+    # linearisation at the centre, p(u) ~ p0 + J (u - 1/2) (forward mode through the implicit solve)
+    p0, jvp = jax.linearize(lambda u: position(robot, box, u, lengths, guess)[0], centre)
+    J = jax.vmap(jvp, out_axes=1)(jnp.eye(k))  # (3, k)
+    d0 = p0 - p_ini
+    g0 = J.T @ (w[0] * d0 / jnp.maximum(_safe_norm(d0), 1e-300) + w[1:])
     lin_vertex = jnp.where(g0 >= 0, 1.0, 0.0)
+    # screening: the vertices where the linearised objective is largest (all 2^k of them when k <= 12; else
+    # the gradient's vertex and the two signs of J's leading right singular vector, for objectives like
+    # |p - p_n| whose gradient vanishes at the centre), each solved exactly
+    if k <= SCREEN_MAX_PARAMS:
+        V = jnp.asarray(vertices(k))
+        _, top = jax.lax.top_k(_value(w, d0 + (V - 0.5) @ J.T), min(n_screen, 2**k))
+        cand = V[top]
+    else:
+        v1 = jnp.linalg.svd(J, full_matrices=False)[2][0]
+        cand = jnp.stack([lin_vertex, jnp.where(v1 >= 0, 1.0, 0.0), jnp.where(v1 >= 0, 0.0, 1.0)])
+    v_c, (p_c, st_c) = jax.vmap(f)(cand)
+    v_c = jnp.where(st_c != 1, v_c, -jnp.inf)
+    j_c = jnp.argmax(v_c)
     starts = jnp.concatenate(
         [centre[None], 0.5 + 0.45 * (2 * lin_vertex[None] - 1), jax.random.uniform(key, (n_random, k))]
     )
@@ -222,6 +253,10 @@ def worst_case(
     snap = jnp.round(u_star)
     v_snap, (p_snap, st_snap) = f(snap)
     v_snap = jnp.where(st_snap != 1, v_snap, -jnp.inf)
+    # the polish starts from the better of the snapped ascent and the best screened vertex
+    scr = v_c[j_c] > v_snap
+    snap, v_snap = jnp.where(scr, cand[j_c], snap), jnp.where(scr, v_c[j_c], v_snap)
+    p_snap, st_snap = jnp.where(scr, p_c[j_c], p_snap), jnp.where(scr, st_c[j_c], st_snap)
     flips = jnp.eye(k)
 
     def flip_round(carry, _):

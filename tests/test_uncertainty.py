@@ -186,11 +186,17 @@ def test_component_search_reaches_vertex_extremum(am15, E_nom, ref, poses, compo
 LOW_POSES = [(1.9, -2.25, 3.8), (-2.1, -2.1, 3.7), (-2.0, -1.6, 3.3)]
 
 
-def test_search_leaves_local_maximum_for_vertex_maximum(am15, E_nom, ref, ebox):
+@pytest.fixture(scope="module")
+def norm_search(am15, ebox):
+    """`worst_case` of `|p - p_ref|` vmapped over (inverse model, p_ref): one compilation, two tests."""
+    return jax.jit(jax.vmap(lambda i, p_ref: unc.worst_case(am15, ebox, i.lengths, i, p_ref)))
+
+
+def test_search_leaves_local_maximum_for_vertex_maximum(am15, E_nom, ref, norm_search):
     P = jnp.asarray(LOW_POSES)
     inv = jax.vmap(st.inverse_geometry, in_axes=(None, 0))(am15, P)
     assert bool(jnp.all(inv.accessible))
-    w = jax.jit(jax.vmap(lambda i, p: unc.worst_case(am15, ebox, i.lengths, i, p)))(inv, P)
+    w = norm_search(inv, P)
     for j, p in enumerate(LOW_POSES):
         one = jax.tree_util.tree_map(lambda x, j=j: x[j], inv)
         Pv, Sv = ref(E_at(E_nom, unit_vertices(4)), one)
@@ -201,6 +207,27 @@ def test_search_leaves_local_maximum_for_vertex_maximum(am15, E_nom, ref, ebox):
         # the maximiser is a vertex other than "every cable at E_min" (the ascent's local maximum)
         u = np.asarray(w.u_star[j])
         assert np.all((u == 0) | (u == 1)) and u.sum() >= 1, (p, u)
+
+
+def test_delta_p_search_about_the_nominal_position(am15, E_nom, ref, norm_search):
+    """max over the box of `|delta p| = |p(E) - p(E_nom)|` (acc. Sec. 4.3): the search with `p_ref = p_n`,
+    where the objective is 0 at the centre (its gradient must be finite there), against the vertices."""
+    poses = [POSE_A, (2.0, 1.0, 11.0), (0.0, 0.0, 2.0)]
+    inv = jax.vmap(st.inverse_geometry, in_axes=(None, 0))(am15, jnp.asarray(poses))
+    p_n = []
+    for j in range(len(poses)):
+        one = jax.tree_util.tree_map(lambda x, j=j: x[j], inv)
+        pn, sn = ref(E_nom, one)
+        assert sn[0] != 1
+        p_n.append(pn[0])
+    w = norm_search(inv, jnp.asarray(np.stack(p_n)))
+    assert np.all(np.isfinite(np.asarray(w.history)))
+    for j in range(len(poses)):
+        one = jax.tree_util.tree_map(lambda x, j=j: x[j], inv)
+        Pv, Sv = ref(E_at(E_nom, unit_vertices(4)), one)
+        vmax = float(np.max(np.linalg.norm(Pv[Sv != 1] - p_n[j], axis=1)))
+        assert vmax > 0
+        assert float(w.value[j]) >= vmax * (1 - SEARCH_TOL), (poses[j], float(w.value[j]), vmax)
 
 
 # ------------------------------------------------------------------------------------ 2. iterates in box
@@ -415,3 +442,8 @@ def test_objective_gradient_vs_finite_differences(am15, E_nom, ref, ebox):
         f = np.linalg.norm(P - p_ini, axis=1)
         fd = (f[:4] - f[4:]) / (2 * h)
         np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-8 * np.max(np.abs(fd)))
+    # at d = p - p_ref = 0 (p_ref the nominal position, u the centre) the norm's gradient is finite: 0
+    inv = igm(am15, jnp.asarray(POSE_A))
+    p_n, _ = ref(E_nom, inv)
+    g0 = np.asarray(grad(jnp.full(4, 0.5), inv, jnp.asarray(p_n[0])))
+    assert np.all(np.isfinite(g0))
