@@ -7,8 +7,9 @@ Robot `am15`, poses drawn as in `benchmarks/statics.py` (`_accessible_poses`: un
 unstrained lengths and the warm start are the nominal inverse model at `p_ini`.
 
 1. Box of the 4 moduli, `E_nom +- 30 %` (`modulus_box`, Eq. 23), for n poses:
-   - `search`: `jax.jit(jax.vmap(lambda inv, p: worst_case(robot, box, inv.lengths, inv, p)))`, the
-     `worst_case` defaults (centre + linearised vertex + 1 random start, 5 Adam steps, 2 rounds of vertex
+   - `search`: `cdpr_jax.uncertainty.worst_case_batch` (vmapped `worst_case`, Newton solves, then Dogleg on
+     the poses whose search met an unconverged solve), the `worst_case` defaults (centre + linearised
+     vertex + 1 random start, 5 Adam steps, 4 vertices screened on the linearisation, 2 rounds of vertex
      polish), compiled once and applied in
      fixed chunks of `--batch` poses (a vmapped Newton solve runs in lockstep until its slowest lane
      converges: one vmap over all n poses is ~3x slower per pose at n = 1000 on this machine);
@@ -112,15 +113,11 @@ def _agreement(values, ok, vmax) -> dict:
 
 
 def _search_fn(robot, box, **settings):
-    import jax
-
-    from cdpr_jax.uncertainty import worst_case
-
-    f = jax.jit(jax.vmap(lambda inv, p: worst_case(robot, box, inv.lengths, inv, p, **settings)))
+    from cdpr_jax.uncertainty import worst_case_batch
 
     def fn(inv):
-        w = f(inv, inv.p)
-        return {"value": w.value, "status": w.status, "u_star": w.u_star}
+        w = worst_case_batch(robot, box, inv, inv.p, **settings)
+        return {"value": w.value, "status": w.status, "u_star": w.u_star, "n_failed": w.n_failed}
 
     return fn
 
@@ -229,6 +226,7 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
                 "chunk_poses": args.batch,
                 "status_counts": {k: int(np.sum(out["status"] == s)) for s, k in enumerate(STATUS)},
                 "frac_same_vertex": float(np.mean(vertex_hit)),
+                "poses_with_failed_solves": int(np.sum(out["n_failed"] > 0)),
             }
             | _agreement(out["value"], ok, vmax)
         )

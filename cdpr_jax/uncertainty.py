@@ -120,9 +120,9 @@ def apply(robot: Robot, theta: Mapping) -> Robot:
     return eqx.tree_at(lambda r: tuple(getattr(r, k) for k in names), robot, tuple(theta[k] for k in names))
 
 
-def position(robot: Robot, box: Box, u, lengths, guess: InverseGeometry):
-    """`(p, status)` of the direct model at normalised parameters `u`."""
-    d = direct_geometry(apply(robot, box.from_unit(u)), lengths, None, guess)
+def position(robot: Robot, box: Box, u, lengths, guess: InverseGeometry, solver: str = "newton"):
+    """`(p, status)` of the direct model at normalised parameters `u` (`solver`: see `direct_geometry`)."""
+    d = direct_geometry(apply(robot, box.from_unit(u)), lengths, None, guess, solver=solver)
     return d.p, d.status
 
 
@@ -144,13 +144,15 @@ def _value(w, d):
     return w[0] * _safe_norm(d) + d @ w[1:]
 
 
-def _objective(robot, box, lengths, guess, p_ini, component: int | None, sign: float, weights=None):
+def _objective(
+    robot, box, lengths, guess, p_ini, component: int | None, sign: float, weights=None, solver="newton"
+):
     """The search objective at normalised parameters `u`; `weights` (traced, see `objective_weights`) lets one
     compiled function serve every objective."""
     w = objective_weights(component, sign) if weights is None else jnp.asarray(weights)
 
     def f(u):
-        p, status = position(robot, box, u, lengths, guess)
+        p, status = position(robot, box, u, lengths, guess, solver)
         return _value(w, p - p_ini), (p, status)
 
     return f
@@ -170,6 +172,7 @@ class WorstCase(eqx.Module):
     history: Float[Array, "s n"]  # objective per start and iteration
     u_path_min: Float[Array, ""]  # min and max of every iterate (stays in [0, 1])
     u_path_max: Float[Array, ""]
+    n_failed: Array  # direct-model solves of the search that did not converge (> 0: part of the box unseen)
 
 
 def worst_case(
@@ -186,6 +189,7 @@ def worst_case(
     learning_rate: float = 0.15,
     polish: int = 2,
     n_screen: int = 4,
+    solver: str = "newton",
     key=None,
     weights=None,
 ) -> WorstCase:
@@ -195,16 +199,20 @@ def worst_case(
     (see `SCREEN_MAX_PARAMS`) are solved exactly beside them; then `polish` rounds of a vertex polish (the
     best one-coordinate flip, `k` solves a round) from the better of the snapped ascent maximiser and the
     best screened vertex. `lengths`, `guess`: the inverse model at `p_ini` (nominal robot).
+
+    Solves that do not converge never count; `n_failed` says how many there were (the maximum is then over
+    the part of the box the solver reached). `solver="newton"` is fast but can fail at the edge of the
+    workspace from the inverse model's start; `worst_case_batch` reruns such poses with `"dogleg"`.
     """
     k = box.size
     key = jax.random.PRNGKey(0) if key is None else key
     lengths, p_ini = jnp.asarray(lengths), jnp.asarray(p_ini)
     w = objective_weights(component, sign) if weights is None else jnp.asarray(weights)
-    f = _objective(robot, box, lengths, guess, p_ini, component, sign, w)
+    f = _objective(robot, box, lengths, guess, p_ini, component, sign, w, solver)
     grad = jax.value_and_grad(f, has_aux=True)
     centre = jnp.full((k,), 0.5)
     # linearisation at the centre, p(u) ~ p0 + J (u - 1/2) (forward mode through the implicit solve)
-    p0, jvp = jax.linearize(lambda u: position(robot, box, u, lengths, guess)[0], centre)
+    p0, jvp = jax.linearize(lambda u: position(robot, box, u, lengths, guess, solver)[0], centre)
     J = jax.vmap(jvp, out_axes=1)(jnp.eye(k))  # (3, k)
     d0 = p0 - p_ini
     g0 = J.T @ (w[0] * d0 / jnp.maximum(_safe_norm(d0), 1e-300) + w[1:])
@@ -235,28 +243,27 @@ def worst_case(
             best_v, best_u = jnp.where(better, v, best_v), jnp.where(better, u, best_u)
             upd, st = opt.update(jax.tree_util.tree_map(jnp.negative, g), st, u)
             u = jnp.clip(optax.apply_updates(u, upd), 0.0, 1.0)
-            return (u, st, best_v, best_u), (v, jnp.min(u), jnp.max(u))
+            return (u, st, best_v, best_u), (v, jnp.min(u), jnp.max(u), st_u == 1)
 
         init = (u0, opt.init(u0), -jnp.inf, u0)
-        (u, _, best_v, best_u), (hist, lo, hi) = jax.lax.scan(body, init, None, length=steps)
+        (u, _, best_v, best_u), (hist, lo, hi, fail) = jax.lax.scan(body, init, None, length=steps)
         v, (_, st_u) = f(u)
         better = (v > best_v) & (st_u != 1)
-        return jnp.where(better, v, best_v), jnp.where(better, u, best_u), hist, jnp.min(lo), jnp.max(hi)
+        n_fail = jnp.sum(fail) + (st_u == 1)
+        v_u = jnp.where(better, v, best_v), jnp.where(better, u, best_u)
+        return *v_u, hist, jnp.min(lo), jnp.max(hi), n_fail
 
-    vals, us, hist, lo, hi = jax.vmap(run)(starts)
+    vals, us, hist, lo, hi, fails = jax.vmap(run)(starts)
     i = jnp.argmax(vals)
     u_star = us[i]
     v_best, (p_best, st_best) = f(u_star)
-    # vertex polish: snap to the nearest vertex, then `polish` rounds of moving to the best one-coordinate
-    # flip (k solves a round, vmapped); kept when at least as good as the ascent's point (the maximum of a
+    # vertex polish, from two vertices at once (vmapped): the ascent's maximiser snapped to the nearest vertex
+    # and the best screened vertex; `polish` rounds of moving to the best one-coordinate flip (k solves a
+    # round); the best end point is kept when at least as good as the ascent's point (the maximum of a
     # near-linear map is at a vertex; the flips leave a local maximum of the ascent for a better vertex)
     snap = jnp.round(u_star)
     v_snap, (p_snap, st_snap) = f(snap)
-    v_snap = jnp.where(st_snap != 1, v_snap, -jnp.inf)
-    # the polish starts from the better of the snapped ascent and the best screened vertex
-    scr = v_c[j_c] > v_snap
-    snap, v_snap = jnp.where(scr, cand[j_c], snap), jnp.where(scr, v_c[j_c], v_snap)
-    p_snap, st_snap = jnp.where(scr, p_c[j_c], p_snap), jnp.where(scr, st_c[j_c], st_snap)
+    st_snap_0 = st_snap
     flips = jnp.eye(k)
 
     def flip_round(carry, _):
@@ -271,11 +278,18 @@ def worst_case(
             jnp.where(up, vn[j], v),
             jnp.where(up, pn[j], p),
             jnp.where(up, stn[j], st),
-        ), None
+        ), jnp.sum(stn == 1)
 
-    (snap, v_snap, p_snap, st_snap), _ = jax.lax.scan(
-        flip_round, (snap, v_snap, p_snap, st_snap), None, length=polish
-    )
+    def polish_from(u, v, p, st):
+        v = jnp.where(st != 1, v, -jnp.inf)
+        end, fail = jax.lax.scan(flip_round, (u, v, p, st), None, length=polish)
+        return (*end, jnp.sum(fail))
+
+    U0 = jnp.stack([snap, cand[j_c]])
+    V0, P0, S0 = jnp.stack([v_snap, v_c[j_c]]), jnp.stack([p_snap, p_c[j_c]]), jnp.stack([st_snap, st_c[j_c]])
+    U1, V1, P1, S1, fail_polish = jax.vmap(polish_from)(U0, V0, P0, S0)
+    j1 = jnp.argmax(V1)
+    snap, v_snap, p_snap, st_snap = U1[j1], V1[j1], P1[j1], S1[j1]
     use_snap = (v_snap >= v_best) & (st_snap != 1)
     return WorstCase(
         value=jnp.where(use_snap, v_snap, v_best),
@@ -286,6 +300,7 @@ def worst_case(
         history=hist,
         u_path_min=jnp.min(lo),
         u_path_max=jnp.max(hi),
+        n_failed=jnp.sum(fails) + jnp.sum(st_c == 1) + (st_snap_0 == 1) + jnp.sum(fail_polish),
     )
 
 
@@ -309,10 +324,11 @@ def positions(robot: Robot, box: Box, U, lengths, guess, *, chunk: int = 256):
     return np.concatenate(ps), np.concatenate(sts)
 
 
-def vertex_values(robot: Robot, box: Box, lengths, guess, p_ini, *, component=None, sign=1.0, chunk=4096):
-    """Objective at every vertex of the box (exhaustive, vmapped in chunks): `(values, positions, status)`."""
+def vertex_values(robot: Robot, box: Box, lengths, guess, p_ini, *, component=None, sign=1.0, chunk=256):
+    """Objective at every vertex of the box (exhaustive, vmapped in padded chunks of `chunk` rows, the
+    same compiled function as `omega_points`): `(values, positions, status)`."""
     w = np.asarray(objective_weights(component, sign))
-    p, st = positions(robot, box, vertices(box.size), lengths, guess, chunk=min(chunk, 2**box.size))
+    p, st = positions(robot, box, vertices(box.size), lengths, guess, chunk=chunk)
     d = p - np.asarray(p_ini, dtype=float)
     return w[0] * np.linalg.norm(d, axis=-1) + d @ w[1:], p, st
 
@@ -347,12 +363,11 @@ def pose_accuracy(
     the Omega points), the maximiser `theta_star`, the vertex maximum and `gap = vertex - search` (when the
     box has at most 2^12 vertices), the Omega points and their convex-hull volume, statuses.
     """
-    from .statics import inverse_geometry
-
     p_ini = jnp.asarray(p_ini, dtype=float)
-    inv = inverse_geometry(robot, p_ini)
-    d_n = direct_geometry(robot, inv.lengths, None, inv)
-    wc = jax.jit(lambda inv: worst_case(robot, box, inv.lengths, inv, p_ini, **search))(inv)
+    igm, dgm, search_fn = _pose_functions(tuple(sorted(search.items())))
+    inv = igm(robot, p_ini)
+    d_n = dgm(robot, inv.lengths, inv)
+    wc = search_fn(robot, box, inv, p_ini)
     pts, st, _ = omega_points(robot, box, inv.lengths, inv, n_interior=n_interior)
     p_n = np.asarray(d_n.p)
     out = {
@@ -383,13 +398,78 @@ def pose_accuracy(
 
 
 @functools.lru_cache(maxsize=8)
-def _batched_search(steps, n_random, polish):
+def _pose_functions(search: tuple):
+    """Compiled once per search settings (and, by jit, per robot / box structure): the inverse model, the
+    nominal direct model and the search, with robot, box and pose as arguments."""
+    from .statics import inverse_geometry
+
+    kw = dict(search)
+    return (
+        jax.jit(inverse_geometry),
+        jax.jit(lambda robot, lengths, inv: direct_geometry(robot, lengths, None, inv)),
+        jax.jit(lambda robot, box, inv, p: worst_case(robot, box, inv.lengths, inv, p, **kw)),
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _batched_search(steps, n_random, polish, solver="newton"):
     def one(robot, box, inv, p, w):
         return worst_case(
-            robot, box, inv.lengths, inv, p, weights=w, steps=steps, n_random=n_random, polish=polish
+            robot, box, inv.lengths, inv, p, weights=w, steps=steps, n_random=n_random, polish=polish,
+            solver=solver,
         )
 
     return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0)))
+
+
+def worst_case_batch(
+    robot: Robot,
+    box: Box,
+    inv: InverseGeometry,
+    p_ref: np.ndarray,
+    weights: np.ndarray | None = None,
+    *,
+    steps: int = 5,
+    n_random: int = 1,
+    polish: int = 2,
+    bucket: int = 0,
+    sharding=None,
+) -> WorstCase:
+    """`worst_case` over a batch (host arrays; `inv`: the inverse models, `p_ref (n, 3)`: the reference
+    positions, normally `inv.p`; `weights (n, 4)`: `objective_weights` per row, default the norm), in two
+    passes like `workspace.direct_batch`: every row with the Newton solver, then the rows whose search met a
+    solve that did not converge (`n_failed > 0`, typically at the top edge of the workspace where the all-soft
+    vertex needs the trust-region solver) again with Dogleg (powers of 2 rows: few compiles). The Dogleg
+    result replaces the Newton one where it converged and failed no more often. Returns host arrays."""
+    from .workspace import _put, device_map
+
+    n = len(p_ref)
+    p_ref = np.asarray(p_ref, dtype=float)
+    W = np.tile(np.asarray(objective_weights()), (n, 1)) if weights is None else np.asarray(weights, float)
+    flat, tree = jax.tree_util.tree_flatten(inv)
+    n_dev = 1 if sharding is None else sharding.mesh.devices.size
+
+    def run(idx, size, solver):
+        size = -(-size // n_dev) * n_dev
+        take = np.concatenate([idx, np.repeat(idx[:1], max(size - len(idx), 0))])
+        fn = _batched_search(steps, n_random, polish, solver)
+        out = device_map(
+            lambda p, w, *lv: fn(robot, box, jax.tree_util.tree_unflatten(tree, lv), p, w),
+            p_ref[take],
+            W[take],
+            *[np.asarray(x)[take] for x in flat],
+            sharding=sharding,
+        )
+        return jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(idx)], out)
+
+    out = run(np.arange(n), max(bucket, n), "newton")
+    again = np.flatnonzero(np.asarray(out.n_failed) > 0)
+    if len(again):
+        retry = run(again, max(8, 1 << (len(again) - 1).bit_length()), "dogleg")
+        take = (np.asarray(retry.status) != 1) & (retry.n_failed <= out.n_failed[again])
+        rows = again[take]
+        out = jax.tree_util.tree_map(lambda a, b: _put(a, rows, np.asarray(b)[take]), out, retry)
+    return out
 
 
 def worst_case_chunk(
@@ -406,7 +486,7 @@ def worst_case_chunk(
     """The statics map fields of `workspace.statics_chunk` plus, on the accessible poses, `dp_max_mm`
     (Eq. 25), `delta_p_mm` (`|Delta p - Delta p_n|` at the maximiser), `wc_status`, and with `z_range`
     the min and max of `Delta p_z` over the box (`dp_z_min_mm`, `dp_z_max_mm`, acc. Fig. 13)."""
-    from .workspace import _buckets, batch_sharding, device_map, statics_chunk_with_inverse
+    from .workspace import _buckets, batch_sharding, statics_chunk_with_inverse
 
     # the statics fields (IGM of the nominal robot: the commanded lengths; Delta p_n) and the inverse
     # models that warm-start the search
@@ -415,6 +495,7 @@ def worst_case_chunk(
     for k in ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm"):
         res[k] = np.full(n, np.nan)
     res["wc_status"] = np.full(n, -1, dtype=np.int32)
+    res["wc_failed"] = np.zeros(n, dtype=np.int32)  # solves of the norm search that did not converge
     res["dp_max_vec"] = np.full((n, 3), np.nan)
     idx = np.flatnonzero(res["accessible"])
     if len(idx) == 0:
@@ -427,18 +508,9 @@ def worst_case_chunk(
     sharding = batch_sharding()
     n_dev = 1 if sharding is None else sharding.mesh.devices.size
     size = _buckets(len(rows), max((chunk or n) * len(W), len(rows)), n_dev)
-    pad = size - len(rows)
-    rows = np.concatenate([rows, np.repeat(rows[:1], pad)])
-    w_rows = np.concatenate([w_rows, np.repeat(w_rows[:1], pad, axis=0)])
-    P = pts[rows]
     inv = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows], inv_all)
-    flat, tree = jax.tree_util.tree_flatten(inv)
-    fn = _batched_search(steps, n_random, polish)
-    out = device_map(
-        lambda p, w, *lv: fn(robot, box, jax.tree_util.tree_unflatten(tree, lv), p, w),
-        P,
-        w_rows,
-        *flat,
+    out = worst_case_batch(
+        robot, box, inv, pts[rows], w_rows, steps=steps, n_random=n_random, polish=polish, bucket=size,
         sharding=sharding,
     )
     value = np.asarray(out.value)
@@ -446,6 +518,7 @@ def worst_case_chunk(
     p_star = np.asarray(out.p_star)[:k]
     res["delta_p_mm"][idx] = 1e3 * np.linalg.norm(p_star - res["p"][idx], axis=-1)
     res["wc_status"][idx] = np.asarray(out.status)[:k]
+    res["wc_failed"][idx] = np.asarray(out.n_failed)[:k]
     res["dp_max_vec"][idx] = p_star - pts[idx]
     if z_range:
         res["dp_z_max_mm"][idx] = 1e3 * value[k : 2 * k]

@@ -124,7 +124,7 @@ def run_chunked(
     arguments resumes. `key` (any JSON-able description of the arguments, plus a digest of `points`)
     goes to `out_dir/manifest.json`; a directory holding a map made with other arguments is refused.
     """
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # the text bar: tqdm.auto would need ipywidgets in notebooks (else it warns)
 
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:

@@ -188,8 +188,42 @@ LOW_POSES = [(1.9, -2.25, 3.8), (-2.1, -2.1, 3.7), (-2.0, -1.6, 3.3)]
 
 @pytest.fixture(scope="module")
 def norm_search(am15, ebox):
-    """`worst_case` of `|p - p_ref|` vmapped over (inverse model, p_ref): one compilation, two tests."""
-    return jax.jit(jax.vmap(lambda i, p_ref: unc.worst_case(am15, ebox, i.lengths, i, p_ref)))
+    """`worst_case_batch` of `|p - p_ref|` over 3 rows of (inverse model, p_ref): one compilation of each
+    pass, three tests."""
+
+    def run(inv, p_ref):
+        inv = jax.tree_util.tree_map(np.asarray, inv)
+        assert len(p_ref) == 3
+        return unc.worst_case_batch(am15, ebox, inv, np.asarray(p_ref))
+
+    return run
+
+
+# Poses at the top edge of the workspace where the Newton solve from the inverse model fails at the
+# all-soft vertex (the maximiser): the Newton-only search misses it (measured when these poses were chosen:
+# 9-13 % short), the batch driver's Dogleg pass reaches it.
+EDGE_POSES = [(6.13, -4.15, 13.98), (-3.55, -6.11, 13.89), (-3.64, -6.33, 13.89)]
+
+
+def test_batch_search_reruns_failed_solves_with_dogleg(am15, ebox, norm_search):
+    from cdpr_jax import workspace as ws
+
+    P = jnp.asarray(EDGE_POSES)
+    inv = jax.tree_util.tree_map(np.asarray, jax.vmap(st.inverse_geometry, in_axes=(None, 0))(am15, P))
+    assert np.all(inv.accessible)
+    w = norm_search(inv, inv.p)
+    assert np.all(np.asarray(w.n_failed) == 0)
+    # reference: the 16 vertices by `direct_batch` (Newton, then Dogleg where it did not converge)
+    V = unit_vertices(4)
+    E = E_at(np.asarray(am15.E), V)
+    for j, p in enumerate(EDGE_POSES):
+        one = jax.tree_util.tree_map(lambda x, j=j: np.repeat(x[j : j + 1], len(V), 0), inv)
+        out = ws.direct_batch(am15, one.lengths, E, one)
+        ok = out.status != 1
+        assert ok.all()
+        vmax = float(np.max(np.linalg.norm(out.p[ok] - np.asarray(p), axis=1)))
+        assert float(w.value[j]) >= vmax * (1 - SEARCH_TOL), (p, float(w.value[j]), vmax)
+        assert int(w.status[j]) != 1
 
 
 def test_search_leaves_local_maximum_for_vertex_maximum(am15, E_nom, ref, norm_search):
