@@ -429,9 +429,13 @@ class _BlockArrowNewton(optx.Newton):
         return new_y, new_state, aux
 
 
-def _initial_unknowns(robot: Robot, guess: InverseGeometry):
-    """Unknown vector from the rigid solution: straight tensions, unstrained lengths `l / (1 + T / EA)`."""
+def _initial_unknowns(robot: Robot, guess):
+    """Unknown vector from the rigid solution (`InverseGeometry`: straight tensions, unstrained lengths
+    `l / (1 + T / EA)`) or from an equilibrium (`DirectGeometry`: its own unknowns, a continuation start)."""
     F = _force_scale(robot)
+    if isinstance(guess, DirectGeometry):
+        rest = [guess.beta, guess.H_u / F, guess.V_uD / F, guess.useful_length, guess.H_d / F, guess.V_dC / F]
+        return jnp.concatenate([guess.p, jnp.stack([*rest, guess.dead_length]).reshape(-1)])
     EA_d, w_d, _ = _dead_terms(robot)
     T = guess.tension
     hu, vu = (T * guess.t_useful[:, 0]) / F, (T * guess.t_useful[:, 1]) / F
@@ -473,7 +477,7 @@ def direct_geometry(
     robot: Robot,
     lengths: ArrayLike,
     E: ArrayLike | None = None,
-    guess: InverseGeometry | None = None,
+    guess: InverseGeometry | DirectGeometry | None = None,
     *,
     rtol: float = 1e-10,
     atol: float = 1e-10,
@@ -484,7 +488,9 @@ def direct_geometry(
     """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium for unstrained total lengths
     `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
 
-    `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`).
+    `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`), or the
+    `DirectGeometry` of a nearby problem (continuation: e.g. the nominal moduli's equilibrium for a
+    perturbed modulus).
     The `7 m + 3` scaled equations of `docs/statics-model.md` are solved with `solver`:
     `"newton"`: `optimistix.Newton` with a block-arrow Schur-complement step (fast, 4-6 steps from the
     inverse model; it can diverge where a cable nearly slackens, e.g. at the edge of the workspace);

@@ -208,11 +208,16 @@ def worst_case(
     key = jax.random.PRNGKey(0) if key is None else key
     lengths, p_ini = jnp.asarray(lengths), jnp.asarray(p_ini)
     w = objective_weights(component, sign) if weights is None else jnp.asarray(weights)
-    f = _objective(robot, box, lengths, guess, p_ini, component, sign, w, solver)
-    grad = jax.value_and_grad(f, has_aux=True)
     centre = jnp.full((k,), 0.5)
+    # the equilibrium at the centre of the box, from `guess`; every other solve of the search starts from it
+    # (continuation: the box moves the platform by `delta p`, much less than the `Delta p_n` between the
+    # inverse model's pose and this equilibrium, so Newton needs fewer steps and fails less)
+    d_c = direct_geometry(apply(robot, box.from_unit(centre)), lengths, None, guess, solver=solver)
+    warm = jax.lax.stop_gradient(d_c)
+    f = _objective(robot, box, lengths, warm, p_ini, component, sign, w, solver)
+    grad = jax.value_and_grad(f, has_aux=True)
     # linearisation at the centre, p(u) ~ p0 + J (u - 1/2) (forward mode through the implicit solve)
-    p0, jvp = jax.linearize(lambda u: position(robot, box, u, lengths, guess, solver)[0], centre)
+    p0, jvp = jax.linearize(lambda u: position(robot, box, u, lengths, warm, solver)[0], centre)
     J = jax.vmap(jvp, out_axes=1)(jnp.eye(k))  # (3, k)
     d0 = p0 - p_ini
     g0 = J.T @ (w[0] * d0 / jnp.maximum(_safe_norm(d0), 1e-300) + w[1:])
@@ -300,7 +305,11 @@ def worst_case(
         history=hist,
         u_path_min=jnp.min(lo),
         u_path_max=jnp.max(hi),
-        n_failed=jnp.sum(fails) + jnp.sum(st_c == 1) + (st_snap_0 == 1) + jnp.sum(fail_polish),
+        n_failed=(d_c.status == 1)
+        + jnp.sum(fails)
+        + jnp.sum(st_c == 1)
+        + (st_snap_0 == 1)
+        + jnp.sum(fail_polish),
     )
 
 

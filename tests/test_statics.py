@@ -444,6 +444,26 @@ def test_dgm_stiff_limit_displacement_scales_as_one_over_E(robots, poses):
     assert np.linalg.norm(d[1e13] - 10.0 * d[1e14]) < 2e-3 * np.linalg.norm(d[1e13])
 
 
+def test_dgm_continuation_from_an_equilibrium(robots, poses):
+    """A `DirectGeometry` as the warm start (continuation from the nominal moduli to a softer set) reaches the
+    same equilibrium as the start from the inverse model, in fewer Newton steps; from its own solution the
+    solve stops at once."""
+    robot = robots["elastic"]
+    p = poses["universal"][0]
+    ig = igm(robot, f64(p))
+    d0 = dgm(robot, ig.lengths, robot.E, ig)
+    E = 0.75 * np.asarray(robot.E) * np.array([1.0, 0.9, 1.1, 1.0])
+    cold = dgm(robot, ig.lengths, E, ig)
+    warm = dgm(robot, ig.lengths, E, d0)
+    assert int(cold.status) != 1 and int(warm.status) != 1
+    np.testing.assert_allclose(np.asarray(warm.p), np.asarray(cold.p), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(warm.tension), np.asarray(cold.tension), rtol=1e-8)
+    assert int(warm.iterations) < int(cold.iterations)
+    again = dgm(robot, ig.lengths, robot.E, d0)
+    assert int(again.iterations) <= 2
+    np.testing.assert_allclose(np.asarray(again.p), np.asarray(d0.p), rtol=0, atol=1e-12)
+
+
 # ------------------------------------------------------------------------------- implicit gradients
 
 

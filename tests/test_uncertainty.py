@@ -199,9 +199,9 @@ def norm_search(am15, ebox):
     return run
 
 
-# Poses at the top edge of the workspace where the Newton solve from the inverse model fails at the
-# all-soft vertex (the maximiser): the Newton-only search misses it (measured when these poses were chosen:
-# 9-13 % short), the batch driver's Dogleg pass reaches it.
+# Poses at the top edge of the workspace where the Newton solve from the inverse model does not converge
+# (measured when these poses were chosen: the Newton-only search reports n_failed > 0 there); the batch
+# driver's Dogleg pass reaches the vertex maximum.
 EDGE_POSES = [(6.13, -4.15, 13.98), (-3.55, -6.11, 13.89), (-3.64, -6.33, 13.89)]
 
 
