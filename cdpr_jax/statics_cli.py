@@ -309,6 +309,7 @@ def run_worst_case(args) -> int:
         "vertex_max_mm": 1e3 * r["vertex_max"] if "vertex_max" in r else None,
         "gap_mm": 1e3 * r["gap"] if "gap" in r else None,
         "iterations": r["iterations"],
+        "failed_solves": r["n_failed"],
         "status": STATUS[r["status_star"]],
         "status_nominal": STATUS[r["dgm_status_nominal"]],
     }
@@ -335,6 +336,6 @@ def run_worst_case(args) -> int:
         print(f"E_star_pa   {', '.join(f'{e:.4g}' for e in rep['E_star_pa'])}")
         print(
             f"omega_volume_m3 {rep['omega_volume_m3']:.4e}   iterations {rep['iterations']}   "
-            f"status {rep['status']}"
+            f"failed solves {rep['failed_solves']}   status {rep['status']}"
         )
     return 0 if rep["status"] != "not_converged" else 1

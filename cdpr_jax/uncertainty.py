@@ -190,6 +190,7 @@ def worst_case(
     polish: int = 2,
     n_screen: int = 4,
     solver: str = "newton",
+    centre_solver: str | None = None,
     key=None,
     weights=None,
 ) -> WorstCase:
@@ -200,9 +201,11 @@ def worst_case(
     best one-coordinate flip, `k` solves a round) from the better of the snapped ascent maximiser and the
     best screened vertex. `lengths`, `guess`: the inverse model at `p_ini` (nominal robot).
 
-    Solves that do not converge never count; `n_failed` says how many there were (the maximum is then over
-    the part of the box the solver reached). `solver="newton"` is fast but can fail at the edge of the
-    workspace from the inverse model's start; `worst_case_batch` reruns such poses with `"dogleg"`.
+    The first solve, at the box centre, starts from `guess` with `centre_solver` (default `solver`); every
+    other solve starts from its equilibrium (continuation) with `solver`. Solves that do not converge never
+    count; `n_failed` says how many there were (the maximum is then over the part of the box the solver
+    reached). Newton from the inverse model can fail at the top edge of the workspace; `worst_case_batch`
+    reruns such poses with `centre_solver="dogleg"`.
     """
     k = box.size
     key = jax.random.PRNGKey(0) if key is None else key
@@ -212,7 +215,9 @@ def worst_case(
     # the equilibrium at the centre of the box, from `guess`; every other solve of the search starts from it
     # (continuation: the box moves the platform by `delta p`, much less than the `Delta p_n` between the
     # inverse model's pose and this equilibrium, so Newton needs fewer steps and fails less)
-    d_c = direct_geometry(apply(robot, box.from_unit(centre)), lengths, None, guess, solver=solver)
+    d_c = direct_geometry(
+        apply(robot, box.from_unit(centre)), lengths, None, guess, solver=centre_solver or solver
+    )
     warm = jax.lax.stop_gradient(d_c)
     f = _objective(robot, box, lengths, warm, p_ini, component, sign, w, solver)
     grad = jax.value_and_grad(f, has_aux=True)
@@ -314,23 +319,35 @@ def worst_case(
 
 
 @functools.lru_cache(maxsize=4)
-def _batched_position():
-    return jax.jit(jax.vmap(position, in_axes=(None, None, 0, None, None)))
+def _batched_position(solver: str = "newton"):
+    return jax.jit(
+        jax.vmap(lambda r, b, u, L, g: position(r, b, u, L, g, solver), in_axes=(None, None, 0, None, None))
+    )
 
 
 def positions(robot: Robot, box: Box, U, lengths, guess, *, chunk: int = 256):
     """`(p, status)` of the direct model at every row of normalised parameters `U` (host arrays), in padded
-    chunks of `chunk` rows: one compiled function for any number of rows, robot, box and pose."""
+    chunks of `chunk` rows: one compiled function for any number of rows, robot, box and pose. Rows whose
+    Newton solve did not converge are solved again with Dogleg (as `workspace.direct_batch`)."""
     U = np.asarray(U, dtype=float)
-    fn = _batched_position()
-    ps, sts = [], []
-    for s in range(0, len(U), chunk):
-        part = U[s : s + chunk]
-        padded = np.concatenate([part, np.repeat(part[:1], chunk - len(part), axis=0)])
-        p, st = fn(robot, box, jnp.asarray(padded), jnp.asarray(lengths), guess)
-        ps.append(np.asarray(p)[: len(part)])
-        sts.append(np.asarray(st)[: len(part)])
-    return np.concatenate(ps), np.concatenate(sts)
+
+    def run(U, solver):
+        fn = _batched_position(solver)
+        ps, sts = [], []
+        for s in range(0, len(U), chunk):
+            part = U[s : s + chunk]
+            padded = np.concatenate([part, np.repeat(part[:1], chunk - len(part), axis=0)])
+            p, st = fn(robot, box, jnp.asarray(padded), jnp.asarray(lengths), guess)
+            ps.append(np.asarray(p)[: len(part)])
+            sts.append(np.asarray(st)[: len(part)])
+        return np.concatenate(ps), np.concatenate(sts)
+
+    p, st = run(U, "newton")
+    again = np.flatnonzero(st == 1)
+    if len(again):
+        p2, st2 = run(U[again], "dogleg")
+        p[again], st[again] = p2, st2
+    return p, st
 
 
 def vertex_values(robot: Robot, box: Box, lengths, guess, p_ini, *, component=None, sign=1.0, chunk=256):
@@ -373,10 +390,14 @@ def pose_accuracy(
     box has at most 2^12 vertices), the Omega points and their convex-hull volume, statuses.
     """
     p_ini = jnp.asarray(p_ini, dtype=float)
-    igm, dgm, search_fn = _pose_functions(tuple(sorted(search.items())))
+    igm, dgm, search_newton, search_dogleg = _pose_functions(tuple(sorted(search.items())))
     inv = igm(robot, p_ini)
     d_n = dgm(robot, inv.lengths, inv)
-    wc = search_fn(robot, box, inv, p_ini)
+    wc = search_newton(robot, box, inv, p_ini)
+    if int(wc.n_failed) > 0:  # as `worst_case_batch`: the centre by the trust-region solver
+        wc_d = search_dogleg(robot, box, inv, p_ini)
+        if int(wc_d.status) != 1 and int(wc_d.n_failed) <= int(wc.n_failed):
+            wc = wc_d
     pts, st, _ = omega_points(robot, box, inv.lengths, inv, n_interior=n_interior)
     p_n = np.asarray(d_n.p)
     out = {
@@ -395,6 +416,7 @@ def pose_accuracy(
         "u_star": np.asarray(wc.u_star),
         "status_star": int(wc.status),
         "iterations": int(wc.iterations),
+        "n_failed": int(wc.n_failed),
         "omega_points": pts,
         "omega_status": st,
         "omega_volume": omega_volume(pts[st != 1]),
@@ -409,23 +431,33 @@ def pose_accuracy(
 @functools.lru_cache(maxsize=8)
 def _pose_functions(search: tuple):
     """Compiled once per search settings (and, by jit, per robot / box structure): the inverse model, the
-    nominal direct model and the search, with robot, box and pose as arguments."""
+    nominal direct model (Newton, Dogleg if it fails) and the search with either solver, with robot, box
+    and pose as arguments."""
     from .statics import inverse_geometry
 
     kw = dict(search)
+    first = kw.pop("centre_solver", None)
+
+    def search_with(centre_solver):
+        def one(robot, box, inv, p):
+            return worst_case(robot, box, inv.lengths, inv, p, centre_solver=centre_solver, **kw)
+
+        return jax.jit(one)
+
     return (
         jax.jit(inverse_geometry),
-        jax.jit(lambda robot, lengths, inv: direct_geometry(robot, lengths, None, inv)),
-        jax.jit(lambda robot, box, inv, p: worst_case(robot, box, inv.lengths, inv, p, **kw)),
+        jax.jit(lambda robot, lengths, inv: direct_geometry(robot, lengths, None, inv, solver="auto")),
+        search_with(first),
+        search_with("dogleg"),
     )
 
 
 @functools.lru_cache(maxsize=16)
-def _batched_search(steps, n_random, polish, solver="newton"):
+def _batched_search(steps, n_random, polish, centre_solver="newton"):
     def one(robot, box, inv, p, w):
         return worst_case(
             robot, box, inv.lengths, inv, p, weights=w, steps=steps, n_random=n_random, polish=polish,
-            solver=solver,
+            centre_solver=centre_solver,
         )
 
     return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, 0)))
@@ -447,9 +479,10 @@ def worst_case_batch(
     """`worst_case` over a batch (host arrays; `inv`: the inverse models, `p_ref (n, 3)`: the reference
     positions, normally `inv.p`; `weights (n, 4)`: `objective_weights` per row, default the norm), in two
     passes like `workspace.direct_batch`: every row with the Newton solver, then the rows whose search met a
-    solve that did not converge (`n_failed > 0`, typically at the top edge of the workspace where the all-soft
-    vertex needs the trust-region solver) again with Dogleg (powers of 2 rows: few compiles). The Dogleg
-    result replaces the Newton one where it converged and failed no more often. Returns host arrays."""
+    solve that did not converge (`n_failed > 0`, typically at the top edge of the workspace, where Newton
+    from the inverse model does not reach the centre's equilibrium) again with the centre solved by Dogleg
+    (the continuation solves stay Newton; powers of 2 rows: few compiles). The second result replaces the
+    first where it converged and failed no more often. Returns host arrays."""
     from .workspace import _put, device_map
 
     n = len(p_ref)
@@ -458,10 +491,10 @@ def worst_case_batch(
     flat, tree = jax.tree_util.tree_flatten(inv)
     n_dev = 1 if sharding is None else sharding.mesh.devices.size
 
-    def run(idx, size, solver):
+    def run(idx, size, centre_solver):
         size = -(-size // n_dev) * n_dev
         take = np.concatenate([idx, np.repeat(idx[:1], max(size - len(idx), 0))])
-        fn = _batched_search(steps, n_random, polish, solver)
+        fn = _batched_search(steps, n_random, polish, centre_solver)
         out = device_map(
             lambda p, w, *lv: fn(robot, box, jax.tree_util.tree_unflatten(tree, lv), p, w),
             p_ref[take],
