@@ -59,13 +59,9 @@ NOT_CONVERGED = 1
 
 
 def _search_defaults() -> dict:
-    """`worst_case`'s default search settings (read from its signature, so the JSON cannot drift)."""
-    import inspect
+    from cdpr_jax.uncertainty import _search_defaults
 
-    from cdpr_jax.uncertainty import worst_case
-
-    sig = inspect.signature(worst_case).parameters
-    return {k: sig[k].default for k in ("n_random", "steps", "learning_rate", "polish")}
+    return _search_defaults()
 
 
 def _tree_take(tree, idx):
@@ -113,12 +109,25 @@ def _agreement(values, ok, vmax) -> dict:
 
 
 def _search_fn(robot, box, **settings):
-    from cdpr_jax.uncertainty import worst_case_batch
+    from cdpr_jax import uncertainty as unc
 
     def fn(inv):
-        w = worst_case_batch(robot, box, inv, inv.p, **settings)
+        w = unc.worst_case_batch(robot, box, inv, inv.p, **settings)
         return {"value": w.value, "status": w.status, "u_star": w.u_star, "n_failed": w.n_failed}
 
+    def warm_up(inv):
+        """Compile the retry pass (centre by Dogleg, 8 rows: the usual size of a retry in a chunk of 100) so
+        that its one-off compilation lands in `compile_s`, not in the steady time of the chunk that first
+        needs it."""
+        kw = unc._search_defaults() | settings  # noqa: SLF001
+        fn8 = unc._batched_search(kw["steps"], kw["n_random"], kw["polish"], "dogleg")  # noqa: SLF001
+        sub = _tree_take(inv, np.arange(8))
+        W = np.tile(np.asarray(unc.objective_weights()), (8, 1))
+        jax.block_until_ready(fn8(robot, box, sub, sub.p, W))
+
+    import jax
+
+    fn.warm_up = warm_up
     return fn
 
 
@@ -212,7 +221,11 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
         settings.append(("search_alt", dict(zip(("n_random", "steps", "polish"), alt, strict=True))))
     for name, kw in settings:
         fn = _search_fn(robot, box, **kw)
+        t0 = time.perf_counter()
+        fn.warm_up(inv)
+        c_retry = time.perf_counter() - t0
         out, c_s, s_s = _chunked(fn, inv, n, args.batch)
+        c_s += c_retry
         ok = (out["status"] != NOT_CONVERGED) & has_ref
         vertex_hit = np.all(out["u_star"] == np.asarray(_vertices(box.size))[v_arg], axis=1)
         case = (

@@ -452,6 +452,14 @@ def _pose_functions(search: tuple):
     )
 
 
+def _search_defaults() -> dict:
+    """`worst_case`'s default search settings (from its signature)."""
+    import inspect
+
+    sig = inspect.signature(worst_case).parameters
+    return {k: sig[k].default for k in ("n_random", "steps", "learning_rate", "polish", "n_screen")}
+
+
 @functools.lru_cache(maxsize=16)
 def _batched_search(steps, n_random, polish, centre_solver="newton"):
     def one(robot, box, inv, p, w):
