@@ -25,7 +25,7 @@ def _parser() -> argparse.ArgumentParser:
         choices=["dynamics", "accuracy"],
         default="accuracy",
         help="accuracy (default): the accuracy paper's study on am15 (Table 1 points, workspace, helix, "
-        "planes, Omega; ~1 min on 2 CPU cores); dynamics: the illustrative helix with every tension law",
+        "planes, Omega; ~1.5 min on 2 CPU cores); dynamics: the illustrative helix with every tension law",
     )
 
     sub.add_parser("robots", help="list the built-in robot presets")
