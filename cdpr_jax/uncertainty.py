@@ -198,8 +198,8 @@ def worst_case(
     over the box, from the centre, the vertex the linearisation at the centre points to, and `n_random`
     random starts, all at once under vmap; `n_screen` vertices picked on the linearisation at the centre
     (see `SCREEN_MAX_PARAMS`) are solved exactly beside them; then `polish` rounds of a vertex polish (the
-    best one-coordinate flip, `k` solves a round) from the better of the snapped ascent maximiser and the
-    best screened vertex. `lengths`, `guess`: the inverse model at `p_ini` (nominal robot).
+    best one-coordinate flip, `k` solves a round) from both the snapped ascent maximiser and the best
+    screened vertex. `lengths`, `guess`: the inverse model at `p_ini` (nominal robot).
 
     The first solve, at the box centre, starts from `guess` with `centre_solver` (default `solver`); every
     other solve starts from its equilibrium (continuation) with `solver`. Solves that do not converge never
