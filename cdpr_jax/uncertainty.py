@@ -392,7 +392,9 @@ def pose_accuracy(
     p_ini = jnp.asarray(p_ini, dtype=float)
     igm, dgm, search_newton, search_dogleg = _pose_functions(tuple(sorted(search.items())))
     inv = igm(robot, p_ini)
-    d_n = dgm(robot, inv.lengths, inv)
+    d_n = dgm(robot, inv.lengths, inv, "newton")
+    if int(d_n.status) == 1:  # compiled only when needed
+        d_n = dgm(robot, inv.lengths, inv, "dogleg")
     wc = search_newton(robot, box, inv, p_ini)
     if int(wc.n_failed) > 0:  # as `worst_case_batch`: the centre by the trust-region solver
         wc_d = search_dogleg(robot, box, inv, p_ini)
@@ -431,7 +433,7 @@ def pose_accuracy(
 @functools.lru_cache(maxsize=8)
 def _pose_functions(search: tuple):
     """Compiled once per search settings (and, by jit, per robot / box structure): the inverse model, the
-    nominal direct model (Newton, Dogleg if it fails) and the search with either solver, with robot, box
+    nominal direct model (Newton; Dogleg where it fails) and the search with either solver, with robot, box
     and pose as arguments."""
     from .statics import inverse_geometry
 
@@ -446,7 +448,10 @@ def _pose_functions(search: tuple):
 
     return (
         jax.jit(inverse_geometry),
-        jax.jit(lambda robot, lengths, inv: direct_geometry(robot, lengths, None, inv, solver="auto")),
+        jax.jit(
+            lambda robot, lengths, inv, solver: direct_geometry(robot, lengths, None, inv, solver=solver),
+            static_argnums=3,
+        ),
         search_with(first),
         search_with("dogleg"),
     )
