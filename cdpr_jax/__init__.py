@@ -1,64 +1,61 @@
 """cdpr_jax: differentiable, vectorised simulation of cable-driven parallel robots on JAX.
 
-Importing the package switches JAX to float64 (`jax_enable_x64`): millimetre errors on cables of
-hundreds of metres need it.
+Importing the package switches JAX to float64 (`jax_enable_x64`: millimetre errors on cables of hundreds
+of metres need it) and turns the persistent compilation cache on (see `cdpr_jax.cache`). The public names
+below are imported lazily, on first use, so that `import cdpr_jax` (and `cdpr-jax --help`) does not pay
+for importing JAX.
 """
 
-import jax
+from __future__ import annotations
 
-jax.config.update("jax_enable_x64", True)
+import importlib
 
-from .cable.catenary import CatenarySolution, forces, span  # noqa: E402
-from .cable.material import (  # noqa: E402,E501
-    damping_coefficient,
-    identify_dma,
-    iso12076_modulus,
-    nominal_modulus,
-    storage_modulus,
+from . import cache as _cache_settings
+
+_cache_settings.configure()
+
+_EXPORTS = {
+    "cable.catenary": ("CatenarySolution", "forces", "span"),
+    "cable.material": (
+        "damping_coefficient",
+        "identify_dma",
+        "iso12076_modulus",
+        "nominal_modulus",
+        "storage_modulus",
+    ),
+    "cable.tension": (
+        "CableState", "Hencky", "HenckyKelvinVoigt", "LinearCurrent", "LinearFrozen", "make_law",
+    ),
+    "dynamics": ("SimulationResult", "simulate", "simulate_batch", "static_equilibrium"),
+    "modal": ("natural_modes",),
+    "robot": ("Pulley", "Robot"),
+    "robot_file": ("RobotFileError", "RobotSpec", "list_presets", "load_robot"),
+    "solvers": ("Dogleg", "Newton", "NewtonThenDogleg"),
+    "statics": ("DirectGeometry", "InverseGeometry", "direct_geometry", "inverse_geometry"),
+    "status": ("Status",),
+    "tension_distribution": ("distribute_tensions",),
+    "trajectory": ("Helix", "Stationary", "Trapezoid", "UserTrajectory"),
+}
+_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+_SUBMODULES = (
+    "cable", "dynamics", "engine", "kinematics", "modal", "plotting", "pulley", "robot", "robot_file",
+    "search", "solvers", "statics", "status", "studies", "tension_distribution", "trajectory",
+    "uncertainty", "workspace",
 )
-from .cable.tension import CableState, Hencky, HenckyKelvinVoigt, LinearCurrent, LinearFrozen, make_law  # noqa: E402
-from .dynamics import SimulationResult, simulate, simulate_batch, static_equilibrium  # noqa: E402
-from .modal import natural_modes  # noqa: E402
-from .robot import Pulley, Robot  # noqa: E402
-from .robot_file import RobotFileError, RobotSpec, list_presets, load_robot  # noqa: E402
-from .statics import DirectGeometry, InverseGeometry, direct_geometry, inverse_geometry  # noqa: E402
-from .tension_distribution import distribute_tensions  # noqa: E402
-from .trajectory import Helix, Stationary, Trapezoid, UserTrajectory  # noqa: E402
 
-__all__ = [
-    "CableState",
-    "CatenarySolution",
-    "DirectGeometry",
-    "InverseGeometry",
-    "direct_geometry",
-    "inverse_geometry",
-    "forces",
-    "span",
-    "Hencky",
-    "HenckyKelvinVoigt",
-    "Helix",
-    "LinearCurrent",
-    "LinearFrozen",
-    "Pulley",
-    "Robot",
-    "RobotFileError",
-    "RobotSpec",
-    "SimulationResult",
-    "Stationary",
-    "Trapezoid",
-    "UserTrajectory",
-    "damping_coefficient",
-    "distribute_tensions",
-    "identify_dma",
-    "iso12076_modulus",
-    "list_presets",
-    "load_robot",
-    "make_law",
-    "natural_modes",
-    "nominal_modulus",
-    "simulate",
-    "simulate_batch",
-    "static_equilibrium",
-    "storage_modulus",
-]
+__all__ = sorted(_WHERE)
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
