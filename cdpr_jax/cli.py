@@ -120,11 +120,11 @@ def main(argv: list[str] | None = None) -> int:
             from .statics_cli import run_map, run_statics, run_worst_case
 
             return {"statics": run_statics, "map": run_map, "worst-case": run_worst_case}[args.cmd](args)
-        from .study import default_study, run_laws, write_outputs
+        from .studies.dynamics import default_study, run_laws, write_outputs
 
         out = Path(args.out)
         if args.cmd == "run" and args.study == "accuracy":
-            from .accuracy_study import accuracy_study
+            from .studies.accuracy import accuracy_study
 
             accuracy_study(out)
             print((out / "report.md").read_text())

@@ -8,7 +8,7 @@ on a non-linear cable tension model", J. Mechanisms and Robotics 2017 ("the pape
 prints one markdown table per subsection (`quantity | paper | ours | ratio ours/paper | reading/notes`)
 and writes it to `DIR/reproduction_table.md`, with every row and the run summaries in
 `DIR/reproduction.json` (default DIR: `out/reproduction`). Everything goes through the package's API:
-`cdpr_jax.study.run_laws` (the engine of `cdpr-jax simulate`), `study.compare`, `study.summarise`, the
+`cdpr_jax.studies.dynamics.run_laws` (engine of `cdpr-jax simulate`), `study.compare`, `study.summarise`, the
 presets `illustrative3`, `caroca3`, `fast6`, and `cdpr_jax.cable.material`. Nothing here is tuned to the
 paper: the robots are the presets as shipped (see their [provenance] tables), and where the paper's text
 admits two readings both are run.
@@ -40,9 +40,9 @@ from pathlib import Path
 import numpy as np
 
 import cdpr_jax as cj
-from cdpr_jax import study
 from cdpr_jax.cable import material
 from cdpr_jax.dynamics import static_equilibrium, with_params
+from cdpr_jax.studies import dynamics as study
 
 HELIX_N_OUT = 1001
 TRAP_DT = 0.005  # s between saved samples on the trapezoids (200 Hz; CAROCA below: 500 Hz)

@@ -17,11 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cable import material
-from .cable.tension import LAWS, make_law
-from .dynamics import SimulationResult, simulate
-from .robot_file import RobotSpec, load_robot
-from .trajectory import Trajectory, from_spec
+from ..cable import material
+from ..cable.tension import LAWS, make_law
+from ..dynamics import SimulationResult, simulate
+from ..robot_file import RobotSpec, load_robot
+from ..trajectory import Trajectory, from_spec
 
 ALL_LAWS = tuple(LAWS)
 DEFAULT_DAMPING_HZ = 2.0  # dyn. Sec. 4.3: the illustrative robot oscillates between 1 and 2 Hz
@@ -212,7 +212,7 @@ def write_outputs(out: Path, spec: RobotSpec, kind: str, runs: list[Run], *, fig
             arrays[f"{run.law}/{key}"] = np.asarray(getattr(run.result, key))
     np.savez(out / "timeseries.npz", **arrays)
     if figures:
-        from .plotting import dynamics_figures
+        from ..plotting import dynamics_figures
 
         summary["figures"] = [p.name for p in dynamics_figures(out, spec.robot.name, kind, runs)]
     (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2, allow_nan=False))

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .robot_file import load_robot
-from .statics import STATUS
+from ..robot_file import load_robot
+from ..statics import STATUS
 
 PAPER = {
     "P1": {"p": (0.0, 0.0, 0.0), "dp_max_mm": 29.3, "dp_n_mm": 19.5, "delta_p_mm": 9.8, "omega_m3": 3.126e-6},
@@ -45,10 +45,10 @@ def accuracy_study(
     """Run the study into `out` (resumable: rerunning reuses finished chunks). Returns the summary dict."""
     import jax
 
-    from .plotting import accuracy_figures
-    from .statics import direct_geometry, inverse_geometry
-    from .uncertainty import modulus_box, omega_points, omega_volume, vertex_values, worst_case_chunk
-    from .workspace import box_grid, frame_bounds, plane_grid, run_chunked
+    from ..plotting import accuracy_figures
+    from ..statics import direct_geometry, inverse_geometry
+    from ..uncertainty import modulus_box, omega_points, omega_volume, vertex_values, worst_case_chunk
+    from ..workspace import box_grid, frame_bounds, plane_grid, run_chunked
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -217,7 +217,7 @@ def _report(s: dict) -> str:
     lines += [
         "",
         "The paper's helix parameters are not in its text: ours is a reconstruction "
-        "(`cdpr_jax.accuracy_study.HELIX`). See docs/reproduction.md for the readings.",
+        "(`cdpr_jax.studies.accuracy.HELIX`). See docs/reproduction.md for the readings.",
         "",
     ]
     return "\n".join(lines)
