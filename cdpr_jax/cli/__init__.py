@@ -1,0 +1,277 @@
+"""Command line: `cdpr-jax run | simulate | statics | worst-case | map | robots`.
+
+This module builds the parser with the standard library only: building it, `--help` (of the program and
+of every subcommand) and an argument error (exit status 2) import neither JAX nor numpy, scipy or
+matplotlib. The subcommand's handler module (`cli/run.py`, `cli/simulate.py`, ...) is imported only when
+it runs. Argument validation happens in the handlers (`cli/common.py`) and in `studies`/`robot_file`,
+before anything is jitted; errors are printed as one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from .. import __version__
+
+LAW_NAMES = ("linear-frozen", "linear-current", "log", "log-damped")
+"""Names of the tension laws (`cdpr_jax.cable.tension.LAWS`, which imports JAX), for the help text only;
+`--law` is validated against `LAWS` itself when `simulate` runs (a test checks the two agree)."""
+
+HANDLERS = {
+    "run": "run",
+    "simulate": "simulate",
+    "statics": "statics",
+    "worst-case": "worst_case",
+    "map": "map",
+    "robots": "robots",
+}
+"""Subcommand -> handler module of this package (each defines `handle(args) -> int`)."""
+
+LOGGER = "cdpr_jax"
+LOG_FORMAT = "cdpr-jax: %(message)s"
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default (or says it is required); an explicit `(default ...)` in
+    the help text is kept as written, switches read `(default: off)`, lists are joined with spaces."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if "(default" in text or "%(default)" in text or action.default is argparse.SUPPRESS:
+            return text
+        if not action.option_strings:
+            return text
+        if action.required:
+            return text + " (required)"
+        if action.default is None or action.default is False:
+            return text + " (default: off)" if action.nargs == 0 else text + " (default: none)"
+        if isinstance(action.default, list | tuple):
+            return text + " (default: " + " ".join(map(str, action.default)).replace("%", "%%") + ")"
+        return text + " (default: %(default)s)"
+
+
+def _global_options(p: argparse.ArgumentParser, *, top: bool) -> None:
+    """--no-cache / --cache-dir, -q / -v: on the program (`top`) and again on every subcommand, where
+    their defaults are suppressed so that a value given before the subcommand is not overwritten."""
+    default = (lambda v: v) if top else (lambda v: argparse.SUPPRESS)
+    g = p.add_argument_group("global options (before or after the subcommand)")
+    cache = g.add_mutually_exclusive_group()
+    cache.add_argument(
+        "--no-cache",
+        action="store_true",
+        default=default(False),
+        help="turn the persistent compilation cache off (sets CDPR_JAX_CACHE_DIR=off) (default: on)",
+    )
+    cache.add_argument(
+        "--cache-dir",
+        default=default(None),
+        metavar="DIR",
+        help="persistent compilation cache directory (sets CDPR_JAX_CACHE_DIR=DIR) (default: "
+        "$CDPR_JAX_CACHE_DIR, else $JAX_COMPILATION_CACHE_DIR, else $XDG_CACHE_HOME/cdpr_jax/jax or "
+        "~/.cache/cdpr_jax/jax)",
+    )
+    verbosity = g.add_mutually_exclusive_group()
+    verbosity.add_argument(
+        "-q",
+        "--quiet",
+        dest="verbosity",
+        action="store_const",
+        const=-1,
+        default=default(0),
+        help="print warnings and errors only, no progress stages (default: stage messages shown)",
+    )
+    verbosity.add_argument(
+        "-v",
+        "--verbose",
+        dest="verbosity",
+        action="store_const",
+        const=1,
+        default=default(0),
+        help="also print debugging messages (default: stage messages only)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `cdpr-jax` parser (standard library only)."""
+    p = argparse.ArgumentParser(
+        prog="cdpr-jax", description=__doc__.splitlines()[0], formatter_class=_HelpFormatter
+    )
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    _global_options(p, top=True)
+    sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    def command(name: str, help: str) -> argparse.ArgumentParser:
+        c = sub.add_parser(name, help=help, description=help, formatter_class=_HelpFormatter)
+        _global_options(c, top=False)
+        return c
+
+    r = command("run", "the built-in default study (writes figures and summary.json)")
+    r.add_argument("--out", default="cdpr-out", help="output directory")
+    r.add_argument(
+        "--study",
+        choices=["dynamics", "accuracy"],
+        default="accuracy",
+        help="accuracy (default): the accuracy paper's study on am15 (Table 1 points, workspace, helix, "
+        "planes, Omega; ~1.5 min on 2 CPU cores); dynamics: the illustrative helix with every tension law",
+    )
+
+    command("robots", "list the built-in robot presets")
+
+    s = command("simulate", "simulate tension laws on a robot along a trajectory")
+    s.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")
+    s.add_argument(
+        "--trajectory",
+        choices=["helix", "trapezoid"],
+        default=None,
+        help="trajectory of the robot file (default: its helix, else its first trajectory)",
+    )
+    s.add_argument(
+        "--law", nargs="+", default=["log"], metavar="LAW", help=f"one or more of {', '.join(LAW_NAMES)}"
+    )
+    g = s.add_mutually_exclusive_group()
+    g.add_argument(
+        "--E",
+        type=float,
+        default=None,
+        help="Young's modulus (Pa) on the robot's cable area (default: the robot file's modulus)",
+    )
+    g.add_argument(
+        "--E-dma",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="use E'(f) and c(f) from the DMA Table 1 at this frequency (default: off)",
+    )
+    s.add_argument(
+        "--damping-hz",
+        type=float,
+        default=2.0,
+        help="DMA frequency for c when log-damped is asked and the robot has no damping",
+    )
+    s.add_argument("--unilateral", action="store_true", help="cables cannot push: T = max(T, 0)")
+    s.add_argument("--n-out", type=int, default=501, help="number of output times")
+    s.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of the ODE solver")
+    s.add_argument("--atol", type=float, default=1e-10, help="absolute tolerance of the ODE solver")
+    s.add_argument("--no-figures", action="store_true", help="write no figures")
+    s.add_argument("--out", default="cdpr-out", help="output directory")
+
+    st = command("statics", "inverse and direct geometrico-catenary models at one pose")
+    _statics_args(st)
+    st.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    st.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    wc = command("worst-case", "worst-case error Delta p_max over a modulus box at one pose")
+    _statics_args(wc)
+    wc.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    g = wc.add_mutually_exclusive_group()
+    g.add_argument(
+        "--bounds",
+        default=None,
+        metavar="EMIN,EMAX",
+        help="modulus bounds (Pa) for every cable (default: from --rel)",
+    )
+    g.add_argument("--rel", type=float, default=0.3, help="modulus box E_nom +- rel (acc. Eq. 23)")
+    wc.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    mp = command("map", "Delta p_n and the accessible static workspace over a grid")
+    _statics_args(mp)
+    mp.add_argument("--grid", required=True, metavar="NX,NY[,NZ]", help="grid points per axis")
+    mp.add_argument(
+        "--bounds",
+        default=None,
+        metavar="X0,X1,Y0,Y1,Z0,Z1",
+        help="grid box (m) (default: the robot's frame)",
+    )
+    mp.add_argument(
+        "--plane",
+        type=float,
+        default=None,
+        metavar="Z",
+        help="a horizontal plane at this height (m) (default: off, a 3-D grid)",
+    )
+    mp.add_argument("--chunk", type=int, default=4096, help="poses per jitted call (and per saved chunk)")
+    mp.add_argument(
+        "--worst-case",
+        action="store_true",
+        help="also Delta p_max and delta p over the modulus box (with --plane: Delta p_z min and max too)",
+    )
+    g = mp.add_mutually_exclusive_group()
+    g.add_argument(
+        "--E-bounds",
+        dest="bounds_E",
+        default=None,
+        metavar="EMIN,EMAX",
+        help="modulus box (Pa) (default: from --rel)",
+    )
+    g.add_argument("--rel", type=float, default=0.3, help="modulus box E_nom +- rel")
+    mp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    mp.add_argument("--no-figures", action="store_true", help="write no figures")
+    mp.add_argument(
+        "--out",
+        default="cdpr-map",
+        help="output directory (a map made there with the same arguments resumes)",
+    )
+    return p
+
+
+def _statics_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")
+    p.add_argument(
+        "--E",
+        default=None,
+        metavar="E1[,E2,...]",
+        help="Young's moduli (Pa): one, or one per cable (default: the robot file's)",
+    )
+    p.add_argument(
+        "--dead-length",
+        choices=["elastic", "rigid", "none"],
+        default=None,
+        help="override the robot file's dead-length model (default: the robot file's)",
+    )
+
+
+def _apply_cache(args: argparse.Namespace) -> None:
+    if args.no_cache or args.cache_dir is not None:
+        from .. import cache
+
+        cache.set_cache(None if args.no_cache else args.cache_dir)
+
+
+def _show_logging(verbosity: int):
+    """Show the `cdpr_jax` logger's records on stderr; returns the function that undoes it."""
+    logger = logging.getLogger(LOGGER)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(LOG_FORMAT))
+    old_level = logger.level
+    logger.setLevel({-1: logging.WARNING, 0: logging.INFO, 1: logging.DEBUG}[verbosity])
+    logger.addHandler(handler)
+
+    def undo() -> None:
+        logger.removeHandler(handler)
+        logger.setLevel(old_level)
+
+    return undo
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run `cdpr-jax` with `argv` (default `sys.argv[1:]`); returns the exit status."""
+    args = build_parser().parse_args(argv)
+    _apply_cache(args)
+    undo = _show_logging(args.verbosity)
+    try:
+        handler = importlib.import_module(f".{HANDLERS[args.cmd]}", __name__)
+        from .common import ERRORS, error
+
+        try:
+            return handler.handle(args)
+        except ERRORS as e:
+            return error(e)
+    finally:
+        undo()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

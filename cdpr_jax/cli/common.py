@@ -1,0 +1,135 @@
+"""What the subcommand handlers share: argument parsing helpers, the robot and modulus box from the
+arguments, the frame check, the summary of dynamics runs, and error handling.
+
+Imported only when a subcommand runs (never by the parser); JAX-backed modules are imported inside the
+functions that need them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from ..robot import Robot
+    from ..robot_file import RobotSpec
+
+ERRORS = (ValueError, OSError)
+"""What a handler raises for bad input (`RobotFileError` is a `ValueError`): one line, exit status 2."""
+
+
+def error(e: BaseException) -> int:
+    """Print `e` as the one-line CLI error; returns the exit status 2."""
+    print(f"cdpr-jax: error: {e}", file=sys.stderr)
+    return 2
+
+
+def use_agg() -> None:
+    """Figures go to files only, whatever the environment."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+
+def parse_floats(text: str, name: str, n: int | tuple[int, ...] | None = None) -> list[float]:
+    """`"1,2,3"` -> floats, all finite; `n` the allowed count(s)."""
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{name}: expected comma-separated numbers, got {text!r}") from None
+    counts = (n,) if isinstance(n, int) else n
+    if counts is not None and len(vals) not in counts:
+        raise ValueError(
+            f"{name}: expected {' or '.join(map(str, counts))} numbers, got {len(vals)} in {text!r}"
+        )
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError(f"{name}: numbers must be finite, got {text!r}")
+    return vals
+
+
+def robot_from_args(args) -> tuple[RobotSpec, Robot, np.ndarray | None]:
+    """The robot with the `--dead-length` override and the `--E` moduli (validated)."""
+    from ..robot_file import load_robot
+
+    spec = load_robot(args.robot)
+    robot = spec.robot
+    if args.dead_length is not None and args.dead_length != robot.dead_length:
+        if robot.pulley.kind == "point" and args.dead_length != "none":
+            if np.allclose(np.asarray(robot.winch_exits), np.asarray(robot.exits)):
+                raise ValueError(
+                    f"--dead-length {args.dead_length}: robot {robot.name!r} has no winch exits "
+                    "(winch.exits_m) to make a dead segment from"
+                )
+        robot = dataclasses.replace(robot, dead_length=args.dead_length)
+    E = None
+    if args.E is not None:
+        vals = parse_floats(args.E, "--E", (1, robot.n_cables))
+        if any(v <= 0 for v in vals):
+            raise ValueError(f"--E: moduli must be > 0 Pa, got {args.E}")
+        E = np.broadcast_to(np.asarray(vals, dtype=float), (robot.n_cables,)).copy()
+    return spec, robot, E
+
+
+def inside(robot: Robot, p) -> bool:
+    """Whether the point `p` lies in the robot's frame box (1e-9 m tolerance)."""
+    lo, hi = np.asarray(robot.frame_min), np.asarray(robot.frame_max)
+    return bool(np.all(np.asarray(p) >= lo - 1e-9) and np.all(np.asarray(p) <= hi + 1e-9))
+
+
+def check_inside(robot: Robot, p, option: str = "--at") -> None:
+    """Raise the CLI's `ValueError` when `p` is outside the frame."""
+    if not inside(robot, p):
+        raise ValueError(
+            f"{option}: {list(p)} is outside the frame {np.asarray(robot.frame_min).tolist()}.."
+            f"{np.asarray(robot.frame_max).tolist()} of robot {robot.name!r}"
+        )
+
+
+def box_from_args(robot: Robot, args, text: str | None = None):
+    """The modulus box: `text` (or `args.bounds`) as `EMIN,EMAX` in Pa, else `E_nom +- args.rel`."""
+    from ..uncertainty import make_box, modulus_box
+
+    text = text if text is not None else getattr(args, "bounds", None)
+    if text is not None:
+        lo, hi = parse_floats(text, "--bounds", 2)
+        if lo <= 0 or hi <= 0:
+            raise ValueError(f"--bounds: moduli must be > 0 Pa, got {text}")
+        if lo > hi:
+            raise ValueError(f"--bounds: EMIN > EMAX ({lo:g} > {hi:g})")
+        return make_box(robot, {"E": (lo, hi)})
+    if not (0 <= args.rel < 1):
+        raise ValueError(f"--rel: must be in [0, 1), got {args.rel}")
+    return modulus_box(robot, args.rel)
+
+
+def finish_dynamics(summary: dict, out: Path) -> int:
+    """Print the summary of dynamics runs; exit status 1 when a run failed, else 0."""
+    for run in summary["runs"]:
+        e = run["max_error_mm"]
+        print(
+            f"{run['robot']:>13s} {run['trajectory']:9s} {run['law']:14s} max|err| {e['norm']:8.2f} mm "
+            f"(x {e['x']:.2f}, y {e['y']:.2f}, z {e['z']:.2f})  max elong "
+            f"{max(run['max_elongation_mm']):7.2f} mm  Tmin {run['min_tension_N']:9.1f} N  "
+            f"f {run['natural_frequency_hz']['min']:.2f}-{run['natural_frequency_hz']['max']:.2f} Hz  "
+            f"slack {run['slack']}  ok {run['solver']['ok']}"
+        )
+    for c in summary.get("comparisons", []):
+        print(
+            f"{c['law']} vs {c['reference']}: "
+            + json.dumps({k: [round(x, 3) for x in v] for k, v in c.items() if isinstance(v, list)})
+        )
+    print(f"wrote {out}/summary.json, timeseries.npz and figures")
+    failed = [r["law"] for r in summary["runs"] if not r["solver"]["ok"]]
+    if failed:
+        print(
+            f"cdpr-jax: {len(failed)} run(s) failed ({', '.join(failed)}): see solver in summary.json",
+            file=sys.stderr,
+        )
+        return 1
+    return 0

@@ -1,0 +1,106 @@
+"""`cdpr-jax statics`: the inverse and direct geometrico-catenary models at one pose.
+
+Arguments are checked (`cli.common`) before the jitted core in `cdpr_jax.statics` runs.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .. import status
+from .common import check_inside, parse_floats, robot_from_args
+
+if TYPE_CHECKING:
+    from ..robot import Robot
+
+
+def statics_report(robot: Robot, p_ini, E=None) -> dict:
+    """Inverse model at `p_ini`, then the direct model on its lengths: a JSON-able dict."""
+    import jax
+
+    from ..statics import direct_geometry, inverse_geometry
+
+    try:
+        from ..solvers import NewtonThenDogleg
+
+        solver = NewtonThenDogleg()
+    except ImportError:  # TODO solvers: remove once cdpr_jax/solvers.py is committed
+        solver = "auto"
+    inv = jax.jit(inverse_geometry)(robot, np.asarray(p_ini, dtype=float))
+    dg = jax.jit(lambda L, E, g: direct_geometry(robot, L, E, g, solver=solver))(
+        inv.lengths, None if E is None else np.asarray(E), inv
+    )
+    deg = lambda x: np.degrees(np.asarray(x)).tolist()  # noqa: E731
+    dp = 1e3 * (np.asarray(dg.p) - np.asarray(p_ini, dtype=float))
+    return {
+        "robot": robot.name,
+        "dead_length": robot.dead_length,
+        "pulley": robot.pulley.kind,
+        "E_pa": np.asarray(robot.E if E is None else E).tolist(),
+        "p_ini_m": list(map(float, p_ini)),
+        "inverse": {
+            "L_T_m": np.asarray(inv.lengths).tolist(),
+            "tension_N": np.asarray(inv.tension).tolist(),
+            "useful_length_m": np.asarray(inv.useful_length).tolist(),
+            "dead_length_m": np.asarray(inv.dead_length).tolist(),
+            "wrap_length_m": np.asarray(inv.wrap_length).tolist(),
+            "alpha_deg": deg(inv.alpha),
+            "beta_deg": deg(inv.beta),
+            "gamma_deg": deg(inv.gamma),
+            "theta_deg": deg(inv.theta),
+            "f_c_N": np.asarray(inv.f_c).tolist(),
+            "f_p_N": np.asarray(inv.f_p).tolist(),
+            "accessible": bool(inv.accessible),
+            "status": status.name(inv.status),
+        },
+        "direct": {
+            "p_m": np.asarray(dg.p).tolist(),
+            "tension_N": np.asarray(dg.tension).tolist(),
+            "tension_platform_N": np.asarray(dg.tension_platform).tolist(),
+            "useful_length_m": np.asarray(dg.useful_length).tolist(),
+            "dead_length_m": np.asarray(dg.dead_length).tolist(),
+            "alpha_deg": deg(dg.alpha),
+            "beta_deg": deg(dg.beta),
+            "gamma_deg": deg(dg.gamma),
+            "theta_deg": deg(dg.theta),
+            "f_c_N": np.asarray(dg.f_c).tolist(),
+            "f_p_N": np.asarray(dg.f_p).tolist(),
+            "residual": float(dg.residual),
+            "iterations": int(dg.iterations),
+            "status": status.name(dg.status),
+        },
+        "dp_n_mm": {"vector": dp.tolist(), "norm": float(np.linalg.norm(dp))},
+    }
+
+
+def handle(args) -> int:
+    _, robot, E = robot_from_args(args)
+    p_ini = parse_floats(args.at, "--at", 3)
+    check_inside(robot, p_ini)
+    rep = statics_report(robot, p_ini, E)
+    if args.json:
+        print(json.dumps(rep, indent=2, allow_nan=False))
+    else:
+        inv, dg = rep["inverse"], rep["direct"]
+        f = lambda xs, k=2: "[" + ", ".join(f"{x:.{k}f}" for x in xs) + "]"  # noqa: E731
+        head = f"robot {rep['robot']} ({rep['pulley']} pulleys, dead length {rep['dead_length']})"
+        print(head)
+        print(
+            f"p_ini       {f(rep['p_ini_m'], 4)} m   accessible {inv['accessible']}  "
+            f"IGM status {inv['status']}"
+        )
+        print(f"L_T         {f(inv['L_T_m'], 6)} m")
+        print(
+            f"tensions    {f(inv['tension_N'])} N (inverse)   {f(dg['tension_N'])} N (direct, at the sheave)"
+        )
+        print(f"alpha       {f(inv['alpha_deg'])} deg   beta {f(inv['beta_deg'])} deg")
+        print(f"gamma       {f(inv['gamma_deg'])} deg   theta {f(inv['theta_deg'])} deg")
+        for i, (fc, fp) in enumerate(zip(inv["f_c_N"], inv["f_p_N"], strict=True)):
+            print(f"pulley {i}    f_c {f(fc)} N   f_p {f(fp)} N")
+        print(f"p           {f(dg['p_m'], 6)} m   status {dg['status']} ({dg['iterations']} Newton steps)")
+        d = rep["dp_n_mm"]
+        print(f"dp_n_mm     {f(d['vector'])}   norm {d['norm']:.3f}")
+    return 1 if rep["direct"]["status"] == status.Status.NOT_CONVERGED.label else 0

@@ -1,0 +1,73 @@
+"""`cdpr-jax worst-case`: the worst-case error Delta p_max over a modulus box at one pose
+(`uncertainty.pose_accuracy`)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from .. import status
+from .common import box_from_args, check_inside, parse_floats, robot_from_args
+
+
+def handle(args) -> int:
+    from ..uncertainty import pose_accuracy
+
+    _, robot, E = robot_from_args(args)
+    if E is not None:
+        robot = robot.with_modulus(E)
+    p_ini = parse_floats(args.at, "--at", 3)
+    check_inside(robot, p_ini)
+    box = box_from_args(robot, args)
+    r = pose_accuracy(robot, box, p_ini)
+    mm = lambda v: (1e3 * np.asarray(v)).tolist()  # noqa: E731
+    rep = {
+        "robot": robot.name,
+        "dead_length": robot.dead_length,
+        "p_ini_m": list(map(float, p_ini)),
+        "E_min_pa": np.asarray(box.lo["E"]).tolist(),
+        "E_max_pa": np.asarray(box.hi["E"]).tolist(),
+        "accessible": r["accessible"],
+        "dp_max_mm": 1e3 * r["dp_max"],
+        "dp_max_vector_mm": mm(r["dp_max_vector"]),
+        "dp_n_mm": float(1e3 * np.linalg.norm(r["dp_n"])),
+        "dp_n_vector_mm": mm(r["dp_n"]),
+        "delta_p_mm": float(1e3 * np.linalg.norm(r["delta_p"])),
+        "delta_p_vector_mm": mm(r["delta_p"]),
+        "delta_p_max_mm": 1e3 * r["delta_p_max"],
+        "E_star_pa": np.asarray(r["theta_star"]["E"]).tolist(),
+        "omega_volume_m3": r["omega_volume"],
+        "vertex_max_mm": 1e3 * r["vertex_max"] if "vertex_max" in r else None,
+        "gap_mm": 1e3 * r["gap"] if "gap" in r else None,
+        "iterations": r["iterations"],
+        "failed_solves": r["n_failed"],
+        "status": status.name(r["status_star"]),
+        "status_nominal": status.name(r["dgm_status_nominal"]),
+    }
+    if args.json:
+        print(json.dumps(rep, indent=2, allow_nan=False))
+    else:
+        print(
+            f"robot {rep['robot']} (dead length {rep['dead_length']}), p_ini {rep['p_ini_m']} m, "
+            f"accessible {rep['accessible']}"
+        )
+        print(f"E box       {np.min(rep['E_min_pa']):.4g} .. {np.max(rep['E_max_pa']):.4g} Pa")
+        print(
+            f"dp_max_mm   {rep['dp_max_mm']:.3f}"
+            + (
+                f"  (vertex max {rep['vertex_max_mm']:.3f}, gap {rep['gap_mm']:.2e})"
+                if rep["vertex_max_mm"] is not None
+                else ""
+            )
+        )
+        print(
+            f"dp_n_mm     {rep['dp_n_mm']:.3f}   delta_p_mm {rep['delta_p_mm']:.3f}   "
+            f"max |delta p| over Omega {rep['delta_p_max_mm']:.3f}"
+        )
+        print(f"E_star_pa   {', '.join(f'{e:.4g}' for e in rep['E_star_pa'])}")
+        print(
+            f"omega_volume_m3 {rep['omega_volume_m3']:.4e}   iterations {rep['iterations']}   "
+            f"failed solves {rep['failed_solves']}   status {rep['status']}"
+        )
+    return 1 if rep["status"] == status.Status.NOT_CONVERGED.label else 0
