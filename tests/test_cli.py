@@ -1,10 +1,17 @@
-"""End-to-end: the CLI on every dynamics preset, its outputs, and its errors on bad input."""
+"""End-to-end: the CLI on every dynamics preset, its outputs, and its errors on bad input; the parser
+(standard library only: `--help` and argument errors import no JAX), its global options and help texts."""
 
 import json
+import logging
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
+import cdpr_jax
+from cdpr_jax import cli
 from cdpr_jax.cli import main
 from cdpr_jax.robot_file import load_robot
 
@@ -137,3 +144,142 @@ def test_unreachable_trapezoid_is_flagged_not_ok(tmp_path):
 
     res = cj.simulate(spec.robot, traj, cj.make_law("log", unilateral=True), jnp.linspace(0.0, 40.0, 41))
     assert not bool(res.reachable) and not bool(res.ok)
+
+
+COMMANDS = tuple(cli.HANDLERS)
+
+
+def test_help_and_argument_errors_import_no_jax():
+    """Building the parser, every `--help`, `--version` and an argument error (exit status 2) stay on the
+    standard library: `cdpr-jax --help` does not pay for importing JAX."""
+    script = f"""
+import sys
+from cdpr_jax.cli import main
+cases = [(["--help"], 0), (["--version"], 0), (["statics"], 2), (["map", "--grid"], 2),
+         (["simulate", "--robot", "x", "--n-out", "many"], 2)]
+for argv, code in cases + [([c, "--help"], 0) for c in {COMMANDS!r}]:
+    try:
+        main(argv)
+    except SystemExit as e:
+        assert e.code == code, (argv, e.code)
+    else:
+        raise AssertionError(f"{{argv}} did not exit")
+heavy = [m for m in ("jax", "jaxlib", "numpy", "scipy", "matplotlib", "equinox") if m in sys.modules]
+assert not heavy, heavy
+print("ok")
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().endswith("ok")
+    assert "the following arguments are required: --robot, --at" in r.stderr
+
+
+def _option_blocks(text: str) -> dict[str, str]:
+    """`--help` text -> {option line: its help, continuation lines joined}."""
+    blocks, cur = {}, None
+    for line in text.splitlines():
+        if re.match(r"  -", line):
+            cur = line.strip()
+            blocks[cur] = cur
+        elif cur is not None and line.startswith("   "):
+            blocks[cur] += " " + line.strip()
+        else:
+            cur = None
+    return blocks
+
+
+@pytest.mark.parametrize("cmd", [None, *COMMANDS])
+def test_help_shows_every_default(cmd, capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    with pytest.raises(SystemExit) as e:
+        main(["--help"] if cmd is None else [cmd, "--help"])
+    assert e.value.code == 0
+    blocks = _option_blocks(capsys.readouterr().out)
+    options = [k for k in blocks if not k.startswith(("-h, --help", "--version"))]
+    assert "--no-cache" in " ".join(options) and "--cache-dir DIR" in " ".join(options)
+    for opt in options:
+        assert "(default" in blocks[opt] or "(required)" in blocks[opt], blocks[opt]
+    expected = {
+        "run": ["--out OUT output directory (default: cdpr-out)", "accuracy (default)"],
+        "simulate": ["(default: log)", "(default: 501)", "(default: 1e-08)", "(default: 2.0)"],
+        "map": ["(default: 4096)", "(default: 0.3)", "(default: cdpr-map)", "(default: the robot's frame)"],
+        "worst-case": ["(default: 0.3)", "(default: from --rel)"],
+        "statics": ["(default: the robot file's)"],
+    }.get(cmd, [])
+    text = " ".join(re.sub(r"\s+", " ", b) for b in blocks.values())
+    for needle in expected:
+        assert needle in text, needle
+
+
+def test_law_names_in_the_help_are_the_tension_laws():
+    from cdpr_jax.cable.tension import LAWS
+
+    assert cli.LAW_NAMES == tuple(LAWS)
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"cdpr-jax {cdpr_jax.__version__}"
+
+
+def test_cache_options_set_the_environment(tmp_path):
+    """`--cache-dir DIR` / `--no-cache` (before or after the subcommand) set CDPR_JAX_CACHE_DIR through
+    `cache.set_cache` before the handler runs, and reach JAX's config once JAX is imported. In a
+    subprocess: the test session's own cache settings stay as they are."""
+    script = """
+import os, sys
+from cdpr_jax.cli import main
+assert main(["--cache-dir", sys.argv[1], "robots"]) == 0
+print("env", os.environ["CDPR_JAX_CACHE_DIR"])
+import jax
+print("jax", jax.config.jax_compilation_cache_dir)
+assert main(["robots", "--no-cache"]) == 0
+print("env", os.environ["CDPR_JAX_CACHE_DIR"])
+print("jax", jax.config.jax_compilation_cache_dir)
+"""
+    d = tmp_path / "jaxcache"
+    r = subprocess.run([sys.executable, "-c", script, str(d)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = [x for x in r.stdout.splitlines() if x.startswith(("env ", "jax "))]
+    assert lines == [f"env {d}", f"jax {d}", "env off", "jax None"]
+    assert d.is_dir()
+
+
+def test_global_options_parse_before_and_after_the_subcommand():
+    p = cli.build_parser()
+    a = p.parse_args(["--no-cache", "-q", "robots"])
+    assert a.no_cache and a.cache_dir is None and a.verbosity == -1
+    a = p.parse_args(["robots", "--cache-dir", "/x", "-v"])
+    assert not a.no_cache and a.cache_dir == "/x" and a.verbosity == 1
+    a = p.parse_args(["-v", "robots"])  # a value before the subcommand is not reset by it
+    assert a.verbosity == 1 and a.cache_dir is None and not a.no_cache
+    with pytest.raises(SystemExit):
+        p.parse_args(["--no-cache", "--cache-dir", "/x", "robots"])
+
+
+@pytest.mark.parametrize(
+    "flags, shown",
+    [([], ["stage"]), (["-q"], []), (["-v"], ["stage", "detail"]), (["robots", "--quiet"], [])],
+)
+def test_logging_levels(flags, shown, capsys, monkeypatch):
+    """Library stage messages (logger `cdpr_jax.*`) go to stderr as `cdpr-jax: ...`: INFO by default,
+    WARNING with -q, DEBUG with -v; the CLI leaves the logger as it found it."""
+    from cdpr_jax.cli import robots
+
+    def handle(args):
+        log = logging.getLogger("cdpr_jax.test")
+        log.info("stage")
+        log.debug("detail")
+        log.warning("warned")
+        return 0
+
+    monkeypatch.setattr(robots, "handle", handle)
+    argv = flags if "robots" in flags else [*flags, "robots"]
+    level = logging.getLogger("cdpr_jax").level
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    got = [m for m in ("stage", "detail") if f"cdpr-jax: {m}" in err]
+    assert got == shown and "cdpr-jax: warned" in err
+    assert logging.getLogger("cdpr_jax").level == level

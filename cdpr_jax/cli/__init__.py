@@ -271,7 +271,3 @@ def main(argv: list[str] | None = None) -> int:
             return error(e)
     finally:
         undo()
-
-
-if __name__ == "__main__":
-    sys.exit(main())
