@@ -4,6 +4,11 @@ The schema (every key, its unit and default) is documented in `docs/robot-file.m
 files in `cdpr_jax/presets/`. All validation of user input happens here, never in `Robot`: every error is a
 `RobotFileError` whose message starts with the dotted name of the offending field (indices are 0-based,
 e.g. `cable.E_pa[1]`) and ends with the file or preset it came from.
+
+`load_robot_dict` runs three steps, each usable alone: `parse_sections` (the raw tables: unknown keys, missing
+tables), `validate_sections` (one `validate_<table>` a table, each reading its keys through a table of
+`Field`s: plain Python numbers, tuples and strings, named as the `Robot` fields they become) and
+`build_robot` (float64 arrays, degrees to radians).
 """
 
 from __future__ import annotations
@@ -14,13 +19,34 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 
 from .robot import AREA_KINDS, DEAD_LENGTH_MODELS, PULLEY_KINDS, Pulley, Robot
 
-__all__ = ["RobotFileError", "RobotSpec", "list_presets", "load_robot", "load_robot_dict"]
+__all__ = [
+    "Field",
+    "RobotFileError",
+    "RobotSpec",
+    "build_robot",
+    "list_presets",
+    "load_robot",
+    "load_robot_dict",
+    "parse_sections",
+    "validate_cable",
+    "validate_frame",
+    "validate_geometry",
+    "validate_header",
+    "validate_helix",
+    "validate_platform",
+    "validate_pulley",
+    "validate_sections",
+    "validate_tension_window",
+    "validate_trajectories",
+    "validate_trapezoid",
+    "validate_winch",
+]
 
 COINCIDENT_TOL_M = 1e-9
 """Two points closer than this (m) are coincident; also the tolerance of the frame-boundary tests."""
@@ -84,6 +110,22 @@ class RobotSpec:
     path: str
 
 
+class Field(NamedTuple):
+    """One key of a table and what its value must be; `_Section.read` checks it."""
+
+    key: str
+    shape: tuple = ()
+    """() a number, (n,) n numbers, ("m",) per cable (a scalar or m values), (None or "m", 3) [x, y, z] rows
+    (at least 3, or one per cable)."""
+    cond: str | None = None
+    """A key of `_CONDS`, for every number."""
+    default: Any = _REQ
+    """The value when the key is absent (a scalar is broadcast for shape ("m",)), or a function of the fields
+    read before it; `_REQ` for a required key."""
+    options: tuple[str, ...] | None = None
+    """For a string key: its allowed values (`shape` and `cond` unused)."""
+
+
 class _Section:
     """One TOML table: rejects unknown keys, reads typed and range-checked values by key."""
 
@@ -121,8 +163,27 @@ class _Section:
             self.fail(key, f"must be a string, got {v!r}")
         return v
 
-    def choice(self, key: str, options: tuple[str, ...], default: Any = _REQ) -> str:
-        v = self.raw(key, default)
+    def read(self, fields: dict[str, Field], m: int = 0) -> dict[str, Any]:
+        """The one field reader: {name: value} of each `Field` in order; "m" in a shape is `m` cables."""
+        out: dict[str, Any] = {}
+        for name, f in fields.items():
+            if f.key not in self.data and f.default is not _REQ:
+                d = f.default(out) if callable(f.default) else f.default
+                out[name] = (float(d),) * m if f.shape == ("m",) and not isinstance(d, tuple) else d
+            elif f.options is not None:
+                out[name] = self.choice(f.key, f.options)
+            elif f.shape == ():
+                out[name] = self.num(f.key, f.cond)
+            elif f.shape == ("m",):
+                out[name] = self.per_cable(f.key, m, f.cond)
+            elif len(f.shape) == 1:
+                out[name] = self.vec(f.key, f.shape[0], f.cond)
+            else:
+                out[name] = self.points(f.key, m if f.shape[0] == "m" else None)
+        return out
+
+    def choice(self, key: str, options: tuple[str, ...]) -> str:
+        v = self.raw(key)
         if v not in options:
             self.fail(key, f"must be one of {', '.join(map(repr, options))}, got {v!r}")
         return v
@@ -139,9 +200,7 @@ class _Section:
             self.fail(field, f"must be {what}, got {x:g}")
         return x
 
-    def num(self, key: str, default: Any = _REQ, cond: str | None = None) -> float:
-        if key not in self.data and default is not _REQ:
-            return default
+    def num(self, key: str, cond: str | None = None) -> float:
         return self._number(key, self.raw(key), cond)
 
     def vec(self, key: str, n: int = 3, cond: str | None = None, value: Any = _REQ) -> tuple[float, ...]:
@@ -151,10 +210,8 @@ class _Section:
             self.fail(key, f"must be a list of {n} numbers, got {v!r}")
         return tuple(self._number(f"{key}[{i}]", x, cond) for i, x in enumerate(v))
 
-    def per_cable(self, key: str, m: int, cond: str | None, default: Any = _REQ) -> tuple[float, ...]:
+    def per_cable(self, key: str, m: int, cond: str | None) -> tuple[float, ...]:
         """A scalar (the same for every cable) or a list of one value per cable, each satisfying `cond`."""
-        if key not in self.data and default is not _REQ:
-            return tuple(default) if isinstance(default, tuple) else (float(default),) * m
         v = self.raw(key)
         if isinstance(v, list):
             if len(v) != m:
@@ -177,13 +234,89 @@ def _fmt(p) -> str:
     return "(" + ", ".join(f"{x:g}" for x in p) + ")"
 
 
-def _inside(p, lo, hi) -> bool:
-    return all(a - COINCIDENT_TOL_M <= x <= b + COINCIDENT_TOL_M for x, a, b in zip(p, lo, hi, strict=True))
+def _require_inside(sec: _Section, key: str | None, what: str, p, frame: dict) -> None:
+    """Fail at `key` unless the point `p` lies in the validated `frame` (closed box, tolerance 1e-9 m)."""
+    lo, hi = frame["frame_min"], frame["frame_max"]
+    if not all(a - COINCIDENT_TOL_M <= x <= b + COINCIDENT_TOL_M for x, a, b in zip(p, lo, hi, strict=True)):
+        sec.fail(key, f"{what} {_fmt(p)} is outside the frame {_fmt(lo)}..{_fmt(hi)}")
 
 
-def load_robot_dict(d: dict, origin: str = "<dict>", path: str | None = None) -> RobotSpec:
-    """Validate an already-parsed robot file (a dict, as `tomllib` returns it); `d` is not modified."""
+# ------------------------------------------------------------------------------------------- 1. sections
+
+_TABLES = {  # top-level table -> required
+    "platform": True,
+    "frame": True,
+    "geometry": True,
+    "cable": True,
+    "pulley": False,
+    "winch": False,
+    "trajectory": False,
+}
+
+
+def parse_sections(d: dict, origin: str = "<dict>") -> dict[str, dict]:
+    """Split a parsed file into raw tables (`header`: top-level keys); unknown keys, missing tables fail."""
     top = _Section(d, "", origin)
+    tables = {name: top.sub(name, required) for name, required in _TABLES.items()}
+    if tables["trajectory"] is not None:
+        for kind in _KEYS["trajectory"]:
+            tables["trajectory"].sub(kind, required=False)
+    header = {k: v for k, v in d.items() if k not in _TABLES}
+    return {"header": header} | {name: {} if t is None else t.data for name, t in tables.items()}
+
+
+# ------------------------------------------------------------------------------ 2. one validator a section
+
+# validated name (a `Robot` field where there is one) -> Field, in the order they are checked
+_PLATFORM = {"mass": Field("mass_kg", cond="pos"), "g": Field("g_m_s2", cond="pos", default=9.81)}
+_FRAME = {"frame_min": Field("min_m", (3,)), "frame_max": Field("max_m", (3,))}
+_GEOMETRY = {"exits": Field("exits_m", (None, 3))}
+_CABLE = {
+    "E": Field("E_pa", ("m",), "pos"),
+    "area": Field("area_m2", ("m",), "pos"),
+    "area_kind": Field("area_kind", options=AREA_KINDS),
+    "linear_mass": Field("linear_mass_kg_m", ("m",), "nonneg", 0.0),
+    "damping": Field("damping_pa_s", ("m",), "nonneg", 0.0),
+}
+_TENSION = {
+    "breaking_load": Field("breaking_load_n", ("m",), "pos"),
+    "tension_min": Field("tension_min_n", ("m",), "nonneg", 0.0),
+    "tension_max": Field("tension_max_n", ("m",), "pos", lambda v: v["breaking_load"]),
+}
+_POINT_PULLEY = {
+    "radius": 0.0,
+    "lever_arm": 0.0,
+    "weight": 0.0,
+    "cog": (0.0, 0.0, 0.0),
+    "alpha_max_deg": 180.0,
+}
+_UNIVERSAL_PULLEY = {
+    "radius": Field("radius_m", cond="pos"),
+    "lever_arm": Field("lever_arm_m", cond="pos"),
+    "weight": Field("weight_n", cond="nonneg"),
+    "cog": Field("cog_m", (3,)),
+    "alpha_max_deg": Field("alpha_max_deg", cond="pos", default=180.0),
+}
+_HELIX = {
+    "R": Field("radius_m", cond="pos"),
+    "pitch": Field("pitch_m"),
+    "t_sim": Field("t_sim_s", cond="pos"),
+    "beta": Field("beta_m", (3,)),
+    "coeffs": Field("coeffs", (6,)),
+}
+_TRAPEZOID = {
+    "start": Field("start_m", (3,)),
+    "accel": Field("accel_m_s2", ("m",), "nonzero"),
+    "v_max": Field("v_max_m_s", cond="pos"),
+    "t_move": Field("t_move_s", cond="pos"),
+    "stop": Field("stop", default="decelerate", options=STOP_KINDS),
+    "decel": Field("decel_m_s2", ("m",), "pos", lambda v: tuple(abs(a) for a in v["accel"])),
+}
+
+
+def validate_header(raw: dict, origin: str = "<dict>") -> dict:
+    """The top-level keys: a non-empty `name`, `description` and `source` strings, `provenance` of strings."""
+    top = _Section(raw, "", origin)
     name = top.text("name")
     if not name.strip():
         top.fail("name", "must be a non-empty string")
@@ -193,35 +326,47 @@ def load_robot_dict(d: dict, origin: str = "<dict>", path: str | None = None) ->
     for k, v in provenance.items():
         if not isinstance(v, str):
             top.fail(f"provenance.{k}", f"must be a string, got {v!r}")
+    return {
+        "name": name,
+        "description": top.text("description", ""),
+        "source": top.text("source", ""),
+        "provenance": dict(provenance),
+    }
 
-    plat = top.sub("platform")
-    mass, g = plat.num("mass_kg", cond="pos"), plat.num("g_m_s2", 9.81, "pos")
 
-    frame = top.sub("frame")
-    fmin, fmax = frame.vec("min_m"), frame.vec("max_m")
+def validate_platform(raw: dict, origin: str = "<dict>") -> dict:
+    """`[platform]`: the point mass (kg, > 0) and gravity (m/s^2, > 0, default 9.81)."""
+    return _Section(raw, "platform", origin).read(_PLATFORM)
+
+
+def validate_frame(raw: dict, origin: str = "<dict>") -> dict:
+    """`[frame]`: the bounding box's corners, `max_m` above `min_m` componentwise."""
+    frame = _Section(raw, "frame", origin)
+    v = frame.read(_FRAME)
+    fmin, fmax = v["frame_min"], v["frame_max"]
     if any(b <= a for a, b in zip(fmin, fmax, strict=True)):
         frame.fail("max_m", f"must exceed frame.min_m componentwise, got {_fmt(fmax)} vs {_fmt(fmin)}")
+    return v
 
-    geom = top.sub("geometry")
-    exits = geom.points("exits_m")
-    m = len(exits)
-    for i in range(m):
-        if not _inside(exits[i], fmin, fmax):
-            geom.fail(
-                f"exits_m[{i}]", f"exit {_fmt(exits[i])} is outside the frame {_fmt(fmin)}..{_fmt(fmax)}"
-            )
+
+def validate_geometry(raw: dict, frame: dict, origin: str = "<dict>") -> dict:
+    """`[geometry]`: at least 3 distinct cable exits, each inside the validated `frame`."""
+    geom = _Section(raw, "geometry", origin)
+    v = geom.read(_GEOMETRY)
+    exits = v["exits"]
+    for i, e in enumerate(exits):
+        _require_inside(geom, f"exits_m[{i}]", "exit", e, frame)
         for j in range(i):
-            if math.dist(exits[i], exits[j]) < COINCIDENT_TOL_M:
+            if math.dist(e, exits[j]) < COINCIDENT_TOL_M:
                 geom.fail(f"exits_m[{i}]", f"coincides with exits_m[{j}] {_fmt(exits[j])}")
+    return v
 
-    cab = top.sub("cable")
-    E, area = cab.per_cable("E_pa", m, "pos"), cab.per_cable("area_m2", m, "pos")
-    area_kind = cab.choice("area_kind", AREA_KINDS)
-    linear_mass = cab.per_cable("linear_mass_kg_m", m, "nonneg", 0.0)
-    breaking = cab.per_cable("breaking_load_n", m, "pos")
-    t_min = cab.per_cable("tension_min_n", m, "nonneg", 0.0)
-    t_max = cab.per_cable("tension_max_n", m, "pos", breaking)
-    damping = cab.per_cable("damping_pa_s", m, "nonneg", 0.0)
+
+def validate_tension_window(raw: dict, m: int, origin: str = "<dict>") -> dict:
+    """`[cable]`'s tension window: 0 <= tension_min < tension_max <= breaking_load (tension_max's default)."""
+    cab = _Section(raw, "cable", origin)
+    v = cab.read(_TENSION, m)
+    breaking, t_min, t_max = v["breaking_load"], v["tension_min"], v["tension_max"]
     for i in range(m):
         if t_min[i] >= t_max[i]:
             cab.fail(
@@ -232,124 +377,133 @@ def load_robot_dict(d: dict, origin: str = "<dict>", path: str | None = None) ->
                 f"tension_max_n[{i}]",
                 f"must be <= cable.breaking_load_n[{i}], got {t_max[i]:g} > {breaking[i]:g}",
             )
+    return v
 
-    pul = top.sub("pulley", required=False) or _Section({}, "pulley", origin)
-    kind = pul.choice("kind", PULLEY_KINDS, "point")
-    if kind == "universal":
-        pulley_vals = (
-            pul.num("radius_m", cond="pos"),
-            pul.num("lever_arm_m", cond="pos"),
-            pul.num("weight_n", cond="nonneg"),
-            pul.vec("cog_m"),
-        )
-        if pulley_vals[3][1] != 0:
-            pul.fail("cog_m", f"the y component must be 0 (sheave plane x-z), got {pulley_vals[3][1]:g}")
-        alpha_max = pul.num("alpha_max_deg", 180.0, cond="pos")
-        if alpha_max > 180:
-            pul.fail("alpha_max_deg", f"must be in (0, 180], got {alpha_max:g}")
-    else:
-        pulley_vals = (0.0, 0.0, 0.0, (0.0, 0.0, 0.0))
-        alpha_max = 180.0
-        keys = ("radius_m", "lever_arm_m", "weight_n", "cog_m", "alpha_max_deg")
-        for key in (k for k in keys if k in pul.data):
+
+def validate_cable(raw: dict, m: int, origin: str = "<dict>") -> dict:
+    """`[cable]` for `m` cables: modulus, area and its kind, linear mass, damping, and the tension window."""
+    return _Section(raw, "cable", origin).read(_CABLE, m) | validate_tension_window(raw, m, origin)
+
+
+def validate_pulley(raw: dict, origin: str = "<dict>") -> dict:
+    """`[pulley]`: point pulleys (the default; other keys absent or 0) or universal-joint pulleys."""
+    pul = _Section(raw, "pulley", origin)
+    kind = pul.read({"kind": Field("kind", default="point", options=PULLEY_KINDS)})["kind"]
+    if kind == "point":
+        for key in (f.key for f in _UNIVERSAL_PULLEY.values() if f.key in pul.data):
             if any(x != 0 for x in (pul.vec(key) if key == "cog_m" else (pul.num(key),))):
                 pul.fail(key, f"must be absent or zero for kind = 'point', got {pul.data[key]!r}")
+        return {"kind": kind, **_POINT_PULLEY}
+    v = pul.read(_UNIVERSAL_PULLEY)
+    if v["cog"][1] != 0:
+        pul.fail("cog_m", f"the y component must be 0 (sheave plane x-z), got {v['cog'][1]:g}")
+    if v["alpha_max_deg"] > 180:
+        pul.fail("alpha_max_deg", f"must be in (0, 180], got {v['alpha_max_deg']:g}")
+    return {"kind": kind, **v}
 
-    win = top.sub("winch", required=False) or _Section({}, "winch", origin)
-    dead_length = win.choice("dead_length", DEAD_LENGTH_MODELS, "none")
-    if kind == "universal":
-        # the dead segment's direction matters for the pulley equilibrium even when it is not modelled
-        winch_exits = win.points("exits_m", m)
-        for i, (c, b) in enumerate(zip(winch_exits, exits, strict=True)):
+
+def validate_winch(raw: dict, pulley_kind: str, exits: list, origin: str = "<dict>") -> dict:
+    """`[winch]`: the dead-length model and winch exits, checked against the cable `exits` and pulley kind."""
+    win = _Section(raw, "winch", origin)
+    dead_length = win.read({"dead_length": Field("dead_length", default="none", options=DEAD_LENGTH_MODELS)})
+    if pulley_kind != "universal" and dead_length["dead_length"] == "none":
+        if "exits_m" in win.data:
+            win.fail(
+                "exits_m", "must be absent when dead_length = 'none' (the winch exits are the cable exits)"
+            )
+        return dead_length | {"winch_exits": exits}
+    winch_exits = win.points("exits_m", len(exits))
+    for i, (c, b) in enumerate(zip(winch_exits, exits, strict=True)):
+        if pulley_kind == "universal":
+            # the dead segment's direction matters for the pulley equilibrium even when it is not modelled
             if math.hypot(c[0] - b[0], c[1] - b[1]) > 1e-6 or c[2] >= b[2]:
                 win.fail(
                     f"exits_m[{i}]",
                     f"must be straight below its universal joint geometry.exits_m[{i}] {_fmt(b)} (the "
                     f"accuracy paper's a_i along z_b), got {_fmt(c)}",
                 )
-    elif dead_length == "none":
-        if "exits_m" in win.data:
-            win.fail(
-                "exits_m", "must be absent when dead_length = 'none' (the winch exits are the cable exits)"
-            )
-        winch_exits = exits
-    else:
-        winch_exits = win.points("exits_m", m)
-        for i, (c, b) in enumerate(zip(winch_exits, exits, strict=True)):
-            if math.dist(c, b) < COINCIDENT_TOL_M:
-                win.fail(f"exits_m[{i}]", f"coincides with its cable's exit geometry.exits_m[{i}] {_fmt(b)}")
+        elif math.dist(c, b) < COINCIDENT_TOL_M:
+            win.fail(f"exits_m[{i}]", f"coincides with its cable's exit geometry.exits_m[{i}] {_fmt(b)}")
+    return dead_length | {"winch_exits": winch_exits}
 
-    trajectories: dict[str, dict] = {}
-    traj = top.sub("trajectory", required=False)
-    helix = traj and traj.sub("helix", required=False)
-    if helix:
-        R, pitch, t_sim = (
-            helix.num("radius_m", cond="pos"),
-            helix.num("pitch_m"),
-            helix.num("t_sim_s", cond="pos"),
-        )
-        beta, coeffs = helix.vec("beta_m"), helix.vec("coeffs", 6)
-        a0 = coeffs[0]
-        start = (R * math.cos(a0) + beta[0], R * math.sin(a0) + beta[1], pitch * a0 + beta[2])
-        if not _inside(start, fmin, fmax):
-            helix.fail(None, f"start pose {_fmt(start)} is outside the frame {_fmt(fmin)}..{_fmt(fmax)}")
-        trajectories["helix"] = {
-            "R": R,
-            "pitch": pitch,
-            "beta0": beta[0],
-            "beta1": beta[1],
-            "beta2": beta[2],
-            "t_sim": t_sim,
-            "coeffs": coeffs,
-        }
-    trap = traj and traj.sub("trapezoid", required=False)
-    if trap:
-        start = trap.vec("start_m")
-        if not _inside(start, fmin, fmax):
-            trap.fail(None, f"start pose {_fmt(start)} is outside the frame {_fmt(fmin)}..{_fmt(fmax)}")
-        accel = trap.per_cable("accel_m_s2", m, "nonzero")
-        stop = trap.choice("stop", STOP_KINDS, "decelerate")
-        if stop == "instant" and "decel_m_s2" in trap.data:
-            trap.fail("decel_m_s2", "must be absent when stop = 'instant'")
-        trajectories["trapezoid"] = {
-            "start": start,
-            "accel": accel,
-            "v_max": trap.num("v_max_m_s", cond="pos"),
-            "t_move": trap.num("t_move_s", cond="pos"),
-            "stop": stop,
-            "decel": trap.per_cable("decel_m_s2", m, "pos", tuple(abs(a) for a in accel)),
-        }
 
-    f64 = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
-    radius, lever_arm, weight, cog = pulley_vals
-    robot = Robot(
-        exits=f64(exits),
-        mass=f64(mass),
-        g=f64(g),
-        E=f64(E),
-        area=f64(area),
-        linear_mass=f64(linear_mass),
-        breaking_load=f64(breaking),
-        tension_min=f64(t_min),
-        tension_max=f64(t_max),
-        damping=f64(damping),
-        winch_exits=f64(winch_exits),
-        frame_min=f64(fmin),
-        frame_max=f64(fmax),
-        pulley=Pulley(
-            kind=kind, radius=f64(radius), lever_arm=f64(lever_arm), weight=f64(weight), cog=f64(cog),
-            alpha_max=f64(math.radians(alpha_max)),
-        ),
-        name=name,
-        area_kind=area_kind,
-        dead_length=dead_length,
-    )
+def validate_helix(raw: dict, frame: dict, m: int, origin: str = "<dict>") -> dict:
+    """`[trajectory.helix]`: radius, pitch, duration, offset, 6 angle coefficients; start pose in `frame`."""
+    helix = _Section(raw, "trajectory.helix", origin)
+    v = helix.read(_HELIX)
+    R, pitch, beta, a0 = v["R"], v["pitch"], v.pop("beta"), v["coeffs"][0]
+    start = (R * math.cos(a0) + beta[0], R * math.sin(a0) + beta[1], pitch * a0 + beta[2])
+    _require_inside(helix, None, "start pose", start, frame)
+    return v | {f"beta{i}": b for i, b in enumerate(beta)}
+
+
+def validate_trapezoid(raw: dict, frame: dict, m: int, origin: str = "<dict>") -> dict:
+    """`[trajectory.trapezoid]`: start pose in `frame`, nonzero per-cable accelerations, speed, time, stop."""
+    trap = _Section(raw, "trajectory.trapezoid", origin)
+    if trap.data.get("stop") == "instant" and "decel_m_s2" in trap.data:  # before decel_m_s2's value
+        trap.fail("decel_m_s2", "must be absent when stop = 'instant'")
+    v = trap.read(_TRAPEZOID, m)
+    _require_inside(trap, None, "start pose", v["start"], frame)
+    return v
+
+
+TRAJECTORY_VALIDATORS = {"helix": validate_helix, "trapezoid": validate_trapezoid}
+
+
+def validate_trajectories(raw: dict, frame: dict, m: int, origin: str = "<dict>") -> dict[str, dict]:
+    """`[trajectory]`: each sub-table present, validated by its kind's entry of `TRAJECTORY_VALIDATORS`."""
+    _Section(raw, "trajectory", origin)
+    return {
+        kind: check(raw[kind], frame, m, origin)
+        for kind, check in TRAJECTORY_VALIDATORS.items()
+        if kind in raw
+    }
+
+
+def validate_sections(sections: dict[str, dict], origin: str = "<dict>") -> dict[str, dict]:
+    """Validate `parse_sections`' tables in dependency order (frame -> exits -> cables, pulley -> winch)."""
+    v = {
+        "header": validate_header(sections["header"], origin),
+        "platform": validate_platform(sections["platform"], origin),
+        "frame": validate_frame(sections["frame"], origin),
+    }
+    v["geometry"] = validate_geometry(sections["geometry"], v["frame"], origin)
+    m = len(v["geometry"]["exits"])
+    v["cable"] = validate_cable(sections["cable"], m, origin)
+    v["pulley"] = validate_pulley(sections["pulley"], origin)
+    v["winch"] = validate_winch(sections["winch"], v["pulley"]["kind"], v["geometry"]["exits"], origin)
+    v["trajectories"] = validate_trajectories(sections["trajectory"], v["frame"], m, origin)
+    return v
+
+
+# --------------------------------------------------------------------------------------------- 3. build
+
+
+def _arrays(fields: dict) -> dict:
+    """Every number (or nested list of numbers) as a float64 array; strings (static fields) unchanged."""
+    return {k: x if isinstance(x, str) else jnp.asarray(x, dtype=jnp.float64) for k, x in fields.items()}
+
+
+def build_robot(validated: dict) -> Robot:
+    """The `Robot` of `validate_sections`' result: float64 arrays, `alpha_max` from degrees to radians."""
+    pulley = dict(validated["pulley"])
+    pulley["alpha_max"] = math.radians(pulley.pop("alpha_max_deg"))
+    fields = {}
+    for section in ("platform", "frame", "geometry", "cable", "winch"):
+        fields |= _arrays(validated[section])
+    return Robot(**fields, pulley=Pulley(**_arrays(pulley)), name=validated["header"]["name"])
+
+
+def load_robot_dict(d: dict, origin: str = "<dict>", path: str | None = None) -> RobotSpec:
+    """Validate an already-parsed robot file (a dict, as `tomllib` returns it); `d` is not modified."""
+    validated = validate_sections(parse_sections(d, origin), origin)
+    header = validated["header"]
     return RobotSpec(
-        robot=robot,
-        trajectories=trajectories,
-        description=top.text("description", ""),
-        source=top.text("source", ""),
-        provenance=dict(provenance),
+        robot=build_robot(validated),
+        trajectories=validated["trajectories"],
+        description=header["description"],
+        source=header["source"],
+        provenance=header["provenance"],
         path=path or origin,
     )
 

@@ -13,7 +13,27 @@ import pytest
 
 import cdpr_jax  # noqa: F401  (float64 on)
 from cdpr_jax import Robot
-from cdpr_jax.robot_file import RobotFileError, RobotSpec, list_presets, load_robot, load_robot_dict
+from cdpr_jax.robot_file import (
+    RobotFileError,
+    RobotSpec,
+    build_robot,
+    list_presets,
+    load_robot,
+    load_robot_dict,
+    parse_sections,
+    validate_cable,
+    validate_frame,
+    validate_geometry,
+    validate_header,
+    validate_helix,
+    validate_platform,
+    validate_pulley,
+    validate_sections,
+    validate_tension_window,
+    validate_trajectories,
+    validate_trapezoid,
+    validate_winch,
+)
 
 PRESETS = ("am15", "caroca3", "fast6", "illustrative3")
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "robot-file.md"
@@ -418,3 +438,330 @@ def test_error_names_the_preset():
     with pytest.raises(RobotFileError) as info:
         load_robot_dict({"name": "x"}, origin="preset 'x'")
     assert str(info.value) == "platform: required key is missing (in preset 'x')"
+
+
+# ------------------------------------------------------------------------------------- steps, one by one
+
+FRAME = {"frame_min": (-10.0, -60.0, 0.0), "frame_max": (100.0, 60.0, 50.0)}
+EXITS = [(0.0, 50.0, 50.0), (0.0, -50.0, 50.0), (86.6, 0.0, 50.0)]
+
+
+def test_parse_sections_splits_tables_without_checking_values():
+    d = copy.deepcopy(BASE)
+    d["platform"]["mass_kg"] = -1.0  # a value error: not this step's business
+    s = parse_sections(d, "o")
+    assert set(s) == {"header", "platform", "frame", "geometry", "cable", "pulley", "winch", "trajectory"}
+    assert s["header"] == {k: BASE[k] for k in ("name", "description", "source", "provenance")}
+    assert s["platform"] == {"mass_kg": -1.0, "g_m_s2": 9.8} and s["cable"] == BASE["cable"]
+    assert s["pulley"] == s["winch"] == {}  # optional tables absent
+    assert s["trajectory"] == BASE["trajectory"]
+    del d["trajectory"]
+    assert parse_sections(d)["trajectory"] == {}
+
+
+@pytest.mark.parametrize(
+    ("mutate", "expected"),
+    [
+        (_set(["geometry"], None), "geometry: required key is missing (in o)"),
+        (_set(["winch"], [1]), "winch: must be a table, got [1] (in o)"),
+        (
+            _set(["pulley"], {"kind": "point", "radius": 1}),
+            "pulley.radius: unknown key; expected one of kind,",
+        ),
+        (_set(["trajectory", "helix"], 3), "trajectory.helix: must be a table, got 3 (in o)"),
+        (_set(["trajectory", "trapezoid", "v_max"], 1.0), "trajectory.trapezoid.v_max: unknown key"),
+        (_set(["Name"], "x"), "Name: unknown key; expected one of name,"),
+    ],
+)
+def test_parse_sections_rejects(mutate, expected):
+    d = copy.deepcopy(BASE)
+    mutate(d)
+    with pytest.raises(RobotFileError) as info:
+        parse_sections(d, "o")
+    assert str(info.value).startswith(expected), str(info.value)
+
+
+def test_validate_header():
+    h = validate_header({"name": "r"})
+    assert h == {"name": "r", "description": "", "source": "", "provenance": {}}
+    prov = {"a": "b"}
+    assert validate_header({"name": "r", "provenance": prov})["provenance"] is not prov  # a copy
+
+
+def test_validate_platform_and_frame():
+    assert validate_platform({"mass_kg": 2}) == {"mass": 2.0, "g": 9.81}
+    assert type(validate_platform({"mass_kg": 2})["mass"]) is float
+    f = validate_frame({"min_m": [0, -1, 0], "max_m": [1, 1, 2.5]})
+    assert f == {"frame_min": (0.0, -1.0, 0.0), "frame_max": (1.0, 1.0, 2.5)}
+
+
+def test_validate_geometry_any_cable_count():
+    exits = [[1, 1, 2], [-1, 1, 2], [-1, -1, 2], [1, -1, 2], [0, 0, 2]]
+    frame = {"frame_min": (-1.0, -1.0, 0.0), "frame_max": (1.0, 1.0, 2.0)}  # exits on the boundary: allowed
+    g = validate_geometry({"exits_m": exits}, frame)
+    assert g == {"exits": [tuple(map(float, e)) for e in exits]}
+    exits[4] = [0.0, 0.0, 2.0 + 0.5e-9]  # outside by less than the tolerance COINCIDENT_TOL_M = 1e-9 m
+    assert validate_geometry({"exits_m": exits}, frame)["exits"][4][2] == 2.0 + 0.5e-9
+    exits[4] = [0.0, 0.0, 2.0 + 2e-9]
+    with pytest.raises(RobotFileError, match=r"^geometry\.exits_m\[4\]: exit \(0, 0, 2\) is outside"):
+        validate_geometry({"exits_m": exits}, frame)
+
+
+def test_validate_cable_per_cable_values_and_defaults():
+    c = validate_cable(
+        {"E_pa": [1e11, 2e11, 3e11, 4e11], "area_m2": 1e-6, "area_kind": "apparent", "breaking_load_n": 900},
+        m=4,
+    )
+    assert c["E"] == (1e11, 2e11, 3e11, 4e11) and c["area"] == (1e-6,) * 4 and c["area_kind"] == "apparent"
+    assert c["linear_mass"] == c["damping"] == c["tension_min"] == (0.0,) * 4
+    assert c["breaking_load"] == c["tension_max"] == (900.0,) * 4
+
+
+def test_validate_tension_window_defaults_to_breaking_load():
+    w = validate_tension_window({"breaking_load_n": [1000, 2000, 3000], "tension_min_n": 50}, m=3)
+    assert w == {
+        "breaking_load": (1000.0, 2000.0, 3000.0),
+        "tension_min": (50.0, 50.0, 50.0),
+        "tension_max": (1000.0, 2000.0, 3000.0),
+    }
+
+
+def test_validate_pulley():
+    assert validate_pulley({}) == {
+        "kind": "point",
+        "radius": 0.0,
+        "lever_arm": 0.0,
+        "weight": 0.0,
+        "cog": (0.0, 0.0, 0.0),
+        "alpha_max_deg": 180.0,
+    }
+    assert validate_pulley({"kind": "point", "radius_m": 0, "cog_m": [0, 0, 0]})["radius"] == 0.0
+    u = validate_pulley({**UNIVERSAL, "alpha_max_deg": 45})
+    assert u == {
+        "kind": "universal",
+        "radius": 0.05,
+        "lever_arm": 0.104,
+        "weight": 6.85,
+        "cog": (-0.03, 0.0, 0.0),
+        "alpha_max_deg": 45.0,
+    }
+    assert validate_pulley(UNIVERSAL)["alpha_max_deg"] == 180.0
+
+
+def test_validate_winch():
+    assert validate_winch({}, "point", EXITS) == {"dead_length": "none", "winch_exits": EXITS}
+    below = [(x, y, z - 10.0) for x, y, z in EXITS]
+    w = validate_winch({"exits_m": [list(p) for p in below]}, "universal", EXITS)
+    assert w == {"dead_length": "none", "winch_exits": below}  # universal pulleys need the exits anyway
+    w = validate_winch(copy.deepcopy(WINCH), "point", EXITS)
+    assert w["dead_length"] == "elastic" and w["winch_exits"] == [tuple(p) for p in WINCH["exits_m"]]
+
+
+def test_validate_trajectories():
+    h = validate_helix(BASE["trajectory"]["helix"], FRAME, 3)
+    assert (h["beta0"], h["beta1"], h["beta2"]) == (23.86, 0.0, 5.0) and "beta" not in h
+    assert h["R"] == 5.0 and h["pitch"] == 0.5 and h["t_sim"] == 50.0 and len(h["coeffs"]) == 6
+    t = validate_trapezoid({**BASE["trajectory"]["trapezoid"], "accel_m_s2": -0.4}, FRAME, 4)
+    assert t["accel"] == (-0.4,) * 4 and t["decel"] == (0.4,) * 4 and t["stop"] == "decelerate"
+    t = validate_trapezoid({**BASE["trajectory"]["trapezoid"], "stop": "instant"}, FRAME, 3)
+    assert t["stop"] == "instant" and t["decel"] == (0.3, 0.25, 0.25)
+    only = validate_trajectories({"trapezoid": BASE["trajectory"]["trapezoid"]}, FRAME, 3)
+    assert set(only) == {"trapezoid"} and validate_trajectories({}, FRAME, 3) == {}
+
+
+def test_validate_sections_passes_the_cable_count_on():
+    d = copy.deepcopy(BASE)
+    d["geometry"]["exits_m"].append([50.0, 0.0, 50.0])
+    d["cable"]["E_pa"] = [1e11, 2e11, 3e11, 4e11]
+    d["trajectory"]["trapezoid"]["accel_m_s2"] = 0.5
+    v = validate_sections(parse_sections(d))
+    assert len(v["geometry"]["exits"]) == 4 and v["cable"]["E"] == (1e11, 2e11, 3e11, 4e11)
+    assert v["cable"]["area"] == (7.1675e-6,) * 4 and v["trajectories"]["trapezoid"]["decel"] == (0.5,) * 4
+    assert v["winch"]["winch_exits"] is v["geometry"]["exits"]
+    with pytest.raises(RobotFileError, match=r"^cable\.E_pa: must be a scalar or a list of 4 values"):
+        validate_sections(parse_sections({**d, "cable": {**d["cable"], "E_pa": [1e11] * 3}}))
+
+
+STEP_ERRORS = {
+    "header_empty_name": (lambda: validate_header({"name": "  "}), "name: must be a non-empty string"),
+    "header_provenance_not_table": (
+        lambda: validate_header({"name": "r", "provenance": "x"}),
+        "provenance: must be a table of strings, got 'x'",
+    ),
+    "platform_mass_list": (
+        lambda: validate_platform({"mass_kg": [1.0]}),
+        "platform.mass_kg: must be a number, got [1.0]",
+    ),
+    "platform_negative_g": (
+        lambda: validate_platform({"mass_kg": 1, "g_m_s2": -9.8}),
+        "platform.g_m_s2: must be > 0, got -9.8",
+    ),
+    "platform_unknown_key": (lambda: validate_platform({"mass": 1}), "platform.mass: unknown key"),
+    "frame_degenerate": (
+        lambda: validate_frame({"min_m": [0, 0, 0], "max_m": [1, 0, 1]}),
+        "frame.max_m: must exceed frame.min_m componentwise, got (1, 0, 1) vs (0, 0, 0)",
+    ),
+    "frame_shape": (
+        lambda: validate_frame({"min_m": [0, 0, 0], "max_m": [[1, 1, 1]]}),
+        "frame.max_m: must be a list of 3 numbers",
+    ),
+    "geometry_coincident": (
+        lambda: validate_geometry(
+            {"exits_m": [list(EXITS[0]), list(EXITS[1]), [0.0, -50.0, 50.0 + 1e-10]]}, FRAME
+        ),
+        "geometry.exits_m[2]: coincides with exits_m[1] (0, -50, 50)",
+    ),
+    "geometry_outside": (
+        lambda: validate_geometry({"exits_m": [list(EXITS[0]), list(EXITS[1]), [100.1, 0, 0]]}, FRAME),
+        "geometry.exits_m[2]: exit (100.1, 0, 0) is outside the frame (-10, -60, 0)..(100, 60, 50)",
+    ),
+    "geometry_row_shape": (
+        lambda: validate_geometry({"exits_m": [1.0, 2.0, 3.0]}, FRAME),
+        "geometry.exits_m[0]: must be a list of 3 numbers, got 1.0",
+    ),
+    "cable_modulus_count": (
+        lambda: validate_cable({**BASE["cable"], "E_pa": [1e11] * 3}, m=4),
+        "cable.E_pa: must be a scalar or a list of 4 values (one per cable), got 3 values",
+    ),
+    "cable_area_nonpositive": (
+        lambda: validate_cable({**BASE["cable"], "area_m2": [1e-6, -1e-6, 1e-6]}, m=3),
+        "cable.area_m2[1]: must be > 0, got -1e-06",
+    ),
+    "cable_area_kind": (
+        lambda: validate_cable({**BASE["cable"], "area_kind": "Metallic"}, m=3),
+        "cable.area_kind: must be one of 'metallic', 'apparent', got 'Metallic'",
+    ),
+    "tension_min_ge_max": (
+        lambda: validate_tension_window(
+            {"breaking_load_n": 1000, "tension_min_n": [10, 200, 10], "tension_max_n": [500, 200, 500]}, m=3
+        ),
+        "cable.tension_min_n[1]: must be < cable.tension_max_n[1], got 200 >= 200",
+    ),
+    "tension_max_above_breaking": (
+        lambda: validate_tension_window({"breaking_load_n": [1000, 800], "tension_max_n": 900}, m=2),
+        "cable.tension_max_n[1]: must be <= cable.breaking_load_n[1], got 900 > 800",
+    ),
+    "tension_missing_breaking": (
+        lambda: validate_tension_window({"tension_max_n": 900}, m=2),
+        "cable.breaking_load_n: required key is missing",
+    ),
+    "pulley_cog_y": (
+        lambda: validate_pulley({**UNIVERSAL, "cog_m": [0.0, 0.01, 0.0]}),
+        "pulley.cog_m: the y component must be 0 (sheave plane x-z), got 0.01",
+    ),
+    "pulley_alpha_above_180": (
+        lambda: validate_pulley({**UNIVERSAL, "alpha_max_deg": 181}),
+        "pulley.alpha_max_deg: must be in (0, 180], got 181",
+    ),
+    "pulley_point_with_cog": (
+        lambda: validate_pulley({"cog_m": [0.0, 0.0, 0.1]}),
+        "pulley.cog_m: must be absent or zero for kind = 'point', got [0.0, 0.0, 0.1]",
+    ),
+    "winch_universal_not_below": (
+        lambda: validate_winch({"exits_m": [list(p) for p in EXITS]}, "universal", EXITS),
+        "winch.exits_m[0]: must be straight below its universal joint geometry.exits_m[0] (0, 50, 50)",
+    ),
+    "winch_universal_needs_exits": (
+        lambda: validate_winch({}, "universal", EXITS),
+        "winch.exits_m: required key is missing",
+    ),
+    "winch_rigid_coincident": (
+        lambda: validate_winch(
+            {"dead_length": "rigid", "exits_m": [[0, 0, 0], [0, 0, 0], list(EXITS[2])]}, "point", EXITS
+        ),
+        "winch.exits_m[2]: coincides with its cable's exit geometry.exits_m[2] (86.6, 0, 50)",
+    ),
+    "helix_coeffs_shape": (
+        lambda: validate_helix({**BASE["trajectory"]["helix"], "coeffs": 0.0}, FRAME, 3),
+        "trajectory.helix.coeffs: must be a list of 6 numbers, got 0.0",
+    ),
+    "helix_start_outside": (
+        lambda: validate_helix({**BASE["trajectory"]["helix"], "radius_m": 80.0}, FRAME, 3),
+        "trajectory.helix: start pose (103.86, 0, 5) is outside the frame (-10, -60, 0)..(100, 60, 50)",
+    ),
+    "trapezoid_decel_nonpositive": (
+        lambda: validate_trapezoid({**BASE["trajectory"]["trapezoid"], "decel_m_s2": [1, 0, 1]}, FRAME, 3),
+        "trajectory.trapezoid.decel_m_s2[1]: must be > 0, got 0",
+    ),
+    "trapezoid_instant_with_bad_decel": (
+        lambda: validate_trapezoid(
+            {**BASE["trajectory"]["trapezoid"], "stop": "instant", "decel_m_s2": -1}, FRAME, 3
+        ),
+        "trajectory.trapezoid.decel_m_s2: must be absent when stop = 'instant'",
+    ),
+    "trajectories_unknown_kind": (
+        lambda: validate_trajectories({"circle": {}}, FRAME, 3),
+        "trajectory.circle: unknown key; expected one of helix, trapezoid",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(STEP_ERRORS))
+def test_step_rejects(case):
+    step, expected = STEP_ERRORS[case]
+    with pytest.raises(RobotFileError) as info:
+        step()
+    msg = str(info.value)
+    assert msg.startswith(expected), msg
+    assert msg.endswith("(in <dict>)"), msg
+
+
+def _validated4(diameter_m=0.004):
+    """A hand-written `validate_sections` result: 4 cables, universal pulleys, rigid dead lengths."""
+    exits = [(1.0, 1.0, 2.0), (-1.0, 1.0, 2.0), (-1.0, -1.0, 2.0), (1.0, -1.0, 2.0)]
+    return {
+        "header": {"name": "hand4", "description": "d", "source": "s", "provenance": {}},
+        "platform": {"mass": 12.0, "g": 9.81},
+        "frame": {"frame_min": (-1.0, -1.0, 0.0), "frame_max": (1.0, 1.0, 2.0)},
+        "geometry": {"exits": exits},
+        "cable": {
+            "E": (1.0e11, 1.1e11, 0.9e11, 1.05e11),
+            "area": (math.pi * diameter_m**2 / 4,) * 4,
+            "area_kind": "apparent",
+            "linear_mass": (0.01,) * 4,
+            "damping": (0.0, 1.0, 2.0, 3.0),
+            "breaking_load": (2000.0,) * 4,
+            "tension_min": (10.0,) * 4,
+            "tension_max": (1000.0, 1100.0, 1200.0, 1300.0),
+        },
+        "pulley": {
+            "kind": "universal",
+            "radius": 0.05,
+            "lever_arm": 0.1,
+            "weight": 5.0,
+            "cog": (-0.03, 0.0, 0.01),
+            "alpha_max_deg": 45.0,
+        },
+        "winch": {"dead_length": "rigid", "winch_exits": [(x, y, 0.0) for x, y, _ in exits]},
+        "trajectories": {},
+    }
+
+
+def test_build_robot_from_a_hand_written_validated_dict():
+    v = _validated4(diameter_m=0.004)
+    r = build_robot(v)
+    assert r.name == "hand4" and r.area_kind == "apparent" and r.dead_length == "rigid" and r.n_cables == 4
+    assert r.pulley.kind == "universal"
+    for leaf in jax.tree_util.tree_leaves(r):
+        assert leaf.dtype == jnp.float64
+    area = math.pi * 0.002**2  # pi r^2 of the 4 mm cable
+    np.testing.assert_allclose(r.area, area, rtol=1e-15)
+    np.testing.assert_allclose(r.EA, np.array([1.0, 1.1, 0.9, 1.05]) * 1e11 * area, rtol=1e-15)
+    assert float(r.pulley.alpha_max) == pytest.approx(math.pi / 4, rel=1e-15)  # 45 degrees in radians
+    assert v["pulley"]["alpha_max_deg"] == 45.0  # the validated dict is not modified
+    np.testing.assert_array_equal(r.exits, np.array(v["geometry"]["exits"]))
+    np.testing.assert_array_equal(r.winch_exits[:, 2], 0.0)
+    np.testing.assert_array_equal(r.tension_max, [1000.0, 1100.0, 1200.0, 1300.0])
+    np.testing.assert_array_equal(r.damping, [0.0, 1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(r.pulley.cog, [-0.03, 0.0, 0.01])
+    assert float(r.mass * r.g) == pytest.approx(12.0 * 9.81) and r.frame_max.shape == (3,)
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_load_robot_dict_is_the_composition_of_the_steps(name):
+    d = tomllib.loads(Path(load_robot(name).path).read_text())
+    a = load_robot_dict(d).robot
+    b = build_robot(validate_sections(parse_sections(d)))
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
