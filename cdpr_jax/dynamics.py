@@ -24,6 +24,7 @@ from .cable.tension import CableState, TensionLaw
 from .kinematics import cable_components, cable_lengths, cable_vectors, wrench_matrix
 from .modal import axial_stiffness, natural_modes
 from .robot import Robot
+from .status import Status
 from .tension_distribution import distribute_tensions
 from .trajectory import Trajectory
 
@@ -92,7 +93,7 @@ class SimulationResult(eqx.Module):
     num_steps: Int[Array, ""]
     num_accepted: Int[Array, ""]
     num_rejected: Int[Array, ""]
-    status: Int[Array, ""]  # 0: success (diffrax RESULTS), otherwise the solver failed
+    status: Int[Array, ""]  # Status.CONVERGED: diffrax succeeded; Status.NOT_CONVERGED: it failed
 
     @property
     def reachable(self) -> Bool[Array, ""]:
@@ -104,7 +105,7 @@ class SimulationResult(eqx.Module):
         """Solver succeeded, the initial equilibrium is in the tension window, the inputs are reachable,
         and every output is finite."""
         finite = jnp.all(jnp.isfinite(self.p), axis=(-2, -1))
-        return (self.status == 0) & self.equilibrium_feasible & self.reachable & finite
+        return (self.status == Status.CONVERGED) & self.equilibrium_feasible & self.reachable & finite
 
 
 def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm):
@@ -204,7 +205,7 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result, modal=True) -> Simul
         num_steps=stats["num_steps"],
         num_accepted=stats["num_accepted_steps"],
         num_rejected=stats["num_rejected_steps"],
-        status=jnp.asarray(result._value, dtype=int),
+        status=jnp.where(diffrax.is_successful(result), Status.CONVERGED, Status.NOT_CONVERGED).astype(int),
     )
 
 

@@ -24,13 +24,12 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from . import pulley as pl
-from .cable.catenary import _span_parts
+from .cable.catenary import span
 from .kinematics import forward_kinematics
 from .robot import Robot
+from .solvers import Dogleg, Newton, NewtonThenDogleg
+from .status import Status, retry_wins
 from .tension_distribution import distribute_tensions
-
-STATUS = ("converged", "not_converged", "slack", "tension_window", "pulley_limit")
-"""Names of the `status` codes of `DirectGeometry` (and of `InverseGeometry`, where `slack` is unused)."""
 
 _EZ = jnp.array([0.0, 0.0, 1.0])
 
@@ -60,7 +59,7 @@ class InverseGeometry(eqx.Module):
     inside_frame: Bool[Array, ""]
     converged: Bool[Array, ""]
     iterations: Int[Array, ""]
-    status: Int[Array, ""]
+    status: Int[Array, ""]  # a `cdpr_jax.status.Status` code
 
     @property
     def accessible(self) -> Bool[Array, ""]:
@@ -95,17 +94,24 @@ class DirectGeometry(eqx.Module):
     residual: Float[Array, ""]  # max-norm of the scaled residual at the returned point
     iterations: Int[Array, ""]
     converged: Bool[Array, ""]
-    status: Int[Array, ""]
+    status: Int[Array, ""]  # a `cdpr_jax.status.Status` code
 
     @property
     def ok(self) -> Bool[Array, ""]:
-        return self.status == 0
+        return self.status == Status.CONVERGED
+
+    @property
+    def failures(self) -> Int[Array, ""]:
+        """1 where the solve did not converge (the batch engine's retry criterion), else 0."""
+        return (self.status == Status.NOT_CONVERGED).astype(jnp.int32)
 
 
 def _status(converged, slack, window_ok, pulley_ok):
-    return jnp.where(
-        ~converged, 1, jnp.where(slack, 2, jnp.where(~window_ok, 3, jnp.where(~pulley_ok, 4, 0)))
-    ).astype(jnp.int32)
+    """The first failed check, in the order of `Status` (not converged, slack, window, pulley)."""
+    s = jnp.where(~pulley_ok, Status.PULLEY_LIMIT, Status.CONVERGED)
+    s = jnp.where(~window_ok, Status.TENSION_WINDOW, s)
+    s = jnp.where(slack, Status.SLACK, s)
+    return jnp.where(~converged, Status.NOT_CONVERGED, s).astype(jnp.int32)
 
 
 def _dead_terms(robot: Robot):
@@ -264,7 +270,7 @@ def inverse_geometry(
 def _span_signed(H, V_A, L, EA, w):
     """Irvine span for a horizontal force of either sign: `(sign(H) X(|H|), Z(|H|))`, smooth through 0."""
     pos = H >= 0
-    X, Z = _span_parts(jnp.where(pos, H, -H), V_A, L, EA, w)
+    X, Z = span(jnp.where(pos, H, -H), V_A, L, EA, w)
     return jnp.where(pos, X, -X), Z
 
 
@@ -297,7 +303,7 @@ def _cable_state(robot: Robot, P, rest, lengths):
         TuD = jnp.hypot(Hu, VuD)
         t_D = jnp.stack([Hu, VuD]) / TuD
         D = pl.contact_point(H, t_D, pul.radius)
-        Xu, Zu = _span_parts(Hu, VuD, Lu, EA_i, w_i)
+        Xu, Zu = span(Hu, VuD, Lu, EA_i, w_i)
         VdK = VdC + wd_i * Ld
         if point:
             K, t_K, wrap_len = H, jnp.zeros(2), jnp.zeros(())
@@ -429,30 +435,56 @@ class _BlockArrowNewton(optx.Newton):
         return new_y, new_state, aux
 
 
-def _initial_unknowns(robot: Robot, guess):
-    """Unknown vector from the rigid solution (`InverseGeometry`: straight tensions, unstrained lengths
-    `l / (1 + T / EA)`) or from an equilibrium (`DirectGeometry`: its own unknowns, a continuation start)."""
-    F = _force_scale(robot)
-    if isinstance(guess, DirectGeometry):
-        rest = [guess.beta, guess.H_u / F, guess.V_uD / F, guess.useful_length, guess.H_d / F, guess.V_dC / F]
-        return jnp.concatenate([guess.p, jnp.stack([*rest, guess.dead_length]).reshape(-1)])
+class WarmStart(eqx.Module):
+    """The unknowns of an equilibrium in physical units (a light continuation start; see `warm_start`)."""
+
+    p: Float[Array, "3"]
+    beta: Float[Array, " m"]
+    H_u: Float[Array, " m"]
+    V_uD: Float[Array, " m"]
+    useful_length: Float[Array, " m"]
+    H_d: Float[Array, " m"]
+    V_dC: Float[Array, " m"]
+    dead_length: Float[Array, " m"]
+
+
+def warm_start(d: DirectGeometry) -> WarmStart:
+    """The unknowns of `d` alone, to start the solve of a nearby problem (other moduli, mass, ...)."""
+    return WarmStart(d.p, d.beta, d.H_u, d.V_uD, d.useful_length, d.H_d, d.V_dC, d.dead_length)
+
+
+def rigid_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
+    """The unknowns of the rigid solution `inv` (straight cables at the inverse model's tensions, unstrained
+    lengths `l / (1 + T / EA)` with this robot's moduli): the default start of the direct model."""
     EA_d, w_d, _ = _dead_terms(robot)
-    T = guess.tension
-    hu, vu = (T * guess.t_useful[:, 0]) / F, (T * guess.t_useful[:, 1]) / F
-    Lu = guess.useful_length / (1.0 + T / robot.EA)
-    Ld = guess.dead_length / (1.0 + T / EA_d)
+    T = inv.tension
+    Lu = inv.useful_length / (1.0 + T / robot.EA)
+    Ld = inv.dead_length / (1.0 + T / EA_d)
     if robot.pulley.kind == "point":
         d = robot.exits - robot.winch_exits
         nd = jnp.linalg.norm(d, axis=-1)
         nd = jnp.where(nd > 0, nd, 1.0)
         t_K = jnp.stack([jnp.hypot(d[:, 0], d[:, 1]) / nd, d[:, 2] / nd], axis=-1)
     else:
-        t_K = guess.t_dead
-    hd = T * t_K[:, 0] / F
-    vd = (T * t_K[:, 1] - w_d * Ld) / F
+        t_K = inv.t_dead
+    Hd = T * t_K[:, 0]
+    VdC = T * t_K[:, 1] - w_d * Ld
     if robot.pulley.kind == "point" and robot.dead_length == "none":
-        hd, vd, Ld = jnp.zeros_like(hd), jnp.zeros_like(vd), jnp.zeros_like(Ld)
-    return jnp.concatenate([guess.p, jnp.stack([guess.beta, hu, vu, Lu, hd, vd, Ld]).reshape(-1)])
+        Hd, VdC, Ld = jnp.zeros_like(Hd), jnp.zeros_like(VdC), jnp.zeros_like(Ld)
+    return WarmStart(inv.p, inv.beta, T * inv.t_useful[:, 0], T * inv.t_useful[:, 1], Lu, Hd, VdC, Ld)
+
+
+def initial_unknowns(robot: Robot, guess: InverseGeometry | DirectGeometry | WarmStart) -> Float[Array, " n"]:
+    """Unknown vector from the rigid solution (`InverseGeometry`: `rigid_start`) or from an equilibrium
+    (`DirectGeometry` / `WarmStart`: its own unknowns, a continuation start), scaled by this robot's
+    weight."""
+    if isinstance(guess, InverseGeometry):
+        guess = rigid_start(robot, guess)
+    elif isinstance(guess, DirectGeometry):
+        guess = warm_start(guess)
+    F = _force_scale(robot)
+    rest = [guess.beta, guess.H_u / F, guess.V_uD / F, guess.useful_length, guess.H_d / F, guess.V_dC / F]
+    return jnp.concatenate([guess.p, jnp.stack([*rest, guess.dead_length]).reshape(-1)])
 
 
 def rigid_guess(robot: Robot, lengths: ArrayLike, *, sweeps: int = 4) -> InverseGeometry:
@@ -473,61 +505,55 @@ def rigid_guess(robot: Robot, lengths: ArrayLike, *, sweeps: int = 4) -> Inverse
     return inverse_geometry(robot, p)
 
 
-def direct_geometry(
-    robot: Robot,
-    lengths: ArrayLike,
-    E: ArrayLike | None = None,
-    guess: InverseGeometry | DirectGeometry | None = None,
-    *,
-    rtol: float = 1e-10,
-    atol: float = 1e-10,
-    max_steps: int = 32,
-    window_tol: float = 1e-2,
-    solver: str = "newton",
-) -> DirectGeometry:
-    """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium for unstrained total lengths
-    `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
+Solver = Newton | Dogleg | NewtonThenDogleg
+NEWTON = Newton()
 
-    `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`), or the
-    `DirectGeometry` of a nearby problem (continuation: e.g. the nominal moduli's equilibrium for a
-    perturbed modulus).
-    The `7 m + 3` scaled equations of `docs/statics-model.md` are solved with `solver`:
-    `"newton"`: `optimistix.Newton` with a block-arrow Schur-complement step (fast, 4-6 steps from the
-    inverse model; it can diverge where a cable nearly slackens, e.g. at the edge of the workspace);
-    `"dogleg"`: `optimistix.Dogleg` (trust region, robust, ~3x the steps); `"auto"`: Newton, then Dogleg
-    from the same start where Newton failed (`lax.cond`: under `vmap` both run; batch drivers use
-    `cdpr_jax.workspace.direct_batch` instead). Gradients by the implicit function theorem whatever the
-    solver. `status` (see `STATUS`) flags non-convergence, slack useful segments, tensions outside the
-    window by more than `window_tol` (relative) and pulley angles beyond `alpha_max`; check it before
-    using `p`.
-    """
-    if solver not in ("newton", "dogleg", "auto"):
-        raise ValueError(f"solver: expected 'newton', 'dogleg' or 'auto', got {solver!r}")
-    lengths = jnp.asarray(lengths, dtype=float)
-    if E is not None:
-        robot = robot.with_modulus(E)
-    if guess is None:
-        guess = rigid_guess(robot, lengths)
-    guess = jax.lax.stop_gradient(guess)
-    y0 = _initial_unknowns(robot, guess)
+
+def solve_unknowns(
+    robot: Robot, lengths: Float[Array, " m"], y0: Float[Array, " n"], solver: Solver
+) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
+    """`(y, solved, steps)`: the root of the `7 m + 3` scaled equations (`docs/statics-model.md`) from `y0`
+    with `solver` (implicit adjoint: gradients through `y` by the implicit function theorem)."""
     args = (robot, lengths)
 
-    def solve(kind, steps):
-        method = (
-            _BlockArrowNewton(rtol=rtol, atol=atol) if kind == "newton" else optx.Dogleg(rtol=rtol, atol=atol)
-        )
-        sol = optx.root_find(_residual, method, y0, args=args, max_steps=steps, throw=False)
+    def run(method, max_steps):
+        sol = optx.root_find(_residual, method, y0, args=args, max_steps=max_steps, throw=False)
         return sol.value, sol.result == optx.RESULTS.successful, sol.stats["num_steps"]
 
-    y, solved, steps = solve(
-        "newton" if solver == "auto" else solver, max_steps * (1 + 3 * (solver == "dogleg"))
-    )
-    if solver == "auto":
-        y, solved, steps = jax.lax.cond(
-            solved & jnp.all(jnp.isfinite(y)),
+    if isinstance(solver, Newton):
+        return run(_BlockArrowNewton(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
+    if isinstance(solver, Dogleg):
+        return run(optx.Dogleg(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
+    if isinstance(solver, NewtonThenDogleg):
+        y, solved, steps = solve_unknowns(robot, lengths, y0, solver.newton)
+        failures = (~(solved & jnp.all(jnp.isfinite(y)))).astype(jnp.int32)
+        return jax.lax.cond(
+            failures > 0,
+            lambda: _retry(robot, lengths, y0, solver.dogleg, (y, solved, steps)),
             lambda: (y, solved, steps),
-            lambda: solve("dogleg", 4 * max_steps),
         )
+    raise TypeError(f"solver: expected Newton, Dogleg or NewtonThenDogleg, got {solver!r}")
+
+
+def _retry(robot, lengths, y0, robust, first):
+    """The robust solve from the same start; kept under `status.retry_wins` (it converged)."""
+    y, solved, steps = solve_unknowns(robot, lengths, y0, robust)
+    ok = solved & jnp.all(jnp.isfinite(y))
+    st = jnp.where(ok, Status.CONVERGED, Status.NOT_CONVERGED)
+    wins = retry_wins(jnp.int32(1), (~ok).astype(jnp.int32), st)
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(wins, a, b), (y, solved, steps), first)
+
+
+def equilibrium(
+    robot: Robot,
+    lengths: Float[Array, " m"],
+    y: Float[Array, " n"],
+    solved: Bool[Array, ""],
+    steps: Int[Array, ""],
+    *,
+    window_tol: float = 1e-2,
+) -> DirectGeometry:
+    """The `DirectGeometry` (forces, angles, pulley loads, checks and status) at the unknowns `y`."""
     m = robot.n_cables
     P, rest = _unpack(y, m)
     _, _, out = _cable_state(robot, P, rest, lengths)
@@ -587,3 +613,35 @@ def direct_geometry(
         converged=converged,
         status=_status(converged, jnp.any(slack), window_ok, pulley_ok),
     )
+
+
+def direct_geometry(
+    robot: Robot,
+    lengths: ArrayLike,
+    E: ArrayLike | None = None,
+    guess: InverseGeometry | DirectGeometry | WarmStart | None = None,
+    *,
+    solver: Solver = NEWTON,
+    window_tol: float = 1e-2,
+) -> DirectGeometry:
+    """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium for unstrained total lengths
+    `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
+
+    `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`), or the
+    `DirectGeometry` of a nearby problem (continuation: e.g. the nominal moduli's equilibrium for a
+    perturbed modulus). Three steps, each usable alone: `initial_unknowns` (the start), `solve_unknowns`
+    (the root of Eq. 20 with `solver`, a `cdpr_jax.solvers` object: `Newton` (fast, 4-6 steps from the
+    inverse model; can diverge where a cable nearly slackens), `Dogleg` (robust) or `NewtonThenDogleg`;
+    batch drivers use `cdpr_jax.engine` instead of the latter) and `equilibrium` (forces, checks, status).
+    Gradients by the implicit function theorem whatever the solver. `status` (a `cdpr_jax.status.Status`)
+    flags non-convergence, slack useful segments, tensions outside the window by more than `window_tol`
+    (relative) and pulley angles beyond `alpha_max`; check it before using `p`.
+    """
+    lengths = jnp.asarray(lengths, dtype=float)
+    if E is not None:
+        robot = robot.with_modulus(E)
+    if guess is None:
+        guess = rigid_guess(robot, lengths)
+    y0 = initial_unknowns(robot, jax.lax.stop_gradient(guess))
+    y, solved, steps = solve_unknowns(robot, lengths, y0, solver)
+    return equilibrium(robot, lengths, y, solved, steps, window_tol=window_tol)

@@ -1,33 +1,33 @@
-"""Workspace error maps (accuracy paper, Sec. 4.1): grids, the accessible static workspace, `Delta p_n`.
+"""Workspace error maps (accuracy paper, Sec. 4.1, Fig. 9-13): the maps layer.
 
-This file owns the batch drivers around `cdpr_jax.statics`: pose grids (3-D boxes, horizontal planes,
-trajectories), the accessible static workspace mask (tension window, pulley limits, inside the frame) and
-the map `Delta p_n = p(L_T(p_ini), E_nom) - p_ini`, computed chunk by chunk. Every chunk is one jitted,
-vmapped call whose pose batch is sharded over all local devices (a 1-D `jax.sharding.Mesh` over the batch
-axis; with `jax.distributed` the mesh spans every process), and is written to disk as soon as it is done,
-so that a rerun with the same arguments resumes where an interrupted one stopped.
-
-`run_chunked` is the one chunk/resume/progress engine; `statics_map` plugs the statics into it (the
-worst-case maps of `cdpr_jax.uncertainty` plug in the same way).
+This file owns the map drivers: pose grids (3-D boxes, horizontal planes), the accessible static
+workspace mask (tension window, pulley limits, inside the frame), the map
+`Delta p_n = p(L_T(p_ini), E_nom) - p_ini` (`statics_chunk`, `statics_map`) and the worst-case fields
+`Delta p_max`, `delta p`, `Delta p_z` min / max (`worst_case_chunk`, `worst_case_map`). Every solve goes
+through the batch engine (`cdpr_jax.engine`: buckets, sharding over every device, Newton then Dogleg on
+the poses that failed), and every long sweep through `engine.run_chunked` (chunks on disk, resume,
+progress bar).
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-from collections.abc import Callable
-from functools import lru_cache
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from . import uncertainty as unc
+from .batch import direct_batch, inverse_batch
+from .engine import bucket_size, digest, run_chunked
 from .robot import Robot
-from .statics import STATUS, direct_geometry, inverse_geometry
+from .search import DEFAULT, SearchSettings, worst_case_batch
+from .solvers import MAPS, Retry
+from .status import Status, counts, failed
 
-NOT_COMPUTED = -1  # DGM status of a pose outside the accessible workspace (the DGM is not run there)
+__all__ = [
+    "box_grid", "plane_grid", "frame_bounds", "statics_chunk", "statics_chunk_with_inverse", "statics_map",
+    "worst_case_chunk", "worst_case_map", "summarise_map", "direct_batch", "run_chunked",
+]
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -58,197 +58,26 @@ def frame_bounds(robot: Robot, margin: float = 0.0) -> np.ndarray:
     return np.stack([lo, hi], axis=-1)
 
 
-# ----------------------------------------------------------------------------------------------------------
-# devices
-
-
-def batch_sharding():
-    """`NamedSharding` of a 1-D mesh over every device (all processes), or None with a single device."""
-    devices = jax.devices()
-    if len(devices) == 1:
-        return None
-    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
-    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-
-
-def device_map(fn: Callable, *arrays: np.ndarray, sharding=None):
-    """Apply the jitted batch function `fn` to host arrays whose leading axis is the batch, sharded.
-
-    The batch is padded (by repeating its first row) to a multiple of the device count; outputs are
-    gathered back to host numpy and cut to the input length.
-    """
-    n = arrays[0].shape[0]
-    if sharding is None:
-        out = fn(*(jnp.asarray(a) for a in arrays))
-        return jax.tree_util.tree_map(np.asarray, out)
-    n_dev = sharding.mesh.devices.size
-    n_pad = -(-n // n_dev) * n_dev
-    padded = [np.concatenate([a, np.repeat(a[:1], n_pad - n, axis=0)]) if n_pad > n else a for a in arrays]
-    dev = [jax.make_array_from_callback(a.shape, sharding, lambda idx, a=a: a[idx]) for a in padded]
-    out = fn(*dev)
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        out = multihost_utils.process_allgather(out, tiled=True)
-    return jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], out)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# chunk engine
-
-
-def _digest(obj) -> str:
-    h = hashlib.sha256()
-    for leaf in jax.tree_util.tree_leaves(obj):
-        a = np.asarray(leaf)
-        h.update(str((a.dtype, a.shape)).encode())
-        h.update(np.ascontiguousarray(a).tobytes())
-    h.update(str(jax.tree_util.tree_structure(obj)).encode())
-    return h.hexdigest()[:16]
-
-
-def run_chunked(
-    compute: Callable[[np.ndarray], dict[str, np.ndarray]],
-    points: np.ndarray,
-    *,
-    out_dir: Path | str | None = None,
-    key: dict | None = None,
-    chunk: int = 4096,
-    progress: bool = True,
-    desc: str = "poses",
-) -> dict[str, np.ndarray]:
-    """Run `compute` (host `(n, 3)` poses -> dict of arrays with leading axis `n`) over `points` in chunks.
-
-    With `out_dir`, chunk `k` is written to `out_dir/chunks/chunk_<k>.npz` as soon as it is computed
-    (atomically), and a chunk already there is loaded instead of recomputed: a rerun with the same
-    arguments resumes. `key` (any JSON-able description of the arguments, plus a digest of `points`)
-    goes to `out_dir/manifest.json`; a directory holding a map made with other arguments is refused.
-    """
-    from tqdm import tqdm  # the text bar: tqdm.auto would need ipywidgets in notebooks (else it warns)
-
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise ValueError(f"points: expected a non-empty (N, 3) array, got shape {points.shape}")
-    if chunk < 1:
-        raise ValueError(f"chunk: must be >= 1, got {chunk}")
-    n = len(points)
-    starts = list(range(0, n, chunk))
-    chunk_dir = None
-    if out_dir is not None:
-        out_dir = Path(out_dir)
-        chunk_dir = out_dir / "chunks"
-        chunk_dir.mkdir(parents=True, exist_ok=True)
-        manifest = {"key": key or {}, "points": _digest(points), "n": n, "chunk": chunk}
-        mpath = out_dir / "manifest.json"
-        if mpath.exists():
-            old = json.loads(mpath.read_text())
-            if old != manifest:
-                raise ValueError(
-                    f"{out_dir}: holds a map made with other arguments ({mpath}); use another --out "
-                    "or delete that directory"
-                )
-        elif jax.process_index() == 0:
-            mpath.write_text(json.dumps(manifest, indent=1))
-    parts: list[dict[str, np.ndarray]] = []
-    bar = tqdm(total=n, desc=desc, unit="pose", disable=not progress, smoothing=0.1)
-    for k, s in enumerate(starts):
-        pts = points[s : s + chunk]
-        path = chunk_dir / f"chunk_{k:05d}.npz" if chunk_dir is not None else None
-        if path is not None and path.exists():
-            with np.load(path) as z:
-                part = {name: z[name] for name in z.files}
-        else:
-            part = compute(pts)
-            if path is not None and jax.process_index() == 0:
-                tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, **part)
-                os.replace(tmp, path)
-        parts.append(part)
-        bar.update(len(pts))
-    bar.close()
-    return {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
-
-
-# ----------------------------------------------------------------------------------------------------------
-# statics map
-
-
-@lru_cache(maxsize=16)
-def _batched(kind: str, max_steps: int = 32, solver: str = "newton"):
-    if kind == "igm":
-        return jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
-
-    def dgm(robot, L, E, g):
-        return direct_geometry(robot, L, E, g, max_steps=max_steps, solver=solver)
-
-    return jax.jit(jax.vmap(dgm, in_axes=(None, 0, 0, 0)))
-
-
-FAST_STEPS = 6  # Newton steps of the first pass (converged poses need 4-6 from the inverse model's start)
-
-
-def direct_batch(robot: Robot, lengths: np.ndarray, E: np.ndarray, guess, *, sharding=None, bucket: int = 0):
-    """`direct_geometry` over a batch (host arrays), in two passes so that a few hard poses do not hold the
-    whole vmapped batch in lockstep: every pose with Newton and `FAST_STEPS` (6) steps, then the poses that
-    did not converge again with the robust Dogleg solver (128 steps; a small batch)."""
-    n_dev = 1 if sharding is None else sharding.mesh.devices.size
-    flat, tree = jax.tree_util.tree_flatten(guess)
-
-    def run(idx, steps, size, solver="newton"):
-        size = -(-size // n_dev) * n_dev
-        take = np.concatenate([idx, np.repeat(idx[:1], max(size - len(idx), 0))])
-        fn = _batched("dgm", steps, solver)
-        leaves = [np.asarray(x)[take] for x in flat]
-        out = device_map(
-            lambda L, Eb, *lv: fn(robot, L, Eb, jax.tree_util.tree_unflatten(tree, lv)),
-            lengths[take],
-            E[take],
-            *leaves,
-            sharding=sharding,
-        )
-        return jax.tree_util.tree_map(lambda x: np.asarray(x)[: len(idx)], out)
-
-    n = len(lengths)
-    out = run(np.arange(n), FAST_STEPS, _buckets(n, max(bucket, n), n_dev))
-    again = np.flatnonzero(out.status == 1)
-    if len(again):
-        retry = run(
-            again, 32, max(8, 1 << (len(again) - 1).bit_length()), "dogleg"
-        )  # powers of 2: few compiles
-        out = jax.tree_util.tree_map(lambda a, b: _put(a, again, b), out, retry)
-    return out
-
-
-def _put(a, idx, b):
-    a = np.array(a)
-    a[idx] = b
-    return a
-
-
-def _buckets(n: int, chunk: int, n_dev: int) -> int:
-    """Smallest of `chunk, chunk/2, chunk/4, chunk/8` (device multiples) holding `n`: few compiles."""
-    size = chunk
-    while size // 2 >= n and size // 2 >= max(chunk // 8, 1):
-        size //= 2
-    return -(-size // n_dev) * n_dev
-
-
-def statics_chunk(robot: Robot, pts: np.ndarray, E: np.ndarray | None = None, *, chunk: int | None = None):
+def statics_chunk(
+    robot: Robot, pts: np.ndarray, E: np.ndarray | None = None, *, chunk: int | None = None,
+    strategy: Retry = MAPS,
+):
     """IGM at every pose of `pts`, then the DGM (`E`, default `robot.E`) on the accessible ones.
 
     Returns a dict of host arrays (leading axis `len(pts)`); DGM fields are NaN and `dgm_status` is
-    `NOT_COMPUTED` outside the accessible workspace.
+    `Status.NOT_COMPUTED` outside the accessible workspace.
     """
-    return statics_chunk_with_inverse(robot, pts, E, chunk=chunk)[0]
+    return statics_chunk_with_inverse(robot, pts, E, chunk=chunk, strategy=strategy)[0]
 
 
-def statics_chunk_with_inverse(robot: Robot, pts: np.ndarray, E=None, *, chunk: int | None = None):
+def statics_chunk_with_inverse(
+    robot: Robot, pts: np.ndarray, E=None, *, chunk: int | None = None, strategy: Retry = MAPS
+):
     """`(statics_chunk(...), inv)`: also the `InverseGeometry` of every pose (host arrays), for callers that
     go on from the IGM (the worst-case search)."""
-    sharding = batch_sharding()
     n = len(pts)
-    igm_fn = _batched("igm")
-    inv = device_map(lambda P: igm_fn(robot, P), pts, sharding=sharding)
+    cap = bucket_size(n, chunk or n)
+    inv = inverse_batch(robot, pts, cap=cap)
     acc = np.asarray(inv.accessible)
     m = robot.n_cables
     res = {
@@ -264,7 +93,7 @@ def statics_chunk_with_inverse(robot: Robot, pts: np.ndarray, E=None, *, chunk: 
         "f_p": inv.f_p,
         "p": np.full((n, 3), np.nan),
         "tension": np.full((n, m), np.nan),
-        "dgm_status": np.full(n, NOT_COMPUTED, dtype=np.int32),
+        "dgm_status": np.full(n, Status.NOT_COMPUTED, dtype=np.int32),
         "iterations": np.zeros(n, dtype=np.int32),
         "residual": np.full(n, np.nan),
     }
@@ -272,7 +101,7 @@ def statics_chunk_with_inverse(robot: Robot, pts: np.ndarray, E=None, *, chunk: 
     if len(idx):
         guess = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], inv)
         E_b = np.broadcast_to(np.asarray(robot.E if E is None else E, dtype=float), (len(idx), m)).copy()
-        out = direct_batch(robot, guess.lengths, E_b, guess, sharding=sharding, bucket=chunk or n)
+        out = direct_batch(robot, guess.lengths, E_b, guess, strategy=strategy, cap=cap)
         res["p"][idx] = out.p
         res["tension"][idx] = out.tension
         res["dgm_status"][idx] = out.status
@@ -293,7 +122,7 @@ def statics_map(
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
     """`Delta p_n` and the accessible static workspace over `points` (chunked, resumable, sharded)."""
-    key = {"robot": _digest(robot), "dead_length": robot.dead_length, **(key or {})}
+    key = {"robot": digest(robot), "dead_length": robot.dead_length, **(key or {})}
     return run_chunked(
         lambda pts: statics_chunk(robot, pts, chunk=chunk),
         points,
@@ -309,14 +138,16 @@ def summarise_map(res: dict[str, np.ndarray]) -> dict:
     """min / max / median `dp_n_mm` over the accessible poses, feasible fraction, solver failures."""
     acc = res["accessible"]
     st = res["dgm_status"]
-    ok = acc & (st != 1) & np.isfinite(res["dp_n_mm"])
+    ok = acc & ~failed(st) & np.isfinite(res["dp_n_mm"])
     d = res["dp_n_mm"][ok]
+    by_name = counts(st, where=acc)
+    by_name.pop(Status.NOT_COMPUTED.label)
     out = {
         "n_poses": int(len(acc)),
         "accessible_fraction": float(np.mean(acc)),
         "feasible_fraction": float(np.mean(res["feasible"])),
-        "solver_failures": int(np.sum(acc & (st == 1))),
-        "dgm_status_counts": {STATUS[s]: int(np.sum(acc & (st == s))) for s in range(len(STATUS))},
+        "solver_failures": int(np.sum(acc & failed(st))),
+        "dgm_status_counts": by_name,
     }
     if len(d):
         pts = res["p_ini"][ok]
@@ -328,3 +159,69 @@ def summarise_map(res: dict[str, np.ndarray]) -> dict:
             "argmax_m": pts[np.argmax(d)].tolist(),
         }
     return out
+
+
+def worst_case_chunk(
+    robot: Robot,
+    box: unc.Box,
+    pts: np.ndarray,
+    *,
+    z_range: bool = False,
+    settings: SearchSettings = DEFAULT,
+    chunk: int | None = None,
+) -> dict:
+    """The statics map fields of `statics_chunk` plus, on the accessible poses, `dp_max_mm` (Eq. 25),
+    `delta_p_mm` (`|Delta p - Delta p_n|` at the maximiser), `dp_max_vec`, `wc_status`, `wc_failed` (solves
+    of the norm search that did not converge), and with `z_range` the min and max of `Delta p_z` over the
+    box (`dp_z_min_mm`, `dp_z_max_mm`, acc. Fig. 13)."""
+    res, inv_all = statics_chunk_with_inverse(robot, pts, chunk=chunk)
+    n = len(pts)
+    for k in ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm"):
+        res[k] = np.full(n, np.nan)
+    res["wc_status"] = np.full(n, Status.NOT_COMPUTED, dtype=np.int32)
+    res["wc_failed"] = np.zeros(n, dtype=np.int32)
+    res["dp_max_vec"] = np.full((n, 3), np.nan)
+    idx = np.flatnonzero(res["accessible"])
+    if len(idx) == 0:
+        return res
+    # every objective (the norm; with z_range also +-Delta p_z) in one search over (pose, objective) rows
+    W = [unc.objective_weights()] + (
+        [unc.objective_weights(2, 1.0), unc.objective_weights(2, -1.0)] if z_range else []
+    )
+    k = len(idx)
+    rows = np.tile(idx, len(W))
+    w_rows = np.repeat(np.stack([np.asarray(w) for w in W]), k, axis=0)
+    inv = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows], inv_all)
+    out = worst_case_batch(robot, box, inv, pts[rows], w_rows, settings=settings)
+    value = np.asarray(out.value)
+    res["dp_max_mm"][idx] = 1e3 * value[:k]
+    p_star = np.asarray(out.p_star)[:k]
+    res["delta_p_mm"][idx] = 1e3 * np.linalg.norm(p_star - res["p"][idx], axis=-1)
+    res["wc_status"][idx] = np.asarray(out.status)[:k]
+    res["wc_failed"][idx] = np.asarray(out.n_failed)[:k]
+    res["dp_max_vec"][idx] = p_star - pts[idx]
+    if z_range:
+        res["dp_z_max_mm"][idx] = 1e3 * value[k : 2 * k]
+        res["dp_z_min_mm"][idx] = -1e3 * value[2 * k : 3 * k]
+    return res
+
+
+def worst_case_map(
+    robot: Robot,
+    box: unc.Box,
+    points: np.ndarray,
+    *,
+    z_range: bool = False,
+    settings: SearchSettings = DEFAULT,
+    out_dir: Path | str | None = None,
+    key: dict | None = None,
+    chunk: int = 4096,
+    progress: bool = True,
+) -> dict[str, np.ndarray]:
+    """`worst_case_chunk` over `points` (chunked, resumable, sharded)."""
+    key = {"robot": digest(robot), "box": digest(box), "dead_length": robot.dead_length,
+           "settings": repr(settings), "z_range": z_range, **(key or {})}
+    return run_chunked(
+        lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk),
+        points, out_dir=out_dir, key=key, chunk=chunk, progress=progress, desc="worst case",
+    )

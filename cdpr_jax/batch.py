@@ -1,0 +1,103 @@
+"""The single-pose models over batches of rows, through the batch engine (`cdpr_jax.engine`).
+
+- `inverse_batch`: the inverse geometric model (acc. Sec. 2.1) at many poses (padded, sharded);
+- `direct_batch`: the direct geometrico-catenary model (acc. Sec. 2.2) on many (lengths, moduli, warm
+  start) rows, fast solver first and the robust one on the rows that failed (`cdpr_jax.solvers.MAPS`);
+- `evaluate_batch`: the worst-case objective and its gradient (`cdpr_jax.uncertainty.evaluate`) on many
+  (pose, parameters, weights) rows: the one compiled solve that every stage of the worst-case search,
+  the vertex certificate and the Omega samples share.
+
+Each compiled function is made once per solver (and, by `jax.jit`, per robot structure and bucket size)
+and takes the robot as an argument, so one compile serves every robot with the same structure.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import jax
+import numpy as np
+
+from . import uncertainty as unc
+from .engine import map_rows, solve_rows
+from .robot import Robot
+from .solvers import MAPS, Newton, Retry
+from .statics import (
+    DirectGeometry,
+    InverseGeometry,
+    WarmStart,
+    direct_geometry,
+    inverse_geometry,
+    rigid_start,
+)
+
+
+@lru_cache(maxsize=4)
+def _inverse_fn():
+    return jax.jit(jax.vmap(lambda robot, p: inverse_geometry(robot, p), in_axes=(None, 0)))
+
+
+@lru_cache(maxsize=4)
+def _rigid_start_fn():
+    return jax.jit(jax.vmap(rigid_start, in_axes=(None, 0)))
+
+
+def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = 4096, sharding="auto") -> WarmStart:
+    """`statics.rigid_start` of every row of `inv` for `robot`'s moduli (host arrays)."""
+    return map_rows(_rigid_start_fn(), robot, inv, cap=cap, sharding=sharding)
+
+
+@lru_cache(maxsize=16)
+def _direct_fn(solver):
+    def one(robot, row):
+        return direct_geometry(robot, row["lengths"], row["E"], row["guess"], solver=solver)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+
+
+@lru_cache(maxsize=16)
+def _evaluate_fn(solver):
+    def one(args, row):
+        robot, box = args
+        return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
+                            solver=solver)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+
+
+def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = 4096, sharding="auto") -> InverseGeometry:
+    """`inverse_geometry` at every row of `points` (host arrays out)."""
+    return map_rows(_inverse_fn(), robot, np.asarray(points, dtype=float), cap=cap, sharding=sharding)
+
+
+def direct_batch(
+    robot: Robot,
+    lengths: np.ndarray,
+    E: np.ndarray | None,
+    guess,
+    *,
+    strategy: Retry = MAPS,
+    cap: int = 4096,
+    sharding="auto",
+) -> DirectGeometry:
+    """`direct_geometry` over rows (host arrays: `lengths (n, m)`, `E (n, m)` or None for `robot.E`,
+    `guess` an `InverseGeometry` / `DirectGeometry` / `WarmStart` with leading axis `n`), by `strategy`
+    (default: Newton with 6 steps on every row, then Dogleg on the rows that did not converge)."""
+    lengths = np.asarray(lengths, dtype=float)
+    n, m = lengths.shape
+    E = np.broadcast_to(np.asarray(robot.E if E is None else E, dtype=float), (n, m))
+    rows = {"lengths": lengths, "E": E, "guess": guess}
+    return solve_rows(_direct_fn, robot, rows, strategy=strategy, cap=cap, sharding=sharding)
+
+
+EVALUATE = Retry(Newton(), None)
+"""The search's continuation solves: Newton from the box centre's equilibrium, no retry (a failed solve
+is counted in `n_failed` and never taken as the maximum)."""
+
+
+def evaluate_batch(
+    robot: Robot, box: unc.Box, rows: dict, *, strategy: Retry = EVALUATE, cap: int = 4096, sharding="auto"
+) -> unc.Evaluation:
+    """`uncertainty.evaluate` over rows `{"lengths" (n, m), "warm" (WarmStart, n), "p_ref" (n, 3),
+    "u" (n, k), "w" (n, 4)}` (host arrays out)."""
+    return solve_rows(_evaluate_fn, (robot, box), rows, strategy=strategy, cap=cap, sharding=sharding)

@@ -1,0 +1,433 @@
+"""The worst-case search (accuracy paper, Eq. 25: `Delta p_max = max over the box |p(theta) - p_ini|`, or
+the max / min of one component), the vertex certificate and the uncertainty region Omega (Sec. 2.3),
+over batches of poses.
+
+The search runs in stages, each one batch of `uncertainty.evaluate` rows (objective and gradient through
+the implicit adjoint) through the batch engine, so that every stage of every pose shares ONE compiled
+solve (`batch.evaluate_batch`) instead of tracing the direct model once per stage:
+
+0. the box centre's equilibrium from the inverse model (`batch.direct_batch`: Newton, then Dogleg on the
+   poses where it failed); every later solve starts from it (continuation);
+1. the linearisation `J = dp/du` at the centre (three rows per pose, one per component of `p`);
+2. screening: the vertices where the linearised objective is largest (all `2^k` ranked when
+   `k <= SCREEN_MAX_PARAMS`, else the gradient's vertex and the two signs of `J`'s leading right singular
+   vector), solved exactly, beside the first step of the ascent;
+3. projected Adam ascent (optax) from the centre, the linearised vertex and `n_random` random starts;
+4. a vertex polish: `polish` rounds of the best one-coordinate flip, from the ascent's maximiser snapped
+   to a vertex and from the best screened vertex (the maximum of a near-linear map is at a vertex).
+
+Solves that do not converge never count as the maximum; `n_failed` says how many there were.
+"""
+
+from __future__ import annotations
+
+import logging
+from functools import lru_cache
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import uncertainty as unc
+from .batch import direct_batch, evaluate_batch, inverse_batch, rigid_start_batch
+from .engine import bucket_size, next_pow2, take_rows
+from .robot import Robot
+from .solvers import ROBUST, Dogleg, Newton, Retry
+from .statics import DirectGeometry, InverseGeometry, WarmStart, warm_start
+from .status import Status, failed
+
+log = logging.getLogger(__name__)
+
+
+class SearchSettings(eqx.Module):
+    """Settings of the worst-case search (static: hashable, one compile per value)."""
+
+    n_random: int = eqx.field(static=True, default=1)
+    steps: int = eqx.field(static=True, default=5)
+    learning_rate: float = eqx.field(static=True, default=0.15)
+    polish: int = eqx.field(static=True, default=2)
+    n_screen: int = eqx.field(static=True, default=4)
+    seed: int = eqx.field(static=True, default=0)
+    centre: Retry = eqx.field(static=True, default=ROBUST)  # the centre's solve (from the inverse model)
+    solver: Newton | Dogleg = eqx.field(static=True, default=Newton())  # the continuation solves
+
+    def __check_init__(self):
+        if self.steps < 1 or self.polish < 0 or self.n_random < 0 or self.n_screen < 1:
+            raise ValueError(f"search settings: need steps >= 1, polish >= 0, n_random >= 0, n_screen >= 1; "
+                             f"got {self}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"search settings: learning_rate must be > 0, got {self.learning_rate}")
+
+
+DEFAULT = SearchSettings()
+
+
+class WorstCase(eqx.Module):
+    """Result of the search, per pose (leading axis `n` in `worst_case_batch`)."""
+
+    value: np.ndarray  # max of the objective (m): |Delta p| or +-Delta p_c
+    u_star: np.ndarray  # maximiser in normalised coordinates
+    p_star: np.ndarray  # position at the maximiser
+    status: np.ndarray  # direct-model status at the maximiser
+    iterations: np.ndarray
+    history: np.ndarray  # objective per start and ascent step
+    u_path_min: np.ndarray  # min and max of every ascent iterate (stays in [0, 1])
+    u_path_max: np.ndarray
+    n_failed: np.ndarray  # solves of the search that did not converge (> 0: part of the box unseen)
+    centre: WarmStart  # the box centre's equilibrium (the continuation start)
+
+
+@lru_cache(maxsize=8)
+def _adam(learning_rate: float):
+    opt = optax.adam(learning_rate)
+
+    @jax.jit
+    def step(u, g, state):
+        upd, state = opt.update(-g, state, u)  # ascent: optax minimises
+        return jnp.clip(optax.apply_updates(u, upd), 0.0, 1.0), state
+
+    return opt, step
+
+
+class _Context(eqx.Module):
+    """What every stage's rows carry from their pose."""
+
+    robot: Robot
+    box: unc.Box
+    lengths: np.ndarray
+    warm: object
+    p_ref: np.ndarray
+    W: np.ndarray
+    cap: int = eqx.field(static=True)
+    sharding: object = eqx.field(static=True)
+
+    def evaluate(self, pose: np.ndarray, U: np.ndarray, W: np.ndarray | None = None) -> unc.Evaluation:
+        """`uncertainty.evaluate` at rows `(pose[r], U[r], W[r])` (W default: each pose's objective)."""
+        rows = {
+            "lengths": self.lengths[pose],
+            "warm": take_rows(self.warm, pose),
+            "p_ref": self.p_ref[pose],
+            "u": np.asarray(U, dtype=float),
+            "w": self.W[pose] if W is None else np.asarray(W, dtype=float),
+        }
+        return evaluate_batch(self.robot, self.box, rows, cap=self.cap, sharding=self.sharding)
+
+
+def solve_at(
+    robot: Robot,
+    box: unc.Box,
+    inv: InverseGeometry,
+    u: np.ndarray,
+    *,
+    strategy: Retry = ROBUST,
+    cap: int = 4096,
+    sharding="auto",
+) -> unc.Evaluation:
+    """The direct model at normalised parameters `u` (`(k,)`, the same for every pose of `inv`, host
+    arrays) from the inverse model's rigid start, by `strategy` (Newton, then Dogleg where it failed),
+    through the search's compiled solve: the box centre's equilibrium, or the nominal one."""
+    u = np.asarray(u, dtype=float)
+    n = len(np.asarray(inv.lengths))
+    robot_u = unc.apply(robot, box.from_unit(jnp.asarray(u)))
+    rows = {
+        "lengths": np.asarray(inv.lengths),
+        "warm": rigid_start_batch(robot_u, inv, sharding=sharding),
+        "p_ref": np.asarray(inv.p),
+        "u": np.tile(u, (n, 1)),
+        "w": np.tile(np.asarray(unc.objective_weights()), (n, 1)),
+    }
+    return evaluate_batch(robot, box, rows, strategy=strategy, cap=cap, sharding=sharding)
+
+
+def nominal_solve(robot: Robot, box: unc.Box, inv: InverseGeometry, **kw) -> unc.Evaluation:
+    """The direct model of `robot` itself (its own parameters, inside the box or not) at every pose of
+    `inv`, through the search's compiled solve where the box can express them (else `batch.direct_batch`)."""
+    theta = {k: getattr(robot, k) for k in box.names}
+    u = np.asarray(box.to_unit(theta))
+    if np.allclose(np.concatenate([np.ravel(v) for v in box.from_unit(jnp.asarray(u)).values()]),
+                   np.concatenate([np.ravel(np.asarray(v)) for v in theta.values()]), rtol=1e-15, atol=0):
+        return solve_at(robot, box, inv, u, **kw)
+    d = direct_batch(robot, np.asarray(inv.lengths), None, inv, strategy=ROBUST)
+    n = len(np.asarray(inv.lengths))
+    return unc.Evaluation(np.zeros(n), np.zeros((n, box.size)), d.p, d.status, warm_start(d))
+
+
+def _stage_cap(n_rows_max: int, cap: int) -> int:
+    """One bucket for every stage of a search whose largest stage has `n_rows_max` rows (one compile)."""
+    return min(cap, next_pow2(n_rows_max, 8))
+
+
+def _masked(v, st):
+    return np.where(failed(st), -np.inf, v)
+
+
+def worst_case_batch(
+    robot: Robot,
+    box: unc.Box,
+    inv: InverseGeometry,
+    p_ref: np.ndarray,
+    weights: np.ndarray | None = None,
+    *,
+    settings: SearchSettings = DEFAULT,
+    cap: int = 4096,
+    sharding="auto",
+) -> WorstCase:
+    """The search at every pose of `inv` (host `InverseGeometry` of the nominal robot: the commanded lengths
+    and the warm start), maximising `w . (|d|, d)` with `d = p - p_ref` (`p_ref (n, 3)`, normally `inv.p`;
+    `weights (n, 4)`: `uncertainty.objective_weights` per pose, default the norm). Host arrays out."""
+    S = settings
+    p_ref = np.asarray(p_ref, dtype=float).reshape(-1, 3)
+    n, k = len(p_ref), box.size
+    norm_w = np.asarray(unc.objective_weights())
+    W = np.tile(norm_w, (n, 1)) if weights is None else np.asarray(weights, dtype=float)
+    if W.shape != (n, 4):
+        raise ValueError(f"weights: expected shape ({n}, 4), got {W.shape}")
+    poses = np.arange(n)
+    n_starts = 2 + S.n_random
+    if k <= unc.SCREEN_MAX_PARAMS:
+        V = unc.vertices(k)
+        n_cand = min(S.n_screen, len(V))
+    else:
+        n_cand = 3
+    widest = n * max(3, n_cand + n_starts, 2 * k + 1)
+    cap = _stage_cap(widest, cap)
+    log.info("worst-case search: %d pose(s), %d parameters; every stage in calls of %d rows", n, k, cap)
+
+    # 0. the centre's equilibrium: the continuation start of every later solve
+    centre = np.full(k, 0.5)
+    d_c = solve_at(robot, box, inv, centre, strategy=S.centre, cap=cap, sharding=sharding)
+    n_failed = failed(d_c.status).astype(np.int64)
+    ctx = _Context(robot, box, np.asarray(inv.lengths), d_c.warm, p_ref, W, cap, sharding)
+
+    # 1. linearisation at the centre: row c of J = gradient of (p - p_ref)_c
+    lin = ctx.evaluate(np.repeat(poses, 3), np.tile(centre, (3 * n, 1)),
+                       np.tile(np.eye(4)[1:], (n, 1)))
+    J = np.nan_to_num(lin.grad.reshape(n, 3, k))
+    d0 = lin.p.reshape(n, 3, 3)[:, 0] - p_ref
+    nd0 = np.maximum(np.linalg.norm(d0, axis=-1, keepdims=True), 1e-300)
+    g0 = np.einsum("nck,nc->nk", J, W[:, :1] * d0 / nd0 + W[:, 1:])
+    lin_vertex = (g0 >= 0).astype(float)
+
+    # 2. screening (and the ascent's first step, in the same call)
+    if k <= unc.SCREEN_MAX_PARAMS:
+        dl = d0[:, None, :] + np.einsum("vk,nck->nvc", V - 0.5, J)
+        lv = W[:, None, 0] * np.linalg.norm(dl, axis=-1) + np.einsum("nvc,nc->nv", dl, W[:, 1:])
+        top = np.argsort(-lv, axis=1, kind="stable")[:, :n_cand]
+        cand = V[top]
+    else:
+        v1 = np.linalg.svd(J, full_matrices=False)[2][:, 0]
+        cand = np.stack([lin_vertex, (v1 >= 0).astype(float), (v1 < 0).astype(float)], axis=1)
+    rand = np.asarray(jax.random.uniform(jax.random.PRNGKey(S.seed), (S.n_random, k)))
+    starts = np.concatenate(
+        [np.tile(centre, (n, 1, 1)), (0.5 + 0.45 * (2 * lin_vertex - 1))[:, None], np.tile(rand, (n, 1, 1))],
+        axis=1,
+    )
+    first = ctx.evaluate(
+        np.concatenate([np.repeat(poses, n_cand), np.repeat(poses, n_starts)]),
+        np.concatenate([cand.reshape(-1, k), starts.reshape(-1, k)]),
+    )
+    nc = n * n_cand
+    v_c = _masked(first.value[:nc], first.status[:nc]).reshape(n, n_cand)
+    p_c, st_c = first.p[:nc].reshape(n, n_cand, 3), first.status[:nc].reshape(n, n_cand)
+    n_failed += failed(st_c).sum(1)
+    j_c = np.argmax(v_c, axis=1)
+
+    # 3. projected Adam ascent from every start (rows: pose-major, start-minor)
+    opt, adam_step = _adam(S.learning_rate)
+    U = jnp.asarray(starts.reshape(-1, k))
+    state = opt.init(U)
+    pose_s = np.repeat(poses, n_starts)
+    best_v = np.full(n * n_starts, -np.inf)
+    best_u, best_p = np.asarray(U).copy(), np.full((n * n_starts, 3), np.nan)
+    best_st = np.full(n * n_starts, int(Status.NOT_CONVERGED))
+    hist = np.zeros((n * n_starts, S.steps))
+    lo, hi = np.full(n * n_starts, np.inf), np.full(n * n_starts, -np.inf)
+    ev = take_rows(first, slice(nc, None))
+    for t in range(S.steps + 1):
+        if t > 0:
+            ev = ctx.evaluate(pose_s, np.asarray(U))
+        bad = failed(ev.status)
+        n_failed += bad.reshape(n, n_starts).sum(1)
+        better = (ev.value > best_v) & ~bad
+        best_v = np.where(better, ev.value, best_v)
+        best_u = np.where(better[:, None], np.asarray(U), best_u)
+        best_p = np.where(better[:, None], ev.p, best_p)
+        best_st = np.where(better, ev.status, best_st)
+        if t == S.steps:
+            break
+        hist[:, t] = ev.value
+        U, state = adam_step(U, jnp.asarray(ev.grad), state)
+        lo, hi = np.minimum(lo, np.min(U, axis=1)), np.maximum(hi, np.max(U, axis=1))
+    i = np.argmax(best_v.reshape(n, n_starts), axis=1)
+    pick = lambda a: a.reshape(n, n_starts, *a.shape[1:])[poses, i]  # noqa: E731
+    u_star, v_best, p_best, st_best = pick(best_u), pick(best_v), pick(best_p), pick(best_st)
+
+    # 4. vertex polish from the snapped maximiser and the best screened vertex (2 starts per pose)
+    snap = np.round(u_star)
+    Ucur = np.stack([snap, cand[poses, j_c]], axis=1)  # (n, 2, k)
+    Vcur = np.stack([np.full(n, -np.inf), v_c[poses, j_c]], axis=1)
+    Pcur = np.stack([np.full((n, 3), np.nan), p_c[poses, j_c]], axis=1)
+    Scur = np.stack([np.full(n, int(Status.NOT_CONVERGED)), st_c[poses, j_c]], axis=1)
+    v_snap0 = st_snap0 = None
+    for r in range(max(S.polish, 1)):
+        nbrs = np.abs(Ucur[:, :, None, :] - np.eye(k))  # (n, 2, k, k)
+        U_r = nbrs.reshape(-1, k)
+        pose_r = np.repeat(poses, 2 * k)
+        if r == 0:  # the snapped vertex itself, in the same call
+            U_r, pose_r = np.concatenate([snap, U_r]), np.concatenate([poses, pose_r])
+        ev = ctx.evaluate(pose_r, U_r)
+        if r == 0:
+            v_snap0, st_snap0, p_snap0 = ev.value[:n], ev.status[:n], ev.p[:n]
+            n_failed += failed(st_snap0)
+            Vcur[:, 0], Pcur[:, 0], Scur[:, 0] = _masked(v_snap0, st_snap0), p_snap0, st_snap0
+            ev = take_rows(ev, slice(n, None))
+            if S.polish == 0:
+                break
+        vn = _masked(ev.value, ev.status).reshape(n, 2, k)
+        n_failed += failed(ev.status).reshape(n, 2 * k).sum(1)
+        j = np.argmax(vn, axis=2)
+        a0, a1 = np.meshgrid(poses, np.arange(2), indexing="ij")
+        up = vn[a0, a1, j] > Vcur
+        Ucur = np.where(up[..., None], nbrs[a0, a1, j], Ucur)
+        Vcur = np.where(up, vn[a0, a1, j], Vcur)
+        Pcur = np.where(up[..., None], ev.p.reshape(n, 2, k, 3)[a0, a1, j], Pcur)
+        Scur = np.where(up, ev.status.reshape(n, 2, k)[a0, a1, j], Scur)
+    j1 = np.argmax(Vcur, axis=1)
+    v_snap, u_snap, p_snap, st_snap = Vcur[poses, j1], Ucur[poses, j1], Pcur[poses, j1], Scur[poses, j1]
+    use = (v_snap >= v_best) & ~failed(st_snap)
+    return WorstCase(
+        value=np.where(use, v_snap, v_best),
+        u_star=np.where(use[:, None], u_snap, u_star),
+        p_star=np.where(use[:, None], p_snap, p_best),
+        status=np.where(use, st_snap, st_best).astype(np.int32),
+        iterations=np.full(n, S.steps * n_starts),
+        history=hist.reshape(n, n_starts, S.steps),
+        u_path_min=lo.reshape(n, n_starts).min(1),
+        u_path_max=hi.reshape(n, n_starts).max(1),
+        n_failed=n_failed.astype(np.int32),
+        centre=d_c.warm,
+    )
+
+
+def worst_case(
+    robot: Robot,
+    box: unc.Box,
+    p_ini,
+    *,
+    component: int | None = None,
+    sign: float = 1.0,
+    p_ref=None,
+    settings: SearchSettings = DEFAULT,
+) -> WorstCase:
+    """The search at one pose `p_ini` (lengths from the nominal robot's inverse model there), maximising
+    `|p - p_ref|` (default `p_ref = p_ini`) or `sign * (p - p_ref)_component`. Scalars out."""
+    p_ini = np.asarray(p_ini, dtype=float).reshape(1, 3)
+    inv = inverse_batch(robot, p_ini)
+    ref = p_ini if p_ref is None else np.asarray(p_ref, dtype=float).reshape(1, 3)
+    w = np.asarray(unc.objective_weights(component, sign))[None]
+    out = worst_case_batch(robot, box, inv, ref, w, settings=settings)
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[0], out)
+
+
+def positions(
+    robot: Robot, box: unc.Box, U, lengths, warm, p_ref=None, *, strategy: Retry = ROBUST, cap: int = 256
+) -> tuple[np.ndarray, np.ndarray]:
+    """`(p, status)` of the direct model at every row of normalised parameters `U` for one pose (its
+    `lengths`, a warm start `warm`: e.g. `WorstCase.centre` or the inverse model), through the search's
+    compiled solve; rows that fail with Newton are solved again with Dogleg."""
+    U = np.atleast_2d(np.asarray(U, dtype=float))
+    r = len(U)
+    if isinstance(warm, DirectGeometry):
+        warm = warm_start(warm)  # the search's own warm-start type: the same compiled solve
+    p_ref = np.zeros(3) if p_ref is None else np.asarray(p_ref, dtype=float)
+    rows = {
+        "lengths": np.tile(np.asarray(lengths, dtype=float), (r, 1)),
+        "warm": jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (r, *np.shape(x))), warm),
+        "p_ref": np.tile(p_ref, (r, 1)),
+        "u": U,
+        "w": np.tile(np.asarray(unc.objective_weights()), (r, 1)),
+    }
+    ev = evaluate_batch(robot, box, rows, strategy=strategy, cap=bucket_size(min(r, cap), cap))
+    return ev.p, ev.status
+
+
+def vertex_values(robot: Robot, box: unc.Box, lengths, warm, p_ref, *, component=None, sign=1.0):
+    """Objective at every vertex of the box (exhaustive): `(values, positions, status)`."""
+    w = np.asarray(unc.objective_weights(component, sign))
+    p, st = positions(robot, box, unc.vertices(box.size), lengths, warm)
+    d = p - np.asarray(p_ref, dtype=float)
+    return w[0] * np.linalg.norm(d, axis=-1) + d @ w[1:], p, st
+
+
+def omega_points(robot: Robot, box: unc.Box, lengths, warm, *, n_interior: int = 256, key=None):
+    """Platform positions over the box's vertices (if at most `2^SCREEN_MAX_PARAMS`) and `n_interior`
+    uniform samples: `(points, status, U)`."""
+    key = jax.random.PRNGKey(1) if key is None else key
+    k = box.size
+    U = [np.asarray(jax.random.uniform(key, (n_interior, k)))]
+    if k <= unc.SCREEN_MAX_PARAMS:
+        U.insert(0, unc.vertices(k))
+    U = np.concatenate(U)
+    p, st = positions(robot, box, U, lengths, warm)
+    return p, st, U
+
+
+def pose_accuracy(
+    robot: Robot,
+    box: unc.Box,
+    p_ini,
+    *,
+    n_interior: int = 256,
+    certificate: bool = True,
+    settings: SearchSettings = DEFAULT,
+) -> dict:
+    """Everything the accuracy paper reports at one pose (Table 1, Fig. 10), as host numpy values:
+
+    `dp_n` (vector, Eq. 24: the direct model of `robot` itself, whose parameters are the nominal ones the
+    lengths are computed with; the box need not be centred on them), `dp_max` (Eq. 25, value and vector),
+    `delta_p` (= `Delta p - Delta p_n` at the maximiser) and `delta_p_max` (the largest `|delta p|` over
+    the Omega points), the maximiser `theta_star`, the vertex maximum and `gap = vertex - search` (when the
+    box has at most `2^SCREEN_MAX_PARAMS` vertices: they are among the Omega points), the Omega points
+    and their convex-hull volume, statuses.
+    """
+    p_ini = np.asarray(p_ini, dtype=float).reshape(3)
+    log.info("pose %s: inverse model and nominal direct model", p_ini.tolist())
+    inv = inverse_batch(robot, p_ini[None])
+    d_n = nominal_solve(robot, box, inv)
+    wc = worst_case_batch(robot, box, inv, p_ini[None], settings=settings)
+    one = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], tree)  # noqa: E731
+    inv1, d_n, wc = one(inv), one(d_n), one(wc)
+    log.info("pose %s: Omega and the vertex certificate", p_ini.tolist())
+    pts, st, U = omega_points(robot, box, inv1.lengths, wc.centre, n_interior=n_interior)
+    ok = ~failed(st)
+    p_n = np.asarray(d_n.p)
+    out = {
+        "p_ini": p_ini,
+        "accessible": bool(inv1.accessible),
+        "igm_status": int(inv1.status),
+        "lengths": np.asarray(inv1.lengths),
+        "p_n": p_n,
+        "dp_n": p_n - p_ini,
+        "dgm_status_nominal": int(d_n.status),
+        "dp_max": float(wc.value),
+        "dp_max_vector": np.asarray(wc.p_star) - p_ini,
+        "delta_p": np.asarray(wc.p_star) - p_n,
+        "delta_p_max": float(np.max(np.linalg.norm(pts[ok] - p_n, axis=1))) if ok.any() else float("nan"),
+        "theta_star": {k: np.asarray(v) for k, v in box.from_unit(wc.u_star).items()},
+        "u_star": np.asarray(wc.u_star),
+        "status_star": int(wc.status),
+        "iterations": int(wc.iterations),
+        "n_failed": int(wc.n_failed),
+        "omega_points": pts,
+        "omega_status": st,
+        "omega_volume": unc.omega_volume(pts[ok]) if ok.sum() > 3 else float("nan"),
+    }
+    if certificate and box.size <= unc.SCREEN_MAX_PARAMS:
+        nv = 2**box.size
+        vals = np.linalg.norm(pts[:nv] - p_ini, axis=-1)
+        vok = ok[:nv]
+        out["vertex_max"] = float(np.max(vals[vok])) if vok.any() else float("nan")
+        out["gap"] = out["vertex_max"] - out["dp_max"]
+    return out
