@@ -27,7 +27,7 @@ from pathlib import Path
 
 ENV = "CDPR_JAX_CACHE_DIR"
 OFF = ("off", "0", "false", "no", "none", "")
-MIN_COMPILE_SECS = 0.2  # programs that compile faster than this are not worth a cache file
+MIN_COMPILE_SECS = 0.0  # every program: a second process then compiles nothing at all
 
 
 def default_dir() -> Path:

@@ -1,10 +1,10 @@
 """The accuracy study (accuracy paper, Sec. 4): the README's main job `cdpr-jax run` on the `am15` preset.
 
-I/O edge: builds the pose sets (Table 1 points P1 and P2, a workspace grid, a helical print path, the
-horizontal planes at 0 m and 7.5 m), runs `uncertainty.worst_case_chunk` over all of them in one
-resumable chunked pass (Delta p_n, Delta p_max, delta p, Delta p_z min / max per pose), the uncertainty
-regions Omega at P1 and P2 with their hull volumes and vertex certificates, and writes figures,
-`summary.json` and `report.md`.
+I/O edge, in steps: `table1` (`search.pose_accuracy` at the Table 1 points P1 and P2: Delta p_n,
+Delta p_max, delta p, the uncertainty region Omega with its hull volume and the vertex certificate),
+`study_sets` (a workspace grid, a helical print path, the horizontal planes at 0 m and 7.5 m), `map_sets`
+(`workspace.worst_case_map` over all of them in one resumable chunked pass: Delta p_n, Delta p_max,
+delta p, Delta p_z min / max per pose), then figures, `summary.json` and `report.md`.
 
 The paper's helix (Sec. 4.2, Figs. 11-12) is not given by parameters in the text; ours (`HELIX`) is a
 reconstruction: radius 2 m about the vertical axis, from 0.25 m to 13.25 m, 1 m pitch.
@@ -13,12 +13,16 @@ reconstruction: radius 2 m about the vertical axis, from 0.25 m to 13.25 m, 1 m 
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from ..robot_file import load_robot
-from ..statics import STATUS
+from ..status import failed
+from ..status import name as status_name
+
+log = logging.getLogger(__name__)
 
 PAPER = {
     "P1": {"p": (0.0, 0.0, 0.0), "dp_max_mm": 29.3, "dp_n_mm": 19.5, "delta_p_mm": 9.8, "omega_m3": 3.126e-6},
@@ -39,70 +43,74 @@ def helix_points(n: int) -> np.ndarray:
     return np.stack([HELIX["radius_m"] * np.cos(a), HELIX["radius_m"] * np.sin(a), z], axis=-1)
 
 
-def accuracy_study(
-    out: Path, *, grid=(7, 7, 8), plane=(7, 7), n_helix=40, n_interior=128, progress=True, dead_length=None
-) -> dict:
-    """Run the study into `out` (resumable: rerunning reuses finished chunks). Returns the summary dict."""
-    import jax
+def study_sets(robot, *, grid=(7, 7, 8), plane=(7, 7), n_helix=40) -> dict[str, np.ndarray]:
+    """The map pose sets: a workspace grid, the helical print path, the planes at 0 m and 7.5 m."""
+    from ..workspace import box_grid, frame_bounds, plane_grid
 
-    from ..plotting import accuracy_figures
-    from ..statics import direct_geometry, inverse_geometry
-    from ..uncertainty import modulus_box, omega_points, omega_volume, vertex_values, worst_case_chunk
-    from ..workspace import box_grid, frame_bounds, plane_grid, run_chunked
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    spec = load_robot("am15")
-    robot = spec.robot
-    if dead_length is not None:
-        import dataclasses
-
-        robot = dataclasses.replace(robot, dead_length=dead_length)
-    box = modulus_box(robot, 0.3)
     bounds = frame_bounds(robot)
-    sets = {
-        "table1": np.array([PAPER["P1"]["p"], PAPER["P2"]["p"]]),
+    return {
         "workspace": box_grid(bounds, grid),
         "helix": helix_points(n_helix),
         "plane_0": plane_grid(bounds, plane, 0.0),
         "plane_7.5": plane_grid(bounds, plane, 7.5),
     }
+
+
+def map_sets(robot, box, sets: dict, *, out_dir=None, key=None, progress=True, chunk=256) -> dict:
+    """`workspace.worst_case_map` (with the `Delta p_z` range) over all sets in one resumable pass,
+    split back per set."""
+    from ..workspace import worst_case_map
+
     pts = np.concatenate(list(sets.values()))
-    key = {
-        "study": "accuracy",
-        "grid": list(grid),
-        "plane": list(plane),
-        "n_helix": n_helix,
-        "dead_length": robot.dead_length,
-    }
-    res = run_chunked(
-        lambda p: worst_case_chunk(robot, box, p, z_range=True, chunk=256),
-        pts,
-        out_dir=out / "run",
-        key=key,
-        chunk=256,
-        progress=progress,
-        desc="accuracy study",
-    )
+    res = worst_case_map(robot, box, pts, z_range=True, out_dir=out_dir, key=key, chunk=chunk,
+                         progress=progress)
     parts, s = {}, 0
     for name, p in sets.items():
         parts[name] = {k: v[s : s + len(p)] for k, v in res.items()}
         s += len(p)
-    # Omega at P1, P2 (acc. Fig. 10) with the vertex certificate
-    omegas = {}
-    for _i, tag in enumerate(("P1", "P2")):
-        p = np.asarray(PAPER[tag]["p"])
-        inv = jax.jit(inverse_geometry)(robot, p)
-        pts_o, st, _ = omega_points(robot, box, inv.lengths, inv, n_interior=n_interior)
-        vals, _, vst = vertex_values(robot, box, inv.lengths, inv, p)
-        p_n = np.asarray(jax.jit(direct_geometry)(robot, inv.lengths, None, inv).p)
-        omegas[tag] = {
-            "points": pts_o,
-            "p_n": p_n,
-            "volume": omega_volume(pts_o[st != 1]),
-            "vertex_max_mm": 1e3 * float(np.max(vals[vst != 1])),
+    return parts
+
+
+def table1(robot, box, *, n_interior=128) -> dict[str, dict]:
+    """`search.pose_accuracy` (Delta p_n, Delta p_max, delta p, Omega, vertex certificate) at P1 and P2."""
+    from ..search import pose_accuracy
+
+    return {tag: pose_accuracy(robot, box, PAPER[tag]["p"], n_interior=n_interior) for tag in ("P1", "P2")}
+
+
+def accuracy_study(
+    out: Path, *, grid=(7, 7, 8), plane=(7, 7), n_helix=40, n_interior=128, progress=True, dead_length=None,
+    rel: float = 0.3,
+) -> dict:
+    """Run the study into `out` (resumable: rerunning reuses finished chunks). Returns the summary dict.
+
+    The modulus box is `E_nom +- rel` (acc. Eq. 23)."""
+    import dataclasses
+
+    from ..plotting import accuracy_figures
+    from ..uncertainty import modulus_box
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    robot = load_robot("am15").robot
+    if dead_length is not None:
+        robot = dataclasses.replace(robot, dead_length=dead_length)
+    box = modulus_box(robot, rel)
+    sets = study_sets(robot, grid=grid, plane=plane, n_helix=n_helix)
+    key = {"study": "accuracy", "grid": list(grid), "plane": list(plane), "n_helix": n_helix}
+    log.info("accuracy study: Table 1 points P1, P2 (search, Omega, vertex certificate)")
+    points = table1(robot, box, n_interior=n_interior)
+    log.info("accuracy study: worst-case maps over %d poses", sum(len(p) for p in sets.values()))
+    parts = map_sets(robot, box, sets, out_dir=out / "run", key=key, progress=progress)
+    omegas = {
+        tag: {
+            "points": a["omega_points"][~failed(a["omega_status"])],
+            "p_n": a["p_n"],
+            "volume": a["omega_volume"],
         }
-    summary = _summary(robot, parts, omegas)
+        for tag, a in points.items()
+    }
+    summary = _summary(robot, box, points, parts)
     np.savez(
         out / "accuracy.npz",
         **{f"{n}/{k}": v for n, d in parts.items() for k, v in d.items()},
@@ -129,22 +137,21 @@ def _stat(d: dict, field: str) -> dict | None:
     }
 
 
-def _summary(robot, parts, omegas) -> dict:
-    t1 = parts["table1"]
+def _summary(robot, box, points, parts) -> dict:
     table = []
-    for i, tag in enumerate(("P1", "P2")):
+    for tag, a in points.items():
         ours = {
-            "dp_max_mm": float(t1["dp_max_mm"][i]),
-            "dp_n_mm": float(t1["dp_n_mm"][i]),
-            "delta_p_mm": float(t1["delta_p_mm"][i]),
-            "omega_m3": omegas[tag]["volume"],
+            "dp_max_mm": 1e3 * a["dp_max"],
+            "dp_n_mm": 1e3 * float(np.linalg.norm(a["dp_n"])),
+            "delta_p_mm": 1e3 * float(np.linalg.norm(a["delta_p"])),
+            "omega_m3": a["omega_volume"],
         }
         row = {
             "point": tag,
             "p_ini_m": list(PAPER[tag]["p"]),
-            "accessible": bool(t1["accessible"][i]),
-            "status": STATUS[int(t1["wc_status"][i])] if t1["wc_status"][i] >= 0 else "not computed",
-            "vertex_max_mm": omegas[tag]["vertex_max_mm"],
+            "accessible": a["accessible"],
+            "status": status_name(a["status_star"]),
+            "vertex_max_mm": 1e3 * a["vertex_max"] if "vertex_max" in a else None,
         }
         for k, v in ours.items():
             row[k] = {"ours": v, "paper": PAPER[tag][k], "ratio": v / PAPER[tag][k]}
@@ -155,7 +162,7 @@ def _summary(robot, parts, omegas) -> dict:
     return {
         "robot": robot.name,
         "dead_length": robot.dead_length,
-        "E_box_pa": [float(0.7 * robot.E[0]), float(1.3 * robot.E[0])],
+        "E_box_pa": [float(np.min(box.lo["E"])), float(np.max(box.hi["E"]))],
         "table1": table,
         "workspace": {f: _stat(parts["workspace"], f) for f in ("dp_n_mm", "dp_max_mm", "delta_p_mm")}
         | {"accessible_fraction": float(np.mean(parts["workspace"]["accessible"]))},
