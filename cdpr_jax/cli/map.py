@@ -1,5 +1,5 @@
 """`cdpr-jax map`: Delta p_n (and with `--worst-case` Delta p_max, delta p) and the accessible static
-workspace over a grid, in resumable chunks (`workspace.statics_map`, `uncertainty.worst_case_chunk`)."""
+workspace over a grid, in resumable chunks (`workspace.statics_map`, `workspace.worst_case_map`)."""
 
 from __future__ import annotations
 
@@ -82,25 +82,18 @@ def handle(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     key = {"grid": list(shape), "bounds": bounds.tolist(), "command": "map"}
     if args.worst_case:
-        from ..uncertainty import worst_case_chunk
-
-        try:
-            from ..engine import digest, run_chunked
-        except ImportError:  # TODO engine: remove once cdpr_jax/engine.py is committed
-            from ..workspace import _digest as digest
-            from ..workspace import run_chunked
+        from ..workspace import worst_case_map
 
         box = box_from_args(robot, args, args.bounds_E)
-        key.update(worst_case=True, box=digest(box), robot=digest(robot), dead_length=robot.dead_length)
-        z_range = args.plane is not None
-        res = run_chunked(
-            lambda p: worst_case_chunk(robot, box, p, z_range=z_range, chunk=args.chunk),
+        res = worst_case_map(
+            robot,
+            box,
             pts,
+            z_range=args.plane is not None,
             out_dir=out,
-            key=key,
+            key={**key, "worst_case": True},
             chunk=args.chunk,
             progress=not args.no_progress,
-            desc="worst case",
         )
     else:
         res = statics_map(robot, pts, out_dir=out, key=key, chunk=args.chunk, progress=not args.no_progress)

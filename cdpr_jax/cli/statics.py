@@ -21,16 +21,11 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     """Inverse model at `p_ini`, then the direct model on its lengths: a JSON-able dict."""
     import jax
 
+    from ..solvers import NewtonThenDogleg
     from ..statics import direct_geometry, inverse_geometry
 
-    try:
-        from ..solvers import NewtonThenDogleg
-
-        solver = NewtonThenDogleg()
-    except ImportError:  # TODO solvers: remove once cdpr_jax/solvers.py is committed
-        solver = "auto"
     inv = jax.jit(inverse_geometry)(robot, np.asarray(p_ini, dtype=float))
-    dg = jax.jit(lambda L, E, g: direct_geometry(robot, L, E, g, solver=solver))(
+    dg = jax.jit(lambda L, E, g: direct_geometry(robot, L, E, g, solver=NewtonThenDogleg()))(
         inv.lengths, None if E is None else np.asarray(E), inv
     )
     deg = lambda x: np.degrees(np.asarray(x)).tolist()  # noqa: E731

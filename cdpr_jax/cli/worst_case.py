@@ -1,5 +1,5 @@
 """`cdpr-jax worst-case`: the worst-case error Delta p_max over a modulus box at one pose
-(`uncertainty.pose_accuracy`)."""
+(`search.pose_accuracy`)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from .common import box_from_args, check_inside, parse_floats, robot_from_args
 
 
 def handle(args) -> int:
-    from ..uncertainty import pose_accuracy
+    from ..search import pose_accuracy
 
     _, robot, E = robot_from_args(args)
     if E is not None:
