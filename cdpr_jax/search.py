@@ -32,7 +32,7 @@ import optax
 
 from . import uncertainty as unc
 from .batch import direct_batch, evaluate_batch, inverse_batch, rigid_start_batch
-from .engine import bucket_size, next_pow2, take_rows
+from .engine import next_pow2, take_rows
 from .robot import Robot
 from .solvers import ROBUST, Dogleg, Newton, Retry
 from .statics import DirectGeometry, InverseGeometry, WarmStart, warm_start
@@ -154,9 +154,12 @@ def nominal_solve(robot: Robot, box: unc.Box, inv: InverseGeometry, **kw) -> unc
     return unc.Evaluation(np.zeros(n), np.zeros((n, box.size)), d.p, d.status, warm_start(d))
 
 
-def _stage_cap(n_rows_max: int, cap: int) -> int:
-    """One bucket for every stage of a search whose largest stage has `n_rows_max` rows (one compile)."""
-    return min(cap, next_pow2(n_rows_max, 8))
+def stage_cap(n_poses: int, k: int, settings: SearchSettings = DEFAULT, cap: int = 4096) -> int:
+    """The one call size (rows) of every stage of a search over `n_poses` poses and `k` parameters: the
+    largest stage's rows, to a power of two (one compile serves the whole search, and `positions`)."""
+    n_cand = min(settings.n_screen, 2**k) if k <= unc.SCREEN_MAX_PARAMS else 3
+    widest = n_poses * max(3, n_cand + 2 + settings.n_random, 2 * k + 1)
+    return min(cap, next_pow2(widest, 8))
 
 
 def _masked(v, st):
@@ -191,8 +194,7 @@ def worst_case_batch(
         n_cand = min(S.n_screen, len(V))
     else:
         n_cand = 3
-    widest = n * max(3, n_cand + n_starts, 2 * k + 1)
-    cap = _stage_cap(widest, cap)
+    cap = stage_cap(n, k, S, cap)
     log.info("worst-case search: %d pose(s), %d parameters; every stage in calls of %d rows", n, k, cap)
 
     # 0. the centre's equilibrium: the continuation start of every later solve
@@ -332,11 +334,20 @@ def worst_case(
 
 
 def positions(
-    robot: Robot, box: unc.Box, U, lengths, warm, p_ref=None, *, strategy: Retry = ROBUST, cap: int = 256
+    robot: Robot,
+    box: unc.Box,
+    U,
+    lengths,
+    warm,
+    p_ref=None,
+    *,
+    strategy: Retry = ROBUST,
+    cap: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """`(p, status)` of the direct model at every row of normalised parameters `U` for one pose (its
     `lengths`, a warm start `warm`: e.g. `WorstCase.centre` or the inverse model), through the search's
-    compiled solve; rows that fail with Newton are solved again with Dogleg."""
+    compiled solve (calls of `cap` rows, default the one-pose search's `stage_cap`); rows that fail with
+    Newton are solved again with Dogleg."""
     U = np.atleast_2d(np.asarray(U, dtype=float))
     r = len(U)
     if isinstance(warm, DirectGeometry):
@@ -349,7 +360,7 @@ def positions(
         "u": U,
         "w": np.tile(np.asarray(unc.objective_weights()), (r, 1)),
     }
-    ev = evaluate_batch(robot, box, rows, strategy=strategy, cap=bucket_size(min(r, cap), cap))
+    ev = evaluate_batch(robot, box, rows, strategy=strategy, cap=cap or stage_cap(1, box.size))
     return ev.p, ev.status
 
 
