@@ -122,16 +122,14 @@ def statics_map(
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
     """`Delta p_n` and the accessible static workspace over `points` (chunked, resumable, sharded)."""
-    key = {"robot": digest(robot), "dead_length": robot.dead_length, **(key or {})}
-    return run_chunked(
-        lambda pts: statics_chunk(robot, pts, chunk=chunk),
-        points,
-        out_dir=out_dir,
-        key=key,
-        chunk=chunk,
-        progress=progress,
-        desc="statics",
-    )
+    return _map(lambda pts: statics_chunk(robot, pts, chunk=chunk), robot, points, key, out_dir, chunk,
+                progress, "statics")
+
+
+def _map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc, **extra_key):
+    """The one map driver: `engine.run_chunked` with a manifest key naming the robot and the settings."""
+    key = {"robot": digest(robot), "dead_length": robot.dead_length, **extra_key, **(key or {})}
+    return run_chunked(chunk_fn, points, out_dir=out_dir, key=key, chunk=chunk, progress=progress, desc=desc)
 
 
 def summarise_map(res: dict[str, np.ndarray]) -> dict:
@@ -139,7 +137,6 @@ def summarise_map(res: dict[str, np.ndarray]) -> dict:
     acc = res["accessible"]
     st = res["dgm_status"]
     ok = acc & ~failed(st) & np.isfinite(res["dp_n_mm"])
-    d = res["dp_n_mm"][ok]
     by_name = counts(st, where=acc)
     by_name.pop(Status.NOT_COMPUTED.label)
     out = {
@@ -149,16 +146,27 @@ def summarise_map(res: dict[str, np.ndarray]) -> dict:
         "solver_failures": int(np.sum(acc & failed(st))),
         "dgm_status_counts": by_name,
     }
-    if len(d):
-        pts = res["p_ini"][ok]
-        out["dp_n_mm"] = {
-            "min": float(d.min()),
-            "max": float(d.max()),
-            "median": float(np.median(d)),
-            "argmin_m": pts[np.argmin(d)].tolist(),
-            "argmax_m": pts[np.argmax(d)].tolist(),
-        }
+    stats = field_stats(res, "dp_n_mm", ok)
+    if stats:
+        out["dp_n_mm"] = stats
     return out
+
+
+def field_stats(res: dict[str, np.ndarray], field: str, where=None) -> dict | None:
+    """min / median / max of a per-pose field (and the poses `p_ini` where they are) over the accessible
+    poses where it is finite (and `where`); None when there are none."""
+    ok = res["accessible"] & np.isfinite(res[field]) & (True if where is None else np.asarray(where))
+    if not ok.any():
+        return None
+    v, p = res[field][ok], res["p_ini"][ok]
+    return {
+        "min": float(v.min()),
+        "median": float(np.median(v)),
+        "max": float(v.max()),
+        "argmin_m": p[np.argmin(v)].tolist(),
+        "argmax_m": p[np.argmax(v)].tolist(),
+        "n": int(ok.sum()),
+    }
 
 
 def worst_case_chunk(
@@ -219,9 +227,8 @@ def worst_case_map(
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
     """`worst_case_chunk` over `points` (chunked, resumable, sharded)."""
-    key = {"robot": digest(robot), "box": digest(box), "dead_length": robot.dead_length,
-           "settings": repr(settings), "z_range": z_range, **(key or {})}
-    return run_chunked(
+    return _map(
         lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk),
-        points, out_dir=out_dir, key=key, chunk=chunk, progress=progress, desc="worst case",
+        robot, points, key, out_dir, chunk, progress, "worst case",
+        box=digest(box), settings=repr(settings), z_range=z_range,
     )

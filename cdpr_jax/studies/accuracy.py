@@ -21,6 +21,7 @@ import numpy as np
 from ..robot_file import load_robot
 from ..status import failed
 from ..status import name as status_name
+from ..workspace import field_stats
 
 log = logging.getLogger(__name__)
 
@@ -122,21 +123,6 @@ def accuracy_study(
     return summary
 
 
-def _stat(d: dict, field: str) -> dict | None:
-    ok = d["accessible"] & np.isfinite(d[field])
-    if not ok.any():
-        return None
-    v, p = d[field][ok], d["p_ini"][ok]
-    return {
-        "min": float(v.min()),
-        "median": float(np.median(v)),
-        "max": float(v.max()),
-        "argmin_m": p[np.argmin(v)].tolist(),
-        "argmax_m": p[np.argmax(v)].tolist(),
-        "n": int(ok.sum()),
-    }
-
-
 def _summary(robot, box, points, parts) -> dict:
     table = []
     for tag, a in points.items():
@@ -164,25 +150,25 @@ def _summary(robot, box, points, parts) -> dict:
         "dead_length": robot.dead_length,
         "E_box_pa": [float(np.min(box.lo["E"])), float(np.max(box.hi["E"]))],
         "table1": table,
-        "workspace": {f: _stat(parts["workspace"], f) for f in ("dp_n_mm", "dp_max_mm", "delta_p_mm")}
+        "workspace": {f: field_stats(parts["workspace"], f) for f in ("dp_n_mm", "dp_max_mm", "delta_p_mm")}
         | {"accessible_fraction": float(np.mean(parts["workspace"]["accessible"]))},
         "helix": {
             "params": HELIX,
-            "dp_max_mm": _stat(helix, "dp_max_mm"),
+            "dp_max_mm": field_stats(helix, "dp_max_mm"),
             "accessible_fraction": float(np.mean(helix["accessible"])),
             "paper_dp_max_mm": [50, 270],
         },
         "planes": {
             name: {
-                "dp_z_max_mm": _stat(parts[name], "dp_z_max_mm"),
-                "dp_z_min_mm": _stat(parts[name], "dp_z_min_mm"),
+                "dp_z_max_mm": field_stats(parts[name], "dp_z_max_mm"),
+                "dp_z_min_mm": field_stats(parts[name], "dp_z_min_mm"),
                 "accessible_fraction": float(np.mean(parts[name]["accessible"])),
             }
             for name in ("plane_0", "plane_7.5")
         }
         | {"paper_dp_z_max_mm": {"plane_0": 61, "plane_7.5": 40}},
-        "delta_p_lower_half_mm": _stat(lower_d, "delta_p_mm") | {"paper_max": 28}
-        if _stat(lower_d, "delta_p_mm")
+        "delta_p_lower_half_mm": field_stats(lower_d, "delta_p_mm") | {"paper_max": 28}
+        if field_stats(lower_d, "delta_p_mm")
         else None,
     }
 
