@@ -122,14 +122,16 @@ def solve_at(
     u: np.ndarray,
     *,
     strategy: Retry = ROBUST,
-    cap: int = 4096,
+    cap: int | None = None,
     sharding="auto",
 ) -> unc.Evaluation:
     """The direct model at normalised parameters `u` (`(k,)`, the same for every pose of `inv`, host
     arrays) from the inverse model's rigid start, by `strategy` (Newton, then Dogleg where it failed),
-    through the search's compiled solve: the box centre's equilibrium, or the nominal one."""
+    through the search's compiled solve (calls of `cap` rows, default `stage_cap`): the box centre's
+    equilibrium, or the nominal one."""
     u = np.asarray(u, dtype=float)
     n = len(np.asarray(inv.lengths))
+    cap = cap or stage_cap(n, box.size)
     robot_u = unc.apply(robot, box.from_unit(jnp.asarray(u)))
     rows = {
         "lengths": np.asarray(inv.lengths),
