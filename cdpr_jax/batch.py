@@ -8,7 +8,8 @@
   the vertex certificate and the Omega samples share.
 
 Each compiled function is made once per solver (and, by `jax.jit`, per robot structure and bucket size)
-and takes the robot as an argument, so one compile serves every robot with the same structure.
+and takes the robot as an argument, so one compile serves every robot with the same structure; through
+`cdpr_jax.exported.Exported`, a later process calls it without tracing it again.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 
 from . import uncertainty as unc
 from .engine import map_rows, solve_rows
+from .exported import Exported
 from .robot import Robot
 from .solvers import MAPS, Newton, Retry
 from .statics import (
@@ -34,12 +36,12 @@ from .statics import (
 
 @lru_cache(maxsize=4)
 def _inverse_fn():
-    return jax.jit(jax.vmap(lambda robot, p: inverse_geometry(robot, p), in_axes=(None, 0)))
+    return Exported("inverse", jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0))))
 
 
 @lru_cache(maxsize=4)
 def _rigid_start_fn():
-    return jax.jit(jax.vmap(rigid_start, in_axes=(None, 0)))
+    return Exported("rigid_start", jax.jit(jax.vmap(rigid_start, in_axes=(None, 0))))
 
 
 def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = 4096, sharding="auto") -> WarmStart:
@@ -52,7 +54,7 @@ def _direct_fn(solver):
     def one(robot, row):
         return direct_geometry(robot, row["lengths"], row["E"], row["guess"], solver=solver)
 
-    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+    return Exported("direct", jax.jit(jax.vmap(one, in_axes=(None, 0))), static=solver)
 
 
 @lru_cache(maxsize=16)
@@ -62,7 +64,7 @@ def _evaluate_fn(solver):
         return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
                             solver=solver)
 
-    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+    return Exported("evaluate", jax.jit(jax.vmap(one, in_axes=(None, 0))), static=solver)
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = 4096, sharding="auto") -> InverseGeometry:
