@@ -21,13 +21,14 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     """Inverse model at `p_ini`, then the direct model on its lengths: a JSON-able dict."""
     import jax
 
-    from ..solvers import NewtonThenDogleg
-    from ..statics import direct_geometry, inverse_geometry
+    from ..batch import direct_batch, inverse_batch
+    from ..solvers import ROBUST
 
-    inv = jax.jit(inverse_geometry)(robot, np.asarray(p_ini, dtype=float))
-    dg = jax.jit(lambda L, E, g: direct_geometry(robot, L, E, g, solver=NewtonThenDogleg()))(
-        inv.lengths, None if E is None else np.asarray(E), inv
-    )
+    # through the batch engine (one row): Newton, and Dogleg compiled only if Newton fails
+    first = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], tree)  # noqa: E731
+    inv_b = inverse_batch(robot, np.asarray(p_ini, dtype=float)[None])
+    E_b = None if E is None else np.asarray(E, dtype=float)[None]
+    inv, dg = first(inv_b), first(direct_batch(robot, inv_b.lengths, E_b, inv_b, strategy=ROBUST))
     deg = lambda x: np.degrees(np.asarray(x)).tolist()  # noqa: E731
     dp = 1e3 * (np.asarray(dg.p) - np.asarray(p_ini, dtype=float))
     return {
