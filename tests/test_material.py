@@ -1,5 +1,10 @@
-"""Tests of `cdpr_jax.cable.material` against independent references: synthetic signals built from known
-moduli, and Table 1 of Baklouti et al. 2017 transcribed here by hand from the paper."""
+"""Tests of `cdpr_jax.cable.material` against independent references only: synthetic signals built from known
+moduli (ISO secant, DMA), closed forms (areas, log-linear interpolation and its derivative), round trips
+(a table written here and read back, a DMA record built from a table row), and the physical relations
+(Eq. 8, Eq. 9, `|E*| = sigma / eps`) that the shipped Table 1 data must satisfy, recomputed here. No test
+compares the module's data with a copy of the same numbers."""
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -8,22 +13,10 @@ import pytest
 
 from cdpr_jax.cable import material as mat
 
-A_C = 7.1675e-6  # metallic area of the 4 mm Carl Stahl 1692 cable [m^2]
+A_C = 7.1675e-6  # metallic area of the 4 mm Carl Stahl 1692 cable [m^2] (test input, any value works)
 BREAK = 10.29e3  # breaking load [N]
 L_C = 0.35  # free length of the ISO test [m]
-
-# Table 1 as printed: f [Hz], sigma_max [MPa], eps_max, |E*| [GPa], E' [GPa], phi [deg], eta, c [Pa.s]
-PAPER = np.array(
-    [
-        [0.1, 69.731, 5.7439e-4, 121.4, 120.5, 6.8, 0.12, 22.8e9],
-        [1.0, 67.136, 4.8474e-4, 138.5, 137.3, 7.5, 0.13, 2.87e9],
-        [2.0, 62.379, 4.5499e-4, 137.1, 134.8, 11.0, 0.19, 2.08e9],
-        [5.0, 58.654, 4.3159e-4, 135.9, 131.0, 14.1, 0.25, 1.04e9],
-        [10.0, 41.618, 3.0490e-4, 136.5, 130.1, 17.6, 0.31, 0.65e9],
-        [20.0, 24.025, 1.7447e-4, 137.7, 126.2, 23.5, 0.43, 0.44e9],
-    ]
-)
-F_HZ, SIG, EPS, EABS, E1, PHI_DEG, ETA, C = PAPER.T
+T1 = mat.DMA_TABLE1
 
 
 def loading_cycle(E, toe_end, f_max, n=3000, seed=0):
@@ -56,108 +49,292 @@ def test_nominal_modulus_5_50():
     assert got == pytest.approx(E, rel=1e-6)
 
 
+def test_iso_secant_closed_form_on_a_two_slope_path():
+    """A piecewise-linear loading path with a kink between the levels: the secant is the closed form
+    `l (F2 - F1) / (A (x2 - x1))` of the interpolated elongations, not either slope."""
+    F1, F2 = 0.1 * BREAK, 0.3 * BREAK
+    Fk = 0.2 * BREAK  # kink
+    k1, k2 = 2e-8, 1e-8  # compliances [m/N] below and above the kink
+    F = np.linspace(0.0, 0.35 * BREAK, 701)
+    x = np.where(F <= Fk, k1 * F, k1 * Fk + k2 * (F - Fk))
+    x1, x2 = k1 * F1, k1 * Fk + k2 * (F2 - Fk)
+    want = L_C * (F2 - F1) / (A_C * (x2 - x1))
+    got = mat.iso12076_modulus(F, x, breaking_load=BREAK, free_length=L_C, area=A_C)
+    assert got == pytest.approx(want, rel=1e-12)
+
+
 def test_area_conversion_paper_values():
     S_app = np.pi * 0.004**2 / 4
     assert mat.apparent_area(0.004) == pytest.approx(S_app, rel=1e-14)
+    # the paper's 102.2 GPa on the metallic area is its 58.2 GPa on the 4 mm disc (Sec. 3.1)
     assert mat.convert_modulus(102.2e9, A_C, mat.apparent_area(0.004)) == pytest.approx(58.2e9, rel=0.01)
     # round trip and E*S invariance
     E_app = mat.convert_modulus(102.2e9, A_C, S_app)
     assert E_app * S_app == pytest.approx(102.2e9 * A_C, rel=1e-14)
+    assert mat.convert_modulus(E_app, S_app, A_C) == pytest.approx(102.2e9, rel=1e-14)
     # 1 x 0.5 mm + 6 x 0.3 mm wires
     expected = np.pi / 4 * (0.5e-3**2 + 6 * 0.3e-3**2)
     assert mat.metallic_area([0.5e-3, 0.3e-3], [1, 6]) == pytest.approx(expected, rel=1e-14)
+    assert mat.metallic_area(0.5e-3) == pytest.approx(mat.apparent_area(0.5e-3), rel=1e-14)
 
 
-@pytest.mark.parametrize("row", range(6))
-def test_dma_identification_recovers_known_modulus_and_damping(row):
-    f, E1_true, eta_true = F_HZ[row], E1[row] * 1e9, ETA[row]
-    phi = np.arctan(eta_true)
-    E_abs = E1_true / np.cos(phi)
-    F_amp = SIG[row] * 1e6 * A_C
-    x_amp = F_amp / A_C / E_abs * L_C
-    rng = np.random.default_rng(10 + row)
-    t = np.linspace(0.0, 5.0 / f, 1001) + 0.123 / f  # 5 periods, arbitrary phase origin
+# ------------------------------------------------------------------------------------------------ DMA
+
+
+def dma_record(f, E1, E2, *, sigma=50e6, periods=5.0, n=1001, noise=0.0, drift=0.0, seed=0):
+    """Force/elongation samples of a sine test at `f` [Hz] on a material with `E* = E1 + i E2` [Pa]:
+    stress amplitude `sigma`, elongation lagging by `atan(E2 / E1)` with amplitude `sigma / |E*| l`."""
+    rng = np.random.default_rng(seed)
+    E_abs, phi = np.hypot(E1, E2), np.arctan2(E2, E1)
+    F_amp = sigma * A_C
+    x_amp = sigma / E_abs * L_C
+    t = np.linspace(0.0, periods / f, n) + 0.123 / f  # arbitrary phase origin
     w = 2 * np.pi * f
-    F = 1500.0 + F_amp * np.cos(w * t) + 0.01 * F_amp * rng.standard_normal(t.size)
-    x = 1.5e-3 + 2e-2 * x_amp * (t - t[0]) * f + x_amp * np.cos(w * t - phi)  # static part + creep drift
-    x = x + 0.01 * x_amp * rng.standard_normal(t.size)
+    F = 1500.0 + F_amp * np.cos(w * t) + noise * F_amp * rng.standard_normal(t.size)
+    x = 1.5e-3 + drift * x_amp * (t - t[0]) * f + x_amp * np.cos(w * t - phi)
+    x = x + noise * x_amp * rng.standard_normal(t.size)
+    return t, F, x, F_amp, x_amp
+
+
+# (f [Hz], E' [GPa], E'' [GPa]): made-up materials spanning the tested range, from nearly elastic to lossy
+MATERIALS = [(0.1, 120.0, 6.0), (1.0, 137.0, 20.0), (3.7, 95.0, 38.0), (12.0, 130.0, 1.3), (20.0, 60.0, 30.0)]
+
+
+@pytest.mark.parametrize("f, E1, E2", MATERIALS)
+def test_identify_dma_exact_signals_recover_E_storage_and_loss(f, E1, E2):
+    E1, E2 = E1 * 1e9, E2 * 1e9
+    t, F, x, F_amp, x_amp = dma_record(f, E1, E2)
+    for drift in (True, False):  # no drift in the signal: both fits are exact
+        r = mat.identify_dma(t, F, x, frequency=f, area=A_C, free_length=L_C, drift=drift)
+        assert r.E_storage == pytest.approx(E1, rel=1e-10)
+        assert r.E_loss == pytest.approx(E2, rel=1e-8)
+        assert r.eta == pytest.approx(E2 / E1, rel=1e-8)
+        assert r.phi == pytest.approx(np.arctan2(E2, E1), rel=1e-9)
+        assert r.E_abs == pytest.approx(np.hypot(E1, E2), rel=1e-10)
+        assert r.c == pytest.approx(E2 / (2 * np.pi * f), rel=1e-8)  # Eq. 9: E' eta / w = E'' / w
+        assert r.force_amplitude == pytest.approx(F_amp, rel=1e-10)
+        assert r.elongation_amplitude == pytest.approx(x_amp, rel=1e-10)
+        assert r.sigma_max == pytest.approx(F_amp / A_C, rel=1e-10)
+        assert r.eps_max == pytest.approx(x_amp / L_C, rel=1e-10)
+        assert r.frequency == f
+
+
+@pytest.mark.parametrize("f, E1, E2", MATERIALS)
+def test_identify_dma_noisy_drifting_signals(f, E1, E2):
+    """1 % noise on both channels and a creep drift of 2 % of the amplitude per period: still within 1-2 %."""
+    E1, E2 = E1 * 1e9, E2 * 1e9
+    t, F, x, _, _ = dma_record(f, E1, E2, noise=0.01, drift=0.02, seed=int(10 * f))
     r = mat.identify_dma(t, F, x, frequency=f, area=A_C, free_length=L_C)
-    assert r.E_storage == pytest.approx(E1_true, rel=0.01)
-    assert r.eta == pytest.approx(eta_true, rel=0.02)
-    assert r.c == pytest.approx(E1_true * eta_true / w, rel=0.02)
-    assert r.force_amplitude == pytest.approx(F_amp, rel=0.01)
-    assert r.sigma_max == pytest.approx(SIG[row] * 1e6, rel=0.01)
-    assert r.E_abs == pytest.approx(E_abs, rel=0.01)
-    assert r.E_loss == pytest.approx(E1_true * eta_true, rel=0.02)
+    assert r.E_storage == pytest.approx(E1, rel=0.01)
+    assert r.E_abs == pytest.approx(np.hypot(E1, E2), rel=0.01)
+    assert r.E_loss == pytest.approx(E2, abs=0.02 * np.hypot(E1, E2))
 
 
-def test_table_loaded_matches_paper():
-    T = mat.DMA_TABLE1
-    np.testing.assert_allclose(T.frequency, F_HZ, rtol=1e-15)
-    np.testing.assert_allclose(T.sigma_max, SIG * 1e6, rtol=1e-15)
-    np.testing.assert_allclose(T.eps_max, EPS, rtol=1e-15)
-    np.testing.assert_allclose(T.E_abs, EABS * 1e9, rtol=1e-15)
-    np.testing.assert_allclose(T.E_storage, E1 * 1e9, rtol=1e-15)
-    np.testing.assert_allclose(T.phi, np.radians(PHI_DEG), rtol=1e-15)
-    np.testing.assert_allclose(T.eta, ETA, rtol=1e-15)
-    np.testing.assert_allclose(T.c, C, rtol=1e-15)
-    assert (T.preload, T.breaking_load, T.E_iso, T.E_iso_apparent) == (1500.0, 10290.0, 102.2e9, 58.2e9)
-    assert T.area_kind == "metallic"
+def test_identify_dma_invariances():
+    """Scaling the force scales the moduli; a longer specimen with proportionally larger elongation, or a
+    shifted time origin, changes nothing."""
+    f, E1, E2 = 2.0, 110e9, 15e9
+    t, F, x, _, _ = dma_record(f, E1, E2)
+    base = mat.identify_dma(t, F, x, frequency=f, area=A_C, free_length=L_C)
+    k = 3.0
+    s = mat.identify_dma(t, 1500.0 + k * (F - 1500.0), x, frequency=f, area=A_C, free_length=L_C)
+    assert s.E_storage == pytest.approx(k * base.E_storage, rel=1e-12)
+    assert s.phi == pytest.approx(base.phi, rel=1e-12)
+    long = mat.identify_dma(t, F, 2.0 * x, frequency=f, area=A_C, free_length=2.0 * L_C)
+    assert long.E_storage == pytest.approx(base.E_storage, rel=1e-12)
+    shifted = mat.identify_dma(t + 7.0 / f, F, x, frequency=f, area=A_C, free_length=L_C)
+    assert shifted.E_storage == pytest.approx(base.E_storage, rel=1e-9)
+    assert shifted.phi == pytest.approx(base.phi, rel=1e-9)
 
 
-def test_table1_self_consistency():
-    # Every printed row satisfies Eq. 8 and Eq. 9 within 3 % (largest: eta vs tan(phi) 2.3 % at 2 and
-    # 10 Hz, c vs Eq. 9 2.1 % at 2 Hz): no outlier row. |E*| = sigma/eps and E' = |E*| cos(phi) hold
-    # within 1 %.
-    assert np.all(np.abs(ETA / np.tan(np.radians(PHI_DEG)) - 1) < 0.03)
-    assert np.all(np.abs(C / (E1 * 1e9 * ETA / (2 * np.pi * F_HZ)) - 1) < 0.03)
-    assert np.all(np.abs(EABS * 1e9 / (SIG * 1e6 / EPS) - 1) < 1e-3)
-    assert np.all(np.abs(E1 / (EABS * np.cos(np.radians(PHI_DEG))) - 1) < 0.01)
-    rep = mat.table1_consistency()
-    np.testing.assert_allclose(rep["eta_vs_tan_phi"], ETA / np.tan(np.radians(PHI_DEG)) - 1, atol=1e-12)
-    np.testing.assert_allclose(rep["c_vs_eq9"], C / (E1 * 1e9 * ETA / (2 * np.pi * F_HZ)) - 1, atol=1e-12)
-    np.testing.assert_allclose(rep["E_storage_vs_cos_phi"], E1 / (EABS * np.cos(np.radians(PHI_DEG))) - 1)
+@pytest.mark.parametrize("row", range(len(T1.frequency)))
+def test_table1_row_round_trip_through_identify_dma(row):
+    """A record synthesised from a table row's stress amplitude, strain amplitude and phase is identified
+    as `|E*| = sigma / eps`, `E' = |E*| cos(phi)`, `eta = tan(phi)`."""
+    f, sig, eps, phi = T1.frequency[row], T1.sigma_max[row], T1.eps_max[row], T1.phi[row]
+    E_abs = sig / eps
+    t, F, x, _, _ = dma_record(f, E_abs * np.cos(phi), E_abs * np.sin(phi), sigma=sig)
+    r = mat.identify_dma(t, F, x, frequency=f, area=A_C, free_length=L_C)
+    assert r.sigma_max == pytest.approx(sig, rel=1e-10)
+    assert r.eps_max == pytest.approx(eps, rel=1e-10)
+    assert r.E_abs == pytest.approx(E_abs, rel=1e-10)
+    assert r.E_storage == pytest.approx(E_abs * np.cos(phi), rel=1e-10)
+    assert r.eta == pytest.approx(np.tan(phi), rel=1e-8)
+
+
+# --------------------------------------------------------------------------------------------- Table 1
+
+
+def test_table1_data_satisfies_the_papers_relations():
+    """The shipped data obeys Eq. 8 (eta = tan phi) and Eq. 9 (c = E' eta / (2 pi f)) within 3 %, and
+    |E*| = sigma / eps, E' = |E*| cos(phi) within 1 % (relations recomputed here, row by row); the two
+    printed ISO moduli are one modulus on the two areas."""
+    f, E1, eta, phi, c = T1.frequency, T1.E_storage, T1.eta, T1.phi, T1.c
+    assert np.all(np.diff(f) > 0) and np.all(f > 0)
+    assert np.all(np.abs(eta / np.tan(phi) - 1) < 0.03)
+    assert np.all(np.abs(c / (E1 * eta / (2 * np.pi * f)) - 1) < 0.03)
+    assert np.all(np.abs(T1.E_abs / (T1.sigma_max / T1.eps_max) - 1) < 1e-3)
+    assert np.all(np.abs(E1 / (T1.E_abs * np.cos(phi)) - 1) < 0.01)
+    assert np.all((0 < phi) & (phi < np.pi / 4))  # passive, moderately lossy
+    for unc in (T1.E_abs_unc, T1.E_storage_unc, T1.phi_unc, T1.eta_unc):
+        assert np.all(unc > 0)
+    assert T1.area_kind == "metallic"
+    assert T1.metallic_area < mat.apparent_area(T1.diameter)  # wires do not fill the disc
+    E_app = mat.convert_modulus(T1.E_iso, T1.metallic_area, mat.apparent_area(T1.diameter))
+    assert E_app == pytest.approx(T1.E_iso_apparent, rel=0.01)
+    for a in (T1.frequency, T1.E_storage, T1.c):
+        assert not a.flags.writeable
+
+
+def synthetic_table(**over) -> mat.DMATable:
+    """A `DMATable` whose rows satisfy every relation of `table1_consistency` exactly."""
+    f = np.array([0.5, 2.0, 8.0])
+    phi = np.radians([5.0, 10.0, 20.0])
+    E_abs = np.array([100e9, 110e9, 120e9])
+    eps = np.array([4e-4, 3e-4, 2e-4])
+    E1, eta = E_abs * np.cos(phi), np.tan(phi)
+    cols = dict(
+        frequency=f, sigma_max=E_abs * eps, eps_max=eps, E_abs=E_abs, E_abs_unc=0.02 * E_abs,
+        E_storage=E1, E_storage_unc=0.02 * E1, phi=phi, phi_unc=0.1 * phi, eta=eta, eta_unc=0.1 * eta,
+        c=E1 * eta / (2 * np.pi * f),
+    )
+    scalars = dict(
+        preload=1000.0, area_kind="metallic", breaking_load=5e3, diameter=3e-3, metallic_area=4e-6,
+        E_iso=90e9, E_iso_unc=1e9, E_iso_apparent=90e9 * 4e-6 / (np.pi * 3e-3**2 / 4),
+        E_iso_apparent_unc=1e9, iso_free_length=0.3,
+    )
+    return mat.DMATable(**(cols | scalars | over))
+
+
+def test_table1_consistency_zero_on_an_exact_table_and_flags_a_perturbed_row():
+    exact = mat.table1_consistency(synthetic_table())
+    for key in ("eta_vs_tan_phi", "c_vs_eq9", "E_abs_vs_stress_strain", "E_storage_vs_cos_phi"):
+        np.testing.assert_allclose(exact[key], 0.0, atol=1e-14)
+    T = synthetic_table()
+    c = T.c.copy()
+    c[1] *= 1.05
+    eta = T.eta.copy()
+    eta[2] *= 0.9
+    bad = mat.table1_consistency(dataclasses.replace(T, c=c, eta=eta))
+    np.testing.assert_allclose(bad["c_vs_eq9"], [0.0, 0.05, 1 / 0.9 - 1], atol=1e-14)  # c / (E' eta)
+    np.testing.assert_allclose(bad["eta_vs_tan_phi"], [0.0, 0.0, -0.1], atol=1e-14)
+    np.testing.assert_allclose(bad["E_abs_vs_stress_strain"], 0.0, atol=1e-14)
+
+
+TOML = """
+source = "test"
+[cable]
+diameter_mm = 3.0
+breaking_load_kn = 5.0
+metallic_area_m2 = 4e-6
+[quasi_static]
+E_iso_gpa = 90.0
+E_iso_uncertainty_gpa = 1.5
+E_iso_apparent_gpa = 50.9
+E_iso_apparent_uncertainty_gpa = 0.5
+free_length_mm = 300.0
+[dma]
+preload_n = 1000.0
+area = "metallic"
+"""
+
+
+def toml_row(f, sig_mpa, eps, E_abs_gpa, E1_gpa, phi_deg, eta, c):
+    return (
+        f"[[dma.rows]]\nfrequency_hz = {f}\nsigma_max_mpa = {sig_mpa}\neps_max = {eps}\n"
+        f"E_abs_gpa = {E_abs_gpa}\nE_abs_uncertainty_gpa = 2.0\nE_storage_gpa = {E1_gpa}\n"
+        f"E_storage_uncertainty_gpa = 1.0\nphi_deg = {phi_deg}\nphi_uncertainty_deg = 3.0\n"
+        f"eta = {eta}\neta_uncertainty = 0.05\nc_pa_s = {c}\n"
+    )
+
+
+def test_load_dma_table_round_trip_in_si_units(tmp_path):
+    rows = [
+        (0.5, 40.0, 4e-4, 100.0, 99.0, 8.0, 0.14, 4.4e9),
+        (4.0, 30.0, 2.5e-4, 120.0, 115.0, 16.0, 0.29, 1.3e9),
+    ]
+    path = tmp_path / "t.toml"
+    path.write_text(TOML + "".join(toml_row(*r) for r in rows))
+    T = mat.load_dma_table1(path)
+    r = np.array(rows).T
+    np.testing.assert_allclose(T.frequency, r[0], rtol=1e-15)
+    np.testing.assert_allclose(T.sigma_max, r[1] * 1e6, rtol=1e-15)
+    np.testing.assert_allclose(T.eps_max, r[2], rtol=1e-15)
+    np.testing.assert_allclose(T.E_abs, r[3] * 1e9, rtol=1e-15)
+    np.testing.assert_allclose(T.E_storage, r[4] * 1e9, rtol=1e-15)
+    np.testing.assert_allclose(T.phi, np.radians(r[5]), rtol=1e-15)
+    np.testing.assert_allclose(T.eta, r[6], rtol=1e-15)
+    np.testing.assert_allclose(T.c, r[7], rtol=1e-15)
+    np.testing.assert_allclose(T.E_abs_unc, 2e9, rtol=1e-15)
+    np.testing.assert_allclose(T.phi_unc, np.radians(3.0), rtol=1e-15)
+    got = (T.preload, T.breaking_load, T.diameter, T.iso_free_length)
+    assert got == pytest.approx((1000.0, 5e3, 3e-3, 0.3), rel=1e-15)
+    assert (T.E_iso, T.E_iso_unc, T.E_iso_apparent) == pytest.approx((90e9, 1.5e9, 50.9e9), rel=1e-15)
+    assert T.area_kind == "metallic" and T.metallic_area == 4e-6
+    assert not T.frequency.flags.writeable
+    path.write_text(TOML + "".join(toml_row(*r) for r in rows[::-1]))  # rows out of order
+    with pytest.raises(ValueError, match="increasing frequency"):
+        mat.load_dma_table1(path)
+
+
+# ---------------------------------------------------------------------------------------- interpolation
 
 
 def test_interpolation_nodes_and_between():
-    np.testing.assert_allclose(np.asarray(mat.storage_modulus(F_HZ)), E1 * 1e9, rtol=1e-14)
+    F_HZ, E1, C = T1.frequency, T1.E_storage, T1.c
+    np.testing.assert_allclose(np.asarray(mat.storage_modulus(F_HZ)), E1, rtol=1e-14)
     np.testing.assert_allclose(np.asarray(mat.damping_coefficient(F_HZ)), C, rtol=1e-14)
     mid = np.sqrt(F_HZ[:-1] * F_HZ[1:])  # geometric midpoints: halfway in log10(f)
-    np.testing.assert_allclose(np.asarray(mat.storage_modulus(mid)), 0.5e9 * (E1[:-1] + E1[1:]), rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(mat.storage_modulus(mid)), 0.5 * (E1[:-1] + E1[1:]), rtol=1e-14)
     np.testing.assert_allclose(np.asarray(mat.damping_coefficient(mid)), 0.5 * (C[:-1] + C[1:]), rtol=1e-14)
-    fs = np.geomspace(0.1, 20.0, 400)
-    for vals, y in ((E1 * 1e9, mat.storage_modulus(fs)), (C, mat.damping_coefficient(fs))):
+    fs = np.geomspace(F_HZ[0], F_HZ[-1], 400)
+    last = len(F_HZ) - 2
+    for vals, y in ((E1, mat.storage_modulus(fs)), (C, mat.damping_coefficient(fs))):
         y = np.asarray(y)
-        k = np.clip(np.searchsorted(F_HZ, fs, side="right") - 1, 0, 4)
+        k = np.clip(np.searchsorted(F_HZ, fs, side="right") - 1, 0, last)
         lo, hi = np.minimum(vals[k], vals[k + 1]), np.maximum(vals[k], vals[k + 1])
         assert np.all((y >= lo * (1 - 1e-14)) & (y <= hi * (1 + 1e-14)))  # stays between its nodes
         same = k[1:] == k[:-1]  # consecutive samples inside one segment follow that segment's trend
         assert np.all((np.sign(np.diff(y)) * np.sign(vals[k + 1] - vals[k])[1:])[same] >= 0)
+        # closed form: linear in log10(f) between the neighbouring nodes
+        s = (np.log10(fs) - np.log10(F_HZ[k])) / (np.log10(F_HZ[k + 1]) - np.log10(F_HZ[k]))
+        np.testing.assert_allclose(y, vals[k] + s * (vals[k + 1] - vals[k]), rtol=1e-12)
 
 
 def test_out_of_range_frequency():
-    for bad in (0.05, 25.0, np.array([1.0, 30.0])):
+    lo, hi = T1.frequency[0], T1.frequency[-1]
+    for bad in (0.5 * lo, 1.25 * hi, np.array([lo, 1.5 * hi])):
         with pytest.raises(ValueError, match="f:"):
             mat.storage_modulus(bad)
         with pytest.raises(ValueError, match="f:"):
             mat.damping_coefficient(bad)
     with pytest.raises(ValueError, match="f:"):
         mat.storage_modulus(-1.0, extrapolate=True)
-    assert float(mat.storage_modulus(0.01, extrapolate=True)) == pytest.approx(120.5e9)
-    assert float(mat.damping_coefficient(100.0, extrapolate=True)) == pytest.approx(0.44e9)
-    assert np.isnan(float(jax.jit(mat.storage_modulus)(50.0)))  # traced: cannot raise, gives NaN
+    # extrapolation holds the end values
+    assert float(mat.storage_modulus(0.1 * lo, extrapolate=True)) == pytest.approx(T1.E_storage[0], rel=1e-14)
+    assert float(mat.damping_coefficient(5 * hi, extrapolate=True)) == pytest.approx(T1.c[-1], rel=1e-14)
+    assert np.isnan(float(jax.jit(mat.storage_modulus)(2.5 * hi)))  # traced: cannot raise, gives NaN
 
 
 def test_jit_vmap_grad_on_traced_frequency():
-    f = jnp.asarray(3.0)
-    y = jax.jit(mat.storage_modulus)(f)
-    s = (np.log10(3.0) - np.log10(2.0)) / (np.log10(5.0) - np.log10(2.0))
-    assert float(y) == pytest.approx((134.8 + s * (131.0 - 134.8)) * 1e9, rel=1e-13)
+    F_HZ, E1, C = T1.frequency, T1.E_storage, T1.c
+    k = 2
+    f0, f1 = F_HZ[k], F_HZ[k + 1]
+    f = float(np.sqrt(f0 * f1) * 1.1)  # inside segment k, not at its midpoint
+    y = jax.jit(mat.storage_modulus)(jnp.asarray(f))
+    s = (np.log10(f) - np.log10(f0)) / (np.log10(f1) - np.log10(f0))
+    assert float(y) == pytest.approx(E1[k] + s * (E1[k + 1] - E1[k]), rel=1e-13)
     ys = jax.jit(jax.vmap(mat.damping_coefficient))(jnp.asarray(F_HZ))
     np.testing.assert_allclose(np.asarray(ys), C, rtol=1e-14)
-    dE = jax.grad(mat.storage_modulus)(f)
-    expected = (131.0 - 134.8) * 1e9 / (np.log10(5.0) - np.log10(2.0)) / (3.0 * np.log(10.0))
+    dE = jax.grad(mat.storage_modulus)(jnp.asarray(f))
+    expected = (E1[k + 1] - E1[k]) / (np.log10(f1) - np.log10(f0)) / (f * np.log(10.0))  # d/df of log10
     assert float(dE) == pytest.approx(expected, rel=1e-12)
+    h = 1e-6 * f  # and a central difference of the interpolant itself
+    fd = (float(mat.storage_modulus(f + h)) - float(mat.storage_modulus(f - h))) / (2 * h)
+    assert float(dE) == pytest.approx(fd, rel=1e-6)
+
+
+# ------------------------------------------------------------------------------------------- bad inputs
 
 
 def _iso(**kw):

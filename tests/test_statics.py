@@ -25,6 +25,9 @@ from scipy.optimize import linprog
 
 import cdpr_jax
 from cdpr_jax import statics as st
+from cdpr_jax import status
+from cdpr_jax.solvers import Dogleg, Newton, NewtonThenDogleg
+from cdpr_jax.status import Status
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("scipy_statics", ROOT / "benchmarks" / "scipy_statics.py")
@@ -136,7 +139,8 @@ def igm_cases(robots, poses):
 @pytest.mark.parametrize("name", ["elastic", "none", "point", "cog_z"])
 def test_igm_matches_scipy_reference(name, igm_cases):
     for _, ig, rf in zip(*igm_cases[name], strict=True):
-        assert ig.status == 0 and ig.feasible and ig.converged and ig.pulley_ok and ig.inside_frame
+        assert ig.status == Status.CONVERGED
+        assert ig.feasible and ig.converged and ig.pulley_ok and ig.inside_frame
         np.testing.assert_allclose(ig.lengths, rf["L_T"], rtol=0, atol=1e-9)
         np.testing.assert_allclose(ig.tension, rf["tensions"], rtol=1e-9)
         np.testing.assert_allclose(ig.beta, rf["beta"], rtol=0, atol=1e-9)
@@ -437,7 +441,7 @@ def test_dgm_stiff_limit_displacement_scales_as_one_over_E(robots, poses):
         robot = near_rigid(robots["elastic"], E)
         ig = igm(robot, f64(p))
         dg = dgm(robot, ig.lengths, robot.E, igm(robot, f64(p + 0.01)))
-        assert int(dg.status) == 0
+        assert int(dg.status) == Status.CONVERGED
         check_platform_balance(robot, dg)
         d[E] = np.asarray(dg.p) - p
     assert 1e-5 < np.linalg.norm(d[1e14]) < 1e-3
@@ -455,13 +459,167 @@ def test_dgm_continuation_from_an_equilibrium(robots, poses):
     E = 0.75 * np.asarray(robot.E) * np.array([1.0, 0.9, 1.1, 1.0])
     cold = dgm(robot, ig.lengths, E, ig)
     warm = dgm(robot, ig.lengths, E, d0)
-    assert int(cold.status) != 1 and int(warm.status) != 1
+    assert not status.failed(cold.status) and not status.failed(warm.status)
     np.testing.assert_allclose(np.asarray(warm.p), np.asarray(cold.p), rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.asarray(warm.tension), np.asarray(cold.tension), rtol=1e-8)
     assert int(warm.iterations) < int(cold.iterations)
     again = dgm(robot, ig.lengths, robot.E, d0)
     assert int(again.iterations) <= 2
     np.testing.assert_allclose(np.asarray(again.p), np.asarray(d0.p), rtol=0, atol=1e-12)
+
+
+# ------------------------------------------------------------------- the direct model's three steps
+
+
+@pytest.mark.parametrize("name", ["elastic", "rigid", "none", "point"])
+def test_rigid_start_inverse_tensions_and_unstrained_lengths(name, robots, poses):
+    """`rigid_start`: end forces whose resultant is the inverse model's tension along its straight
+    segments, unstrained lengths with `L (1 + T / EA) = l` (the dead segment by the robot's own
+    dead-length model), with the moduli of the robot it is given."""
+    robot = robots[name]
+    for k, p in enumerate(poses_of(name, poses)[:2]):
+        ig = np_tree(igm(robots["elastic"] if name == "rigid" else robot, f64(p)))
+        r = robot.with_modulus(np.asarray(robot.E) * (E_SPREAD if k else 1.0))
+        w0 = np_tree(st.rigid_start(r, ig))
+        T, EA = ig.tension, np.asarray(r.EA)
+        w = np.asarray(r.linear_mass * r.g)
+        np.testing.assert_allclose(np.hypot(w0.H_u, w0.V_uD), T, rtol=1e-13)
+        np.testing.assert_allclose(np.stack([w0.H_u, w0.V_uD], -1) / T[:, None], ig.t_useful, atol=1e-13)
+        np.testing.assert_allclose(w0.useful_length * (1 + T / EA), ig.useful_length, rtol=1e-13)
+        np.testing.assert_allclose(w0.p, p, atol=0)
+        np.testing.assert_allclose(w0.beta, ig.beta, atol=0)
+        if name == "point":  # no dead segment: its unknowns are zero
+            for x in (w0.H_d, w0.V_dC, w0.dead_length):
+                np.testing.assert_array_equal(x, 0.0)
+            continue
+        EA_d = EA if name == "elastic" else np.inf
+        w_d = 0.0 if name == "none" else w
+        np.testing.assert_allclose(w0.dead_length * (1 + T / EA_d), ig.dead_length, rtol=1e-13)
+        # the dead segment's tension at K (top end) is T, along the inverse model's dead tangent
+        V_dK = w0.V_dC + w_d * w0.dead_length
+        np.testing.assert_allclose(np.hypot(w0.H_d, V_dK), T, rtol=1e-13)
+        np.testing.assert_allclose(np.stack([w0.H_d, V_dK], -1) / T[:, None], ig.t_dead, atol=1e-13)
+
+
+def test_initial_unknowns_from_every_kind_of_guess(robots, poses):
+    """The unknown vector (p, then the 7 per-cable unknowns in units of m g) from an inverse model is its
+    `rigid_start`'s; from a `DirectGeometry` or its `warm_start`, the equilibrium's own unknowns."""
+    robot = robots["elastic"]
+    ig = igm(robot, f64(poses["universal"][0]))
+    y_inv = np.asarray(st.initial_unknowns(robot, ig))
+    m, mg = robot.n_cables, float(robot.mass * robot.g)
+    assert y_inv.shape == (7 * m + 3,)
+    np.testing.assert_array_equal(y_inv, np.asarray(st.initial_unknowns(robot, st.rigid_start(robot, ig))))
+    w0 = np_tree(st.rigid_start(robot, ig))
+    rows = y_inv[3:].reshape(7, m)
+    np.testing.assert_allclose(y_inv[:3], np.asarray(ig.p), atol=0)
+    np.testing.assert_allclose(rows[1] * mg, w0.H_u, rtol=1e-14)
+    np.testing.assert_allclose(rows[3], w0.useful_length, rtol=1e-14)
+    dg = dgm(robot, ig.lengths, robot.E, ig)
+    y_dg = np.asarray(st.initial_unknowns(robot, dg))
+    np.testing.assert_array_equal(y_dg, np.asarray(st.initial_unknowns(robot, st.warm_start(dg))))
+    np.testing.assert_allclose(y_dg[:3], np.asarray(dg.p), atol=0)
+    np.testing.assert_allclose(y_dg[3:].reshape(7, m)[2] * mg, np.asarray(dg.V_uD), rtol=1e-14)
+
+
+_solve = jax.jit(st.solve_unknowns, static_argnums=3)
+_equilibrium = jax.jit(st.equilibrium)
+
+
+@pytest.mark.parametrize("name", ["elastic", "point"])
+def test_solve_unknowns_then_equilibrium(name, robots, poses, dgm_cases):
+    """`solve_unknowns` from `initial_unknowns` finds a root whose `equilibrium` balances the platform
+    (forces summed from the returned end forces), matches the scipy reference and is `direct_geometry`'s."""
+    robot = robots[name]
+    for (E, L, dg, rf), p in zip(dgm_cases[name], poses_of(name, poses), strict=False):
+        r = robot.with_modulus(E)
+        ig = igm(robot, f64(p))
+        y0 = st.initial_unknowns(r, ig)
+        y, solved, steps = _solve(r, f64(L), y0, Newton())
+        assert bool(solved) and 0 < int(steps) <= Newton().max_steps
+        eq = np_tree(_equilibrium(r, f64(L), y, solved, steps))
+        assert eq.converged and eq.status == Status.CONVERGED and eq.residual < 1e-9
+        assert int(eq.iterations) == int(steps)
+        np.testing.assert_allclose(eq.p, np.asarray(y)[:3], atol=0)
+        check_platform_balance(r, eq)
+        np.testing.assert_allclose(eq.p, rf["p"], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(eq.tension, rf["tensions"], rtol=1e-8)
+        np.testing.assert_allclose(eq.p, dg.p, rtol=0, atol=1e-12)
+
+
+def test_equilibrium_of_a_non_solution_is_not_converged(robots, poses):
+    """`equilibrium` judges the unknowns it is given, not the solver's flag: a root moved by 1 cm (or one
+    tension by 1 %) is reported NOT_CONVERGED even when `solved` says True; the root itself is converged
+    even when `solved` says False (met to round-off)."""
+    robot = robots["elastic"]
+    ig = igm(robot, f64(poses["universal"][0]))
+    y, solved, steps = _solve(robot, ig.lengths, st.initial_unknowns(robot, ig), Newton())
+    assert bool(solved)
+    m = robot.n_cables
+    good = _equilibrium(robot, ig.lengths, y, jnp.asarray(False), steps)
+    assert float(good.residual) <= 1e-12 and int(good.status) == Status.CONVERGED
+    for bad_y in (y.at[0].add(0.01), y.at[3 + m].multiply(1.01)):  # p_x, then h_u of cable 1
+        bad = _equilibrium(robot, ig.lengths, bad_y, jnp.asarray(True), steps)
+        assert float(bad.residual) > 1e-8
+        assert not bool(bad.converged) and int(bad.status) == Status.NOT_CONVERGED
+        assert status.failed(bad.status) and int(bad.failures) == 1
+        # independent: the platform is indeed out of balance at the perturbed unknowns
+        with pytest.raises(AssertionError):
+            check_platform_balance(robot, bad, tol=1e-6)
+    assert int(good.failures) == 0
+
+
+HARD_POSE = np.array([-6.75, -4.5, 13.5])  # next to the wall x = -7.5 near the top: Newton diverges
+
+
+@pytest.fixture(scope="module")
+def hard_case(robots):
+    robot = robots["elastic"]
+    ig = igm(robot, f64(HARD_POSE))
+    assert bool(ig.accessible)
+    return robot, ig
+
+
+@pytest.mark.parametrize("newton", [Newton(max_steps=6), Newton()], ids=["newton6", "newton32"])
+def test_newton_then_dogleg_recovers_where_newton_fails(newton, hard_case):
+    robot, ig = hard_case
+    L = ig.lengths
+    fast = jax.jit(functools.partial(st.direct_geometry, solver=newton))(robot, L, robot.E, ig)
+    assert not bool(fast.converged) and status.failed(fast.status)
+    assert int(fast.iterations) == newton.max_steps
+    both = np_tree(
+        jax.jit(functools.partial(st.direct_geometry, solver=NewtonThenDogleg(newton)))(robot, L, robot.E, ig)
+    )
+    assert both.converged and not status.failed(both.status) and both.residual < 1e-9
+    check_platform_balance(robot, both)
+    # the same root as Dogleg alone and as the scipy reference (hybr)
+    dog = jax.jit(functools.partial(st.direct_geometry, solver=Dogleg()))(robot, L, robot.E, ig)
+    np.testing.assert_allclose(both.p, np.asarray(dog.p), rtol=0, atol=1e-12)
+    assert int(both.iterations) == int(dog.iterations)
+    par = ref.params_from_robot(robot)
+    rf = ref.direct_geometry_np(par, np.asarray(L), par["E"], ref_igm(par, HARD_POSE))
+    assert rf["success"]
+    np.testing.assert_allclose(both.p, rf["p"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(both.tension, rf["tensions"], rtol=1e-8)
+
+
+def test_newton_then_dogleg_keeps_newton_where_it_converges(robots, poses):
+    """Where Newton converges, `NewtonThenDogleg` returns Newton's result (same steps, same root)."""
+    robot = robots["elastic"]
+    ig = igm(robot, f64(poses["universal"][1]))
+    newton = dgm(robot, ig.lengths, robot.E, ig)
+    both = jax.jit(functools.partial(st.direct_geometry, solver=NewtonThenDogleg()))
+    both = both(robot, ig.lengths, robot.E, ig)
+    assert int(newton.status) == Status.CONVERGED and int(both.status) == Status.CONVERGED
+    assert int(both.iterations) == int(newton.iterations) <= 8
+    np.testing.assert_array_equal(np.asarray(both.p), np.asarray(newton.p))
+
+
+def test_solver_argument_must_be_a_solver_object(robots, poses):
+    robot = robots["elastic"]
+    ig = igm(robot, f64(poses["universal"][0]))
+    with pytest.raises(TypeError, match="solver"):
+        st.direct_geometry(robot, ig.lengths, None, ig, solver="dogleg")
 
 
 # ------------------------------------------------------------------------------- implicit gradients
@@ -573,7 +731,7 @@ def test_status_tension_window_infeasible_pose(robots):
     robot = robots["elastic"]
     p = np.array([0.3, -0.2, 14.9])
     ig = igm(robot, f64(p))
-    assert not bool(ig.feasible) and int(ig.status) == 3 and not bool(ig.accessible)
+    assert not bool(ig.feasible) and int(ig.status) == Status.TENSION_WINDOW and not bool(ig.accessible)
     assert bool(ig.converged) and bool(ig.pulley_ok) and bool(ig.inside_frame)
     # independent: the window LP {W tau = -w, tau_min <= tau <= tau_max} has no solution
     u = np.asarray(ig.exit) - p
@@ -592,7 +750,7 @@ def test_status_dgm_tension_window(robots, poses):
     T_D, T_P = np.hypot(dg.H_u, dg.V_uD), np.hypot(dg.H_u, dg.V_uP)
     low = np.any(np.minimum(T_D, T_P) < 0.99 * 900.0)
     assert low  # the case is what it claims to be
-    assert dg.converged and not dg.window_ok and dg.status == 3
+    assert dg.converged and not dg.window_ok and dg.status == Status.TENSION_WINDOW
 
 
 def test_status_slack_lengths(robots, poses):
@@ -601,8 +759,8 @@ def test_status_slack_lengths(robots, poses):
     ig = igm(robot, f64(poses["universal"][0]))
     for extra in (0.3, 1.0):
         dg = dgm(robot, ig.lengths.at[0].add(extra), robot.E, ig)
-        assert int(dg.status) != 0
-        assert int(dg.status) == 2 or not bool(dg.converged)
+        assert not status.is_ok(dg.status)
+        assert int(dg.status) == Status.SLACK or not bool(dg.converged)
 
 
 def test_status_slack_converged(robots):
@@ -620,7 +778,7 @@ def test_status_slack_converged(robots):
     assert np.any(want)
     np.testing.assert_array_equal(dg.slack, want)
     assert np.all(dg.V_uD[want] < 0)
-    assert dg.converged and dg.status == 2
+    assert dg.converged and dg.status == Status.SLACK
     check_platform_balance(robot, dg)
 
 
@@ -631,7 +789,7 @@ def test_status_not_converged_unreachable_lengths(robots, poses):
     L = np.full(4, 0.45 * np.linalg.norm(A[0] - A[2]))
     ig = igm(robot, f64(poses["universal"][0]))
     dg = dgm(robot, f64(L), robot.E, ig)
-    assert not bool(dg.converged) and int(dg.status) == 1
+    assert not bool(dg.converged) and status.failed(dg.status)
 
 
 def test_status_igm_fixed_point_not_converged(robots, poses):
@@ -639,7 +797,7 @@ def test_status_igm_fixed_point_not_converged(robots, poses):
     robot = robots["elastic"]
     p = f64(poses["universal"][0])
     ig = jax.jit(functools.partial(st.inverse_geometry, max_steps=2))(robot, p)
-    assert not bool(ig.converged) and int(ig.status) == 1 and not bool(ig.accessible)
+    assert not bool(ig.converged) and status.failed(ig.status) and not bool(ig.accessible)
     assert bool(igm(robot, p).converged)
 
 
@@ -662,13 +820,14 @@ def test_status_pulley_limit(robots, poses):
     alpha = [np.angle(complex(*(p[:2] - A[i, :2])) / complex(*(-A[i, :2]))) for i in range(4)]
     assert max(abs(a) for a in alpha) > 0.01
     ig = igm(robot, f64(p))
-    assert int(ig.status) == 4 and not bool(ig.pulley_ok) and bool(ig.feasible)
+    assert int(ig.status) == Status.PULLEY_LIMIT and not bool(ig.pulley_ok) and bool(ig.feasible)
     dg = dgm(robot, ig.lengths, robot.E, ig)
-    assert bool(dg.converged) and not bool(dg.pulley_ok) and int(dg.status) in (3, 4)
+    assert bool(dg.converged) and not bool(dg.pulley_ok)
+    assert int(dg.status) in (Status.TENSION_WINDOW, Status.PULLEY_LIMIT)
     if bool(dg.window_ok):
-        assert int(dg.status) == 4
+        assert int(dg.status) == Status.PULLEY_LIMIT
     ig = igm(robot, f64([0.0, 0.0, 6.0]))  # alpha_i = 0 on the vertical axis of the square
-    assert bool(ig.pulley_ok) and int(ig.status) == 0
+    assert bool(ig.pulley_ok) and int(ig.status) == Status.CONVERGED
 
 
 # ------------------------------------------------------------------------------ robot-file validation
