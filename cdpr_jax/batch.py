@@ -7,9 +7,10 @@
   (pose, parameters, weights) rows: the one compiled solve that every stage of the worst-case search,
   the vertex certificate and the Omega samples share.
 
-Each compiled function is made once per solver (and, by `jax.jit`, per robot structure and bucket size)
-and takes the robot as an argument, so one compile serves every robot with the same structure; through
-`cdpr_jax.exported.Exported`, a later process calls it without tracing it again.
+Calls are of `cap` rows (default `engine.SMALL`, one bucket: a single pose and a map chunk of that size
+share one compile). Each compiled function is made once per solver (and, by `jax.jit`, per robot
+structure and bucket size) and takes the robot as an argument, so one compile serves every robot with the
+same structure; through `cdpr_jax.exported.Exported`, a later process calls it without tracing it again.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import jax
 import numpy as np
 
 from . import uncertainty as unc
-from .engine import map_rows, solve_rows
+from .engine import SMALL, map_rows, solve_rows
 from .exported import Exported
 from .robot import Robot
 from .solvers import MAPS, Newton, Retry
@@ -44,7 +45,7 @@ def _rigid_start_fn():
     return Exported("rigid_start", jax.jit(jax.vmap(rigid_start, in_axes=(None, 0))))
 
 
-def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = 4096, sharding="auto") -> WarmStart:
+def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = SMALL, sharding="auto") -> WarmStart:
     """`statics.rigid_start` of every row of `inv` for `robot`'s moduli (host arrays)."""
     return map_rows(_rigid_start_fn(), robot, inv, cap=cap, sharding=sharding)
 
@@ -67,7 +68,7 @@ def _evaluate_fn(solver):
     return Exported("evaluate", jax.jit(jax.vmap(one, in_axes=(None, 0))), static=solver)
 
 
-def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = 4096, sharding="auto") -> InverseGeometry:
+def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:
     """`inverse_geometry` at every row of `points` (host arrays out)."""
     return map_rows(_inverse_fn(), robot, np.asarray(points, dtype=float), cap=cap, sharding=sharding)
 
@@ -79,7 +80,7 @@ def direct_batch(
     guess,
     *,
     strategy: Retry = MAPS,
-    cap: int = 4096,
+    cap: int = SMALL,
     sharding="auto",
 ) -> DirectGeometry:
     """`direct_geometry` over rows (host arrays: `lengths (n, m)`, `E (n, m)` or None for `robot.E`,
@@ -98,7 +99,7 @@ is counted in `n_failed` and never taken as the maximum)."""
 
 
 def evaluate_batch(
-    robot: Robot, box: unc.Box, rows: dict, *, strategy: Retry = EVALUATE, cap: int = 4096, sharding="auto"
+    robot: Robot, box: unc.Box, rows: dict, *, strategy: Retry = EVALUATE, cap: int = SMALL, sharding="auto"
 ) -> unc.Evaluation:
     """`uncertainty.evaluate` over rows `{"lengths" (n, m), "warm" (WarmStart, n), "p_ref" (n, 3),
     "u" (n, k), "w" (n, 4)}` (host arrays out)."""

@@ -88,10 +88,6 @@ def bucket_size(n: int, cap: int, n_dev: int = 1) -> int:
     return -(-size // n_dev) * n_dev
 
 
-def next_pow2(n: int, minimum: int = 1) -> int:
-    return max(minimum, 1 << max(n - 1, 0).bit_length())
-
-
 # ----------------------------------------------------------------------------------------------------------
 # devices
 
@@ -177,10 +173,9 @@ def solve_rows(
         return out
     log.info("%d of %d rows did not converge: solving them again with %s (first time: compiling)",
              len(again), len(first), type(strategy.robust).__name__)
-    retry = map_rows(
-        make_fn(strategy.robust), shared, take_rows(rows, again), cap=min(cap, next_pow2(len(again), 8)),
-        sharding=sharding,
-    )
+    # the retried rows are few: one call size for every retry (one compile of the robust solver)
+    retry = map_rows(make_fn(strategy.robust), shared, take_rows(rows, again), cap=min(cap, SMALL),
+                     sharding=sharding)
     wins = np.asarray(retry_wins(first[again], np.asarray(failures(retry)), np.asarray(status(retry))))
     return put_rows(out, again[wins], take_rows(retry, wins))
 

@@ -32,7 +32,7 @@ import optax
 
 from . import uncertainty as unc
 from .batch import direct_batch, evaluate_batch, inverse_batch, rigid_start_batch
-from .engine import next_pow2, take_rows
+from .engine import take_rows
 from .robot import Robot
 from .solvers import ROBUST, Dogleg, Newton, Retry
 from .statics import DirectGeometry, InverseGeometry, WarmStart, warm_start
@@ -52,9 +52,10 @@ class SearchSettings(eqx.Module):
     seed: int = eqx.field(static=True, default=0)
     centre: Retry = eqx.field(static=True, default=ROBUST)  # the centre's solve (from the inverse model)
     solver: Newton | Dogleg = eqx.field(static=True, default=Newton())  # the continuation solves
+    rows: int = eqx.field(static=True, default=256)  # rows per call of the compiled solve (`stage_cap`)
 
     def __check_init__(self):
-        if self.steps < 1 or self.polish < 0 or self.n_random < 0 or self.n_screen < 1:
+        if self.steps < 1 or self.polish < 0 or self.n_random < 0 or self.n_screen < 1 or self.rows < 1:
             raise ValueError(f"search settings: need steps >= 1, polish >= 0, n_random >= 0, n_screen >= 1; "
                              f"got {self}")
         if not self.learning_rate > 0:
@@ -131,7 +132,7 @@ def solve_at(
     equilibrium, or the nominal one."""
     u = np.asarray(u, dtype=float)
     n = len(np.asarray(inv.lengths))
-    cap = cap or stage_cap(n, box.size)
+    cap = cap or stage_cap()
     robot_u = unc.apply(robot, box.from_unit(jnp.asarray(u)))
     rows = {
         "lengths": np.asarray(inv.lengths),
@@ -156,12 +157,11 @@ def nominal_solve(robot: Robot, box: unc.Box, inv: InverseGeometry, **kw) -> unc
     return unc.Evaluation(np.zeros(n), np.zeros((n, box.size)), d.p, d.status, warm_start(d))
 
 
-def stage_cap(n_poses: int, k: int, settings: SearchSettings = DEFAULT, cap: int = 4096) -> int:
-    """The one call size (rows) of every stage of a search over `n_poses` poses and `k` parameters: the
-    largest stage's rows, to a power of two (one compile serves the whole search, and `positions`)."""
-    n_cand = min(settings.n_screen, 2**k) if k <= unc.SCREEN_MAX_PARAMS else 3
-    widest = n_poses * max(3, n_cand + 2 + settings.n_random, 2 * k + 1)
-    return min(cap, next_pow2(widest, 8))
+def stage_cap(settings: SearchSettings = DEFAULT) -> int:
+    """Rows per call of the compiled solve: the same for every stage, every search size, `positions` and
+    `solve_at`, so one compile (and one exported program) serves the CLI's single pose, the maps and
+    Omega; a small call also keeps a few slow rows from holding many in lockstep."""
+    return settings.rows
 
 
 def _masked(v, st):
@@ -176,7 +176,6 @@ def worst_case_batch(
     weights: np.ndarray | None = None,
     *,
     settings: SearchSettings = DEFAULT,
-    cap: int = 4096,
     sharding="auto",
 ) -> WorstCase:
     """The search at every pose of `inv` (host `InverseGeometry` of the nominal robot: the commanded lengths
@@ -196,7 +195,7 @@ def worst_case_batch(
         n_cand = min(S.n_screen, len(V))
     else:
         n_cand = 3
-    cap = stage_cap(n, k, S, cap)
+    cap = stage_cap(S)
     log.info("worst-case search: %d pose(s), %d parameters; every stage in calls of %d rows", n, k, cap)
 
     # 0. the centre's equilibrium: the continuation start of every later solve
@@ -348,7 +347,7 @@ def positions(
 ) -> tuple[np.ndarray, np.ndarray]:
     """`(p, status)` of the direct model at every row of normalised parameters `U` for one pose (its
     `lengths`, a warm start `warm`: e.g. `WorstCase.centre` or the inverse model), through the search's
-    compiled solve (calls of `cap` rows, default the one-pose search's `stage_cap`); rows that fail with
+    compiled solve (calls of `cap` rows, default `stage_cap`); rows that fail with
     Newton are solved again with Dogleg."""
     U = np.atleast_2d(np.asarray(U, dtype=float))
     r = len(U)
@@ -362,7 +361,7 @@ def positions(
         "u": U,
         "w": np.tile(np.asarray(unc.objective_weights()), (r, 1)),
     }
-    ev = evaluate_batch(robot, box, rows, strategy=strategy, cap=cap or stage_cap(1, box.size))
+    ev = evaluate_batch(robot, box, rows, strategy=strategy, cap=cap or stage_cap())
     return ev.p, ev.status
 
 
