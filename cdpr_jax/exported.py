@@ -99,6 +99,8 @@ class Exported:
             return out_leaves
 
         specs = [jax.ShapeDtypeStruct(np.shape(x), jnp.result_type(x)) for x in leaves]
+        rows = max((np.shape(x)[0] for x in leaves if np.ndim(x)), default=0)
+        log.info("compiling %s (%d rows; first run with this cache only, then reused) ...", self.name, rows)
         try:
             program = jax.export.export(jax.jit(flat))(*specs)
             blob = program.serialize()
