@@ -41,7 +41,7 @@ def _code_digest() -> str:
             h.update(f"{dist}={metadata.version(dist)}".encode())
         except metadata.PackageNotFoundError:
             pass
-    h.update(str(jax.config.jax_enable_x64).encode())
+    h.update(f"{jax.config.jax_enable_x64} {jax.default_backend()} {jax.devices()[0].device_kind}".encode())
     return h.hexdigest()[:20]
 
 
