@@ -1,12 +1,20 @@
-"""Shared fixtures: the illustrative 3-cable robot of the dynamics paper, built directly with `Robot(...)`.
+"""Shared fixtures: the illustrative 3-cable robot of the dynamics paper (built directly with `Robot(...)`),
+the `am15` preset of the accuracy paper, its Young's-modulus box and an independent vertex reference.
 
-Exit `b1 = (0, 50, 50)` is our reconstruction (see ../shared/MODEL_NOTES.md); the rest is from the paper.
+The illustrative robot: the paper gives `b2 = (0, -50, 50)`, `b3 = (86.60, 0, 50)`, the mass and the cable;
+its text loses `b1`. We use `b1 = (0, 50, 50)`, which closes the equilateral triangle whose centroid lies
+above `P1 = (28.86, 0, 5)` and reproduces the paper's `l_i0 = 73.2 m` and `T_i0 = 1594.1 N` for 300 kg with
+`g = 9.8 m/s^2` (see `docs/reproduction.md`, "Missing exit point b1").
+
+Compiled programs are cached by JAX per function, solver and shape (and on disk by the package's persistent
+cache, which subprocesses share through the environment). The fixtures below are session-scoped and every
+reference solve uses one batch size, `REF_ROWS`, so that the test files share their compiled functions.
 """
 
 import numpy as np
 import pytest
 
-import cdpr_jax  # noqa: F401  (float64 on)
+import cdpr_jax  # noqa: F401  (first: float64 on, persistent compilation cache set before JAX loads)
 from cdpr_jax import Pulley, Robot
 from cdpr_jax.trajectory import Helix
 
@@ -14,6 +22,9 @@ ILLUSTRATIVE_EXITS = np.array([(0.0, 50.0, 50.0), (0.0, -50.0, 50.0), (86.60, 0.
 E_NOM = 102.2e9
 AREA = 7.1675e-6
 BREAKING = 10290.0
+
+REL = 0.3  # the accuracy paper's modulus box, E_nom +- 30 % (acc. Eq. 23)
+REF_ROWS = 16  # rows of every reference direct-model call (= the 2^4 vertices of the am15 modulus box)
 
 
 def build_robot(exits=ILLUSTRATIVE_EXITS, *, mass=300.0, g=9.8, E=E_NOM, area=AREA, damping=0.0,
@@ -54,3 +65,58 @@ def short_helix():
     return Helix(R=0.5, pitch=0.05, beta0=28.36, beta1=0.0, beta2=5.0, t_sim=5.0,
                  coeffs=(0.0, 0.0, 0.0, 20 * np.pi, -30 * np.pi, 12 * np.pi))
 
+
+# ------------------------------------------------------------------------ the accuracy paper's robot
+
+
+@pytest.fixture(scope="session")
+def am15():
+    """The accuracy paper's 4-cable robot (preset `am15`)."""
+    return cdpr_jax.load_robot("am15").robot
+
+
+@pytest.fixture(scope="session")
+def E_nom(am15):
+    return np.asarray(am15.E, dtype=float)
+
+
+@pytest.fixture(scope="session")
+def ebox(am15):
+    """The modulus box `E_nom (1 +- REL)` (4 parameters, 16 vertices)."""
+    from cdpr_jax import uncertainty as unc
+
+    return unc.modulus_box(am15, REL)
+
+
+@pytest.fixture(scope="session")
+def ebox_vertices(E_nom):
+    """`(U, E)`: the 16 vertices of the modulus box in normalised coordinates (first coordinate slowest)
+    and their moduli, written here in numpy (not `uncertainty.vertices` / `Box.from_unit`)."""
+    U = np.array(np.meshgrid(*[[0.0, 1.0]] * 4, indexing="ij")).reshape(4, -1).T
+    return U, (1 - REL) * E_nom + U * (2 * REL * E_nom)
+
+
+@pytest.fixture(scope="session")
+def reference(am15):
+    """Independent reference of the direct model at one pose: `reference(p_ini, E, robot=am15)` solves
+    `batch.direct_batch` (Newton, then Dogleg on the rows that did not converge) for the rows of moduli
+    `E (n, m)` (`n <= REF_ROWS`; `robot`: `am15` with other parameters set by the caller in numpy), at the
+    lengths of the nominal `am15`'s inverse model at `p_ini`, started from that inverse model. The moduli
+    are given directly (never through `Box.from_unit`). Returns the `DirectGeometry` rows (host arrays).
+    One batch size, so one compile for every test file."""
+    import jax
+
+    from cdpr_jax import batch
+    from cdpr_jax.solvers import MAPS
+
+    def call(p_ini, E, *, robot=None, strategy=MAPS):
+        E = np.atleast_2d(np.asarray(E, dtype=float))
+        n = len(E)
+        assert n <= REF_ROWS
+        inv = batch.inverse_batch(am15, np.asarray(p_ini, dtype=float).reshape(1, 3), cap=REF_ROWS)
+        assert bool(inv.accessible[0]), p_ini
+        rows = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), n, axis=0), inv)
+        return batch.direct_batch(am15 if robot is None else robot, rows.lengths, E, rows,
+                                  strategy=strategy, cap=REF_ROWS)
+
+    return call
