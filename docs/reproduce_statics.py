@@ -2,7 +2,7 @@ r"""Reproduce the statics numbers of the accuracy paper (Sec. 2.1-2.2, 3.2, 4.1)
 
 Paty, Binaud, Bugarin, Segonds, "Accuracy of large-scale cable-driven parallel robot with universal joint
 pulleys", 2021 ("the paper"). The robot is the `am15` preset (geometry reconstructed: see its
-[provenance] table and ../shared/MODEL_NOTES.md, section "Accuracy paper").
+[provenance] table and docs/reproduction.md, section "Accuracy paper: statics").
 
     python docs/reproduce_statics.py [--out DIR] [--grid 21,21,21]
 
@@ -51,8 +51,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import cdpr_jax as cj
+from cdpr_jax import status
 from cdpr_jax import workspace as ws
-from cdpr_jax.statics import STATUS, direct_geometry, inverse_geometry
+from cdpr_jax.statics import direct_geometry, inverse_geometry
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reproduce_dynamics import cell, fmt  # noqa: E402  (the same table formatting as the dynamics tables)
@@ -219,7 +220,7 @@ def top_on_axis(robot, lo: float = P2[2], hi: float = 14.99, iters: int = 45) ->
 
 def ok_mask(res: dict) -> np.ndarray:
     """Accessible poses with a converged DGM (`tension_window` kept: only the IGM defines accessibility)."""
-    return res["accessible"] & (res["dgm_status"] != 1) & np.isfinite(res["dp_n_mm"])
+    return res["accessible"] & ~status.failed(res["dgm_status"]) & np.isfinite(res["dp_n_mm"])
 
 
 # ------------------------------------------------------------------------------------------ sections
@@ -261,7 +262,7 @@ def table1(axis: dict, readings, diagnostics, base) -> None:
             k = at(axis, name, p[2])
             d = res["dp_n_mm"][k]
             dp = 1e3 * res["dp_n"][k]
-            st = STATUS[res["dgm_status"][k]] if res["dgm_status"][k] >= 0 else "not computed"
+            st = status.name(res["dgm_status"][k])
             note = (
                 f"{label}; Delta p_n = {vec(dp, 2)} mm; DGM {st}; T IGM {res['tension_igm'][k][0]:.1f} N, "
                 f"DGM {res['tension'][k][0]:.1f} N (all four equal)"
@@ -392,7 +393,7 @@ def workspace_sections(mp: dict, axis: dict, lines: dict, base) -> None:
         f"{ax_e['dp_n_mm'][k_top]:.1f} mm just below the top of the workspace, "
         f"{axis['z_top_universal']:.4f} m)",
     )
-    with_tw = res["accessible"] & (st == 0)
+    with_tw = res["accessible"] & status.is_ok(st)
     j_max = int(np.argmax(np.where(with_tw, d, -np.inf)))
     row(
         sec,
@@ -402,7 +403,7 @@ def workspace_sections(mp: dict, axis: dict, lines: dict, base) -> None:
         f"at {vec(P[j_max], 2)} m; median over the accessible poses {np.median(d[ok]):.1f} mm "
         f"(converged only: {np.median(d[with_tw]):.1f} mm)",
     )
-    nc = acc & (st == 1)
+    nc = acc & status.failed(st)
     if nc.any():
         zs_nc = sorted({float(z) for z in P[nc, 2]})
         edges = sorted(set(np.abs(P[nc, :2]).max(axis=1).tolist()))
@@ -412,8 +413,9 @@ def workspace_sections(mp: dict, axis: dict, lines: dict, base) -> None:
             "-",
             int(nc.sum()),
             f"at z = {', '.join(f'{z:g}' for z in zs_nc)} m, max(|x|, |y|) = "
-            f"{', '.join(f'{v:g}' for v in edges)} m (next to the walls); Newton from the IGM start does not "
-            "converge (8 + 32 steps); excluded from the statistics",
+            f"{', '.join(f'{v:g}' for v in edges)} m (next to the walls); neither Newton (6 steps) nor "
+            "Dogleg (128 steps, on the poses Newton failed) converges from the IGM start; excluded from the "
+            "statistics",
         )
     zt_u, zt_p = axis["z_top_universal"], axis["z_top_point"]
     k_u = at(axis, "elastic", zt_u - 1e-4)
@@ -455,7 +457,7 @@ def workspace_sections(mp: dict, axis: dict, lines: dict, base) -> None:
             stats = [f"{dd.min():.1f}", f"{np.median(dd):.1f}", f"{dd.max():.1f}", vec(P[imx, :2], 2)]
         else:
             stats = ["-", "-", "-", "-"]
-        cnt = np.bincount(st[a], minlength=len(STATUS)) if a.any() else np.zeros(len(STATUS), int)
+        cnt = status.counts(st, where=a)
         levels.append(
             [
                 f"{z:g}",
@@ -463,7 +465,7 @@ def workspace_sections(mp: dict, axis: dict, lines: dict, base) -> None:
                 ext,
                 "yes" if centre else "no",
                 *stats,
-                f"{cnt[0]} / {cnt[3]} / {cnt[1]}",
+                f"{cnt['converged']} / {cnt['tension_window']} / {cnt['not_converged']}",
             ]
         )
     table(
@@ -680,7 +682,7 @@ def sec32(base) -> None:
             f"takes at A_i (Eq. 5), base frame. Highest loaded pulley: {hi + 1} "
             f"(|f_p| = {np.linalg.norm(fp[hi]):.1f} N). "
             f"DGM at this pose: Delta p_n = {vec(1e3 * (np.asarray(d.p) - np.asarray(pose)), 1)} mm, status "
-            f"{STATUS[int(d.status)]}, tensions {vec(d.tension, 1)} N.",
+            f"{status.name(d.status)}, tensions {vec(d.tension, 1)} N.",
         )
         det[label] = {
             "pose": np.asarray(pose).tolist(),
@@ -692,7 +694,7 @@ def sec32(base) -> None:
             "f_c": fc.tolist(),
             "f_p": fp.tolist(),
             "dgm_dp_n_mm": (1e3 * (np.asarray(d.p) - np.asarray(pose))).tolist(),
-            "dgm_status": STATUS[int(d.status)],
+            "dgm_status": status.name(d.status),
         }
         row(
             sec,
