@@ -1,0 +1,71 @@
+"""`cdpr_jax.exported.Exported`: a program exported once is called by a later instance (a new process)
+without tracing the Python function again, gives the same numbers, and is keyed by all it depends on."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cdpr_jax import exported
+from cdpr_jax.solvers import Dogleg, Newton
+
+
+@pytest.fixture
+def disk(tmp_path, monkeypatch):
+    monkeypatch.setattr(exported, "cache_dir", lambda: tmp_path)
+    return tmp_path
+
+
+def _counting(scale):
+    calls = {"n": 0}
+
+    def f(shared, rows):
+        calls["n"] += 1  # runs only while tracing
+        return {"y": jnp.sin(rows["x"]) * shared["a"] * scale, "n": jnp.sum(rows["x"] > 0)}
+
+    return calls, jax.jit(f)
+
+
+def test_second_instance_does_not_trace(disk):
+    calls, f = _counting(2.0)
+    shared, rows = {"a": jnp.asarray(3.0)}, {"x": np.linspace(-1, 1, 7)}
+    first = exported.Exported("toy", f)(shared, rows)
+    assert calls["n"] == 1 and len(list((disk / "exports").iterdir())) == 1
+    def boom(shared, rows):
+        raise AssertionError("traced again")
+
+    again = exported.Exported("toy", jax.jit(boom))(shared, rows)  # a new process: loads from disk
+    assert calls["n"] == 1
+    expected = np.sin(rows["x"]) * 3.0 * 2.0
+    np.testing.assert_allclose(first["y"], expected, rtol=1e-15)
+    np.testing.assert_allclose(again["y"], expected, rtol=1e-15)
+    assert int(again["n"]) == 3
+
+
+def test_new_shape_or_static_is_a_new_program(disk):
+    calls, f = _counting(1.0)
+    e = exported.Exported("toy", f, static=Newton())
+    e({"a": 1.0}, {"x": np.ones(4)})
+    e({"a": 1.0}, {"x": np.ones(5)})
+    exported.Exported("toy", f, static=Dogleg())({"a": 1.0}, {"x": np.ones(4)})
+    assert len(list((disk / "exports").iterdir())) == 3
+
+
+def test_corrupt_file_is_exported_again(disk):
+    calls, f = _counting(1.0)
+    exported.Exported("toy", f)({"a": 1.0}, {"x": np.ones(4)})
+    (path,) = (disk / "exports").iterdir()
+    path.write_bytes(b"not a program")
+    calls2, f2 = _counting(1.0)
+    out = exported.Exported("toy", f2)({"a": 2.0}, {"x": np.ones(4)})
+    assert calls2["n"] == 1
+    np.testing.assert_allclose(out["y"], 2.0 * np.sin(1.0))
+
+
+def test_cache_off_calls_the_function(monkeypatch):
+    monkeypatch.setattr(exported, "cache_dir", lambda: None)
+    calls, f = _counting(1.0)
+    out = exported.Exported("toy", f)({"a": 1.0}, {"x": np.ones(3)})
+    np.testing.assert_allclose(out["y"], np.sin(1.0))
