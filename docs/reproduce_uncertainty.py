@@ -14,11 +14,11 @@ and the rigid dead-length reading:
 
 1. the planes at 0 m and 7.5 m (Fig. 13): `Delta p_z` min and max over the box at every accessible pose
    of a fine grid (`--step0`, `--step75`; the accessible part of each plane is found first by the IGM on
-   that grid over the whole frame), `uncertainty.worst_case_chunk(..., z_range=True)`;
+   that grid over the whole frame), `workspace.worst_case_map(..., z_range=True)`;
 2. `delta p` over the lower half `z <= 7.5 m` (Sec. 4.3, "at most 28 mm") on a grid of step
    `--step-lower`, in two readings: `|Delta p - Delta p_n|` at the maximiser of `Delta p_max` (the Table 1
-   definition), and the largest `|p(E) - p(E_nom)|` over the box (its own search: `worst_case` with
-   `p_ini` replaced by the nominal position `p_n`), each checked against the 16-vertex maximum;
+   definition), and the largest `|p(E) - p(E_nom)|` over the box (its own search: `search.worst_case_batch`
+   with the reference `p_ref = p_n`, the nominal position), each checked against the 16-vertex maximum;
 3. the x-y projection of Omega (Sec. 4.1: "always square") at P1, P2 and off-axis poses: the 2-D convex
    hull of the 16 vertex images (the map `E -> p` is nearly linear, so these span Omega's projection),
    its number of corners, side lengths and corner angles.
@@ -36,19 +36,21 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import cdpr_jax as cj
+from cdpr_jax import status
 from cdpr_jax import workspace as ws
-from cdpr_jax.statics import inverse_geometry
-from cdpr_jax.uncertainty import modulus_box, vertex_values, worst_case, worst_case_chunk
+from cdpr_jax.batch import inverse_batch
+from cdpr_jax.search import vertex_values, worst_case_batch
+from cdpr_jax.statics import rigid_start
+from cdpr_jax.uncertainty import modulus_box
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reproduce_statics import DETAILS, markdown, num, row, table, vec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-CHUNK = 256  # poses per worst_case_chunk call (one compiled shape)
+CHUNK = 256  # poses per chunk of the maps and of the lower-half search
 LOWER_Z = 7.5
 OMEGA_POSES = {
     "P1": (0.0, 0.0, 0.0),
@@ -57,7 +59,6 @@ OMEGA_POSES = {
     "(2, 2, 10)": (2.0, 2.0, 10.0),
     "(1, -0.5, 3)": (1.0, -0.5, 3.0),
 }
-igm_batch = jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
 
 
 def readings():
@@ -66,13 +67,15 @@ def readings():
 
 
 def accessible(robot, pts: np.ndarray) -> np.ndarray:
-    """The poses of `pts` that the IGM says are accessible (fixed-size padded chunks: one compile)."""
-    keep = []
-    for s in range(0, len(pts), 4096):
-        part = pts[s : s + 4096]
-        padded = np.concatenate([part, np.repeat(part[:1], 4096 - len(part), axis=0)])
-        keep.append(np.asarray(igm_batch(robot, jnp.asarray(padded)).accessible)[: len(part)])
-    return pts[np.concatenate(keep)]
+    """The poses of `pts` that the IGM says are accessible (the batch engine pads and chunks them)."""
+    return pts[np.asarray(inverse_batch(robot, pts).accessible)]
+
+
+def warm(robot, p) -> tuple[np.ndarray, object]:
+    """`(L_T, warm start)` at pose `p`: the nominal IGM's lengths and its rigid start (the search's own
+    warm-start type, so that the vertex solves share the search's compiled solve)."""
+    inv = jax.tree_util.tree_map(lambda x: x[0], inverse_batch(robot, np.asarray(p, dtype=float)[None]))
+    return np.asarray(inv.lengths), rigid_start(robot, inv)
 
 
 def grid_at(robot, z0: float, z1: float, step: float) -> np.ndarray:
@@ -84,13 +87,8 @@ def grid_at(robot, z0: float, z1: float, step: float) -> np.ndarray:
 
 
 def sweep(robot, box, pts, out: Path, name: str, z_range: bool) -> dict:
-    return ws.run_chunked(
-        lambda p: worst_case_chunk(robot, box, p, z_range=z_range, chunk=CHUNK),
-        pts,
-        out_dir=out / name,
-        key={"sweep": name, "dead_length": robot.dead_length, "z_range": z_range},
-        chunk=CHUNK,
-        desc=name,
+    return ws.worst_case_map(
+        robot, box, pts, z_range=z_range, out_dir=out / name, key={"sweep": name}, chunk=CHUNK
     )
 
 
@@ -99,7 +97,7 @@ def planes(tag, robot, box, out: Path, steps: dict) -> None:
     for z, step, paper in ((0.0, steps[0.0], 61.0), (7.5, steps[7.5], 40.0)):
         pts = accessible(robot, grid_at(robot, z, z, step))
         res = sweep(robot, box, pts, out, f"plane_{z:g}", z_range=True)
-        ok = res["wc_status"] != 1
+        ok = ~status.failed(res["wc_status"])
         lo, hi = res["dp_z_min_mm"][ok], res["dp_z_max_mm"][ok]
         P = res["p_ini"][ok]
         worst = max(np.abs(lo).max(), np.abs(hi).max())
@@ -159,29 +157,25 @@ def planes(tag, robot, box, out: Path, steps: dict) -> None:
 def lower_half(tag, robot, box, out: Path, step: float) -> None:
     pts = accessible(robot, grid_at(robot, 0.0, LOWER_Z, step))
     res = sweep(robot, box, pts, out, "lower_half", z_range=False)
-    ok = (res["wc_status"] != 1) & (res["dgm_status"] != 1)
-    # the largest |p(E) - p_n| over the box: the same search with p_ini := p_n (its own maximiser)
-    search = jax.jit(jax.vmap(lambda inv, p_n: worst_case(robot, box, inv.lengths, inv, p_n)))
+    ok = ~status.failed(res["wc_status"]) & ~status.failed(res["dgm_status"])
+    # the largest |p(E) - p_n| over the box: the same search with the reference p_n (its own maximiser)
     P, P_n = res["p_ini"][ok], res["p"][ok]
     vals, st = [], []
     for s in range(0, len(P), CHUNK):
-        idx = np.arange(s, s + CHUNK)
-        idx = np.where(idx < len(P), idx, 0)  # pad with the first pose: one compiled shape
-        inv = igm_batch(robot, jnp.asarray(P[idx]))
-        w = search(inv, jnp.asarray(P_n[idx]))
-        n_take = min(CHUNK, len(P) - s)
-        vals.append(1e3 * np.asarray(w.value)[:n_take])
-        st.append(np.asarray(w.status)[:n_take])
+        inv = inverse_batch(robot, P[s : s + CHUNK])
+        w = worst_case_batch(robot, box, inv, P_n[s : s + CHUNK])
+        vals.append(1e3 * np.asarray(w.value))
+        st.append(np.asarray(w.status))
     dmax, st = np.concatenate(vals), np.concatenate(st)
-    good = st != 1
+    good = ~status.failed(st)
     d_at = res["delta_p_mm"][ok]
     i1, i2 = np.argmax(d_at), np.argmax(np.where(good, dmax, -np.inf))
     # certificate at the two maximisers: the 16-vertex maxima of both objectives
     cert = []
     for i, kind in ((i1, "at the Delta p_max maximiser"), (i2, "max over the box")):
-        inv = jax.jit(inverse_geometry)(robot, jnp.asarray(P[i]))
-        v, pv, sv = vertex_values(robot, box, inv.lengths, inv, P_n[i])
-        cert.append(f"{kind}: 16-vertex max of |p - p_n| {num(1e3 * v[sv != 1].max(), 2)} mm")
+        L, w0 = warm(robot, P[i])
+        v, pv, sv = vertex_values(robot, box, L, w0, P_n[i])
+        cert.append(f"{kind}: 16-vertex max of |p - p_n| {num(1e3 * v[~status.failed(sv)].max(), 2)} mm")
     row(
         f"Sec. 4.3 lower half ({tag})",
         "max `delta p` over z <= 7.5 m (mm), at the `Delta p_max` maximiser",
@@ -217,13 +211,13 @@ def omega_projection(tag, robot, box) -> None:
 
     rows = []
     for name, p in OMEGA_POSES.items():
-        p = jnp.asarray(p)
-        inv = jax.jit(inverse_geometry)(robot, p)
-        if not bool(inv.accessible):
+        p = np.asarray(p, dtype=float)
+        if not bool(inverse_batch(robot, p[None]).accessible[0]):
             rows.append([name, "not accessible", "", "", "", ""])
             continue
-        _, pv, sv = vertex_values(robot, box, inv.lengths, inv, p)
-        xy = 1e3 * pv[sv != 1, :2]
+        L, w0 = warm(robot, p)
+        _, pv, sv = vertex_values(robot, box, L, w0, p)
+        xy = 1e3 * pv[~status.failed(sv), :2]
         hull = ConvexHull(xy)
         poly = xy[hull.vertices]
         # corners: hull vertices whose interior angle is clearly below 180 deg
