@@ -7,8 +7,10 @@ above `P1 = (28.86, 0, 5)` and reproduces the paper's `l_i0 = 73.2 m` and `T_i0 
 `g = 9.8 m/s^2` (see `docs/reproduction.md`, "Missing exit point b1").
 
 Compiled programs are cached by JAX per function, solver and shape (and on disk by the package's persistent
-cache, which subprocesses share through the environment). The fixtures below are session-scoped and every
-reference solve uses one batch size, `REF_ROWS`, so that the test files share their compiled functions.
+cache and its exported programs, which subprocesses share through the environment). The fixtures below are
+session-scoped, and the reference solves go through the package's batched functions at their default call
+size (`engine.SMALL` rows, the size of every batched solve of the package: one bucket), so that the test
+files, the CLI and the maps share their compiled functions.
 """
 
 import numpy as np
@@ -24,7 +26,6 @@ AREA = 7.1675e-6
 BREAKING = 10290.0
 
 REL = 0.3  # the accuracy paper's modulus box, E_nom +- 30 % (acc. Eq. 23)
-REF_ROWS = 16  # rows of every reference direct-model call (= the 2^4 vertices of the am15 modulus box)
 
 
 def build_robot(exits=ILLUSTRATIVE_EXITS, *, mass=300.0, g=9.8, E=E_NOM, area=AREA, damping=0.0,
@@ -100,23 +101,23 @@ def ebox_vertices(E_nom):
 def reference(am15):
     """Independent reference of the direct model at one pose: `reference(p_ini, E, robot=am15)` solves
     `batch.direct_batch` (Newton, then Dogleg on the rows that did not converge) for the rows of moduli
-    `E (n, m)` (`n <= REF_ROWS`; `robot`: `am15` with other parameters set by the caller in numpy), at the
+    `E (n, m)` (`n <= engine.SMALL`; `robot`: `am15` with other parameters set in numpy by the caller), at the
     lengths of the nominal `am15`'s inverse model at `p_ini`, started from that inverse model. The moduli
     are given directly (never through `Box.from_unit`). Returns the `DirectGeometry` rows (host arrays).
-    One batch size, so one compile for every test file."""
+    One call size, so one compile for every test file."""
     import jax
 
     from cdpr_jax import batch
+    from cdpr_jax.engine import SMALL
     from cdpr_jax.solvers import MAPS
 
     def call(p_ini, E, *, robot=None, strategy=MAPS):
         E = np.atleast_2d(np.asarray(E, dtype=float))
         n = len(E)
-        assert n <= REF_ROWS
-        inv = batch.inverse_batch(am15, np.asarray(p_ini, dtype=float).reshape(1, 3), cap=REF_ROWS)
+        assert n <= SMALL  # one call of the default size
+        inv = batch.inverse_batch(am15, np.asarray(p_ini, dtype=float).reshape(1, 3))
         assert bool(inv.accessible[0]), p_ini
         rows = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), n, axis=0), inv)
-        return batch.direct_batch(am15 if robot is None else robot, rows.lengths, E, rows,
-                                  strategy=strategy, cap=REF_ROWS)
+        return batch.direct_batch(am15 if robot is None else robot, rows.lengths, E, rows, strategy=strategy)
 
     return call

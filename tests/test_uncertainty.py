@@ -10,8 +10,8 @@ the uncertainty region Omega.
 
 Cost: the search compiles the implicit-adjoint direct model once per box structure and row bucket (tens of
 seconds on 2 cores; then the persistent cache), so the searches are made once in module fixtures and the
-batch sizes are shared: one `pose_accuracy` (E box, 1 pose), 3-pose norm searches (E box), single-pose
-component searches over the E x mass box, and reference solves of `REF_ROWS` rows.
+call size is the package's one (`engine.SMALL` rows) everywhere: one `pose_accuracy` (E box), 3-pose norm
+searches (E box), single-pose component searches over the E x mass box, and the reference solves.
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def poses(am15):
     rng = np.random.default_rng(7)
     lo, hi = np.asarray(am15.frame_min) + 1.0, np.asarray(am15.frame_max) - 1.0
     cand = rng.uniform(lo, hi, size=(16, 3))
-    acc = np.asarray(batch.inverse_batch(am15, cand, cap=16).accessible)
+    acc = np.asarray(batch.inverse_batch(am15, cand).accessible)
     assert acc.any()
     out = FIXED_POSES + [tuple(float(x) for x in cand[np.argmax(acc)])]
     assert np.all(np.asarray(inverse_rows(am15, out).accessible)), out
@@ -217,7 +217,7 @@ def test_direct_batch_reruns_failed_rows_with_dogleg(am15, reference, ebox_verti
     np.testing.assert_array_equal(maps.status[bad], dogleg.status[bad])
     # independent check: every row is an equilibrium of the platform and closes the commanded lengths
     assert np.all(_platform_imbalance(am15, maps) < 1e-9)
-    inv = batch.inverse_batch(am15, np.asarray([p]), cap=16)
+    inv = batch.inverse_batch(am15, np.asarray([p]))
     np.testing.assert_allclose(maps.useful_length + maps.dead_length + maps.wrap_length,
                                np.repeat(inv.lengths, len(E), 0), rtol=0, atol=1e-9)
 
@@ -328,7 +328,7 @@ def test_omega_contains_vertices_and_samples(E_nom, reference, accuracy, vertice
 def test_tiny_box_volume_matches_linearisation(am15, E_nom, reference):
     rel = 1e-4
     box = unc.modulus_box(am15, rel)  # the E box's structure: the Omega solve compiled for it serves
-    inv = batch.inverse_batch(am15, np.asarray([POSE_A]), cap=16)
+    inv = batch.inverse_batch(am15, np.asarray([POSE_A]))
     lengths = np.asarray(inv.lengths[0])
     warm = statics.rigid_start(am15, _row(inv, 0))
     pts, status, U = search.omega_points(am15, box, lengths, warm, n_interior=8)
@@ -354,7 +354,7 @@ def test_decomposition(am15, reference, accuracy, vertices_a, nominal_a):
     """`Delta p = Delta p_n + delta p` (Eq. 24), each term against the independent solves."""
     a = accuracy
     p_ini = np.asarray(POSE_A)
-    inv = batch.inverse_batch(am15, p_ini[None], cap=16)
+    inv = batch.inverse_batch(am15, p_ini[None])
     assert a["accessible"] and a["igm_status"] == int(Status.CONVERGED)
     np.testing.assert_allclose(a["lengths"], inv.lengths[0], rtol=0, atol=1e-12)
     # Delta p_n: the direct model at the nominal moduli (solved here) minus p_ini
@@ -483,7 +483,7 @@ def test_objective_gradient_vs_finite_differences(am15, E_nom, ebox, reference, 
     w_norm, w_z = np.asarray(unc.objective_weights()), np.asarray(unc.objective_weights(2, -1.0))
     rows = {k: [] for k in ("lengths", "warm", "p_ref", "u", "w")}
     for p, u in cases + [(POSE_A, [0.5] * 4)]:
-        inv = _row(batch.inverse_batch(am15, np.asarray([p]), cap=16), 0)
+        inv = _row(batch.inverse_batch(am15, np.asarray([p])), 0)
         for w in (w_norm, w_z):
             rows["lengths"].append(inv.lengths)
             rows["warm"].append(statics.rigid_start(am15, inv))
@@ -493,7 +493,7 @@ def test_objective_gradient_vs_finite_differences(am15, E_nom, ebox, reference, 
     rows["p_ref"][-2] = nominal_a  # the centre with p_ref = p_n: d = 0
     rows = {k: (jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(a) for a in x]), *v) if k == "warm"
                 else np.stack(v)) for k, v in rows.items()}
-    ev = batch.evaluate_batch(am15, ebox, rows, cap=16)
+    ev = batch.evaluate_batch(am15, ebox, rows)
     assert np.all(ev.status != NOT_CONVERGED) and np.all(np.asarray(ev.failures) == 0)
     for c, (p, u) in enumerate(cases):
         p_ini, u = np.asarray(p), np.asarray(u)
