@@ -1,6 +1,7 @@
 """The benchmarks' shared edges: the machine description stored with every result, the load average and
 peak memory, and the results files (`benchmarks/results/<name>-<UTC timestamp>.json` plus
-`<name>-latest.json`, always overwritten)."""
+`<name>-latest.json`, overwritten by every full run; a `--quick` run writes
+`<name>-quick-<UTC timestamp>.json` and leaves `<name>-latest.json`, the last full run's, alone)."""
 
 from __future__ import annotations
 
@@ -61,18 +62,22 @@ def add_json_argument(ap: argparse.ArgumentParser, name: str) -> None:
         "--json",
         type=Path,
         default=None,
-        help=f"output JSON (default: benchmarks/results/{name}-<UTC timestamp>.json; "
-        f"{name}-latest.json is always overwritten)",
+        help=f"output JSON (default: benchmarks/results/{name}-<UTC timestamp>.json, overwriting "
+        f"{name}-latest.json; with --quick: {name}-quick-<UTC timestamp>.json, {name}-latest.json untouched)",
     )
 
 
-def write_results(name: str, out: dict, path: Path | None = None) -> Path:
-    """Write `out` to `path` (default `RESULTS/<name>-<UTC timestamp>.json`) and to `<name>-latest.json`."""
-    RESULTS.mkdir(parents=True, exist_ok=True)
+def write_results(name: str, out: dict, path: Path | None = None, *, quick: bool = False) -> Path:
+    """Write `out` to `path` (default `RESULTS/<name>-<UTC timestamp>.json`) and, for a full run, to
+    `RESULTS/<name>-latest.json`. A quick run (`quick`: smaller sizes, not comparable) defaults to
+    `RESULTS/<name>-quick-<UTC timestamp>.json` and never replaces `<name>-latest.json`."""
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    path = Path(path) if path is not None else RESULTS / f"{name}-{stamp}.json"
+    default = RESULTS / f"{name}-quick-{stamp}.json" if quick else RESULTS / f"{name}-{stamp}.json"
+    path = Path(path) if path is not None else default
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(out, indent=2) + "\n"
     path.write_text(text)
-    (RESULTS / f"{name}-latest.json").write_text(text)
+    if not quick:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / f"{name}-latest.json").write_text(text)
     return path

@@ -278,7 +278,7 @@ def main(argv=None) -> int:
         },
         "cases": cases,
     }
-    path = write_results("dynamics", out, args.json)
+    path = write_results("dynamics", out, args.json, quick=args.quick)
     print(f"wrote {path}")
     return 0
 

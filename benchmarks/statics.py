@@ -7,10 +7,11 @@ drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m and kept where the inverse model 
 from the same warm start (the inverse model at p_ini: straight-cable tensions, unstrained lengths
 l / (1 + T / EA)):
 
-- cdpr_jax: `cdpr_jax.workspace.direct_batch`, i.e. `jax.jit(jax.vmap(direct_geometry))` over the whole
-  batch of n poses (optimistix Newton, block-arrow step) with at most 6 steps, then the poses that did
-  not converge again with 32 (a small batch), sharded over all local devices; `compile_s` is the first
-  call minus the steady time, the steady time the best of 3 calls.
+- cdpr_jax: `cdpr_jax.batch.direct_batch` with the maps' strategy `cdpr_jax.solvers.MAPS`, i.e.
+  `jax.jit(jax.vmap(direct_geometry))` over the whole batch of n poses in one call (`cap = n`; optimistix
+  Newton, block-arrow step, at most 6 steps), then Dogleg (128 steps) on the poses that did not converge
+  (a small batch), sharded by the batch engine over every device; `compile_s` is the first call minus
+  the steady time, the steady time the best of 3 calls.
 - scipy: `benchmarks/scipy_statics.py` (independent numpy implementation), `root(method="hybr")` per pose,
   on a subset of each batch (its rate is per pose). Its inverse model (the warm start) is not timed, and
   neither is cdpr_jax's.
@@ -41,17 +42,16 @@ SEED = 0
 
 def _accessible_poses(robot, n: int, rng, chunk: int = 32768) -> tuple[np.ndarray, object]:
     """`n` accessible poses drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m (where most of the accessible
-    workspace is), with their inverse models (host arrays), in fixed-size chunks (one compile)."""
+    workspace is), with their inverse models (host arrays; `batch.inverse_batch`, one compile)."""
     import jax
 
-    from cdpr_jax.statics import inverse_geometry
+    from cdpr_jax.batch import inverse_batch
 
-    igm = jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0)))
     keep, total = [], 0
     while total < n:
         P = rng.uniform([-6.5, -6.5, 3.0], [6.5, 6.5, 14.0], size=(chunk, 3))
-        inv = jax.tree_util.tree_map(np.asarray, igm(robot, P))
-        acc = inv.accessible
+        inv = inverse_batch(robot, P)
+        acc = np.asarray(inv.accessible)
         keep.append(jax.tree_util.tree_map(lambda x, acc=acc: x[acc], inv))
         total += int(acc.sum())
     inv = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *keep)
@@ -70,21 +70,22 @@ def main(argv=None) -> int:
     import jax
 
     import cdpr_jax as cj
-    from cdpr_jax import workspace as ws
+    from cdpr_jax import status as st
+    from cdpr_jax.batch import direct_batch
+    from cdpr_jax.solvers import MAPS
 
     sizes = [1000] if args.quick else [int(s) for s in (args.sizes or "1000,10000,100000").split(",")]
     n_scipy = 20 if args.quick else args.scipy_poses
     robot = cj.load_robot("am15").robot
     par = params_from_robot(robot)
     rng = np.random.default_rng(SEED)
-    sharding = ws.batch_sharding()
     cases = []
     for n in sizes:
         P, inv = _accessible_poses(robot, n, rng)
         E = np.broadcast_to(np.asarray(robot.E), inv.lengths.shape).copy()
 
         def dgm(L, inv, E=E, n=n):
-            return ws.direct_batch(robot, L, E, inv, sharding=sharding, bucket=n)
+            return direct_batch(robot, L, E, inv, strategy=MAPS, cap=n)
         t0 = time.perf_counter()
         out = dgm(inv.lengths, inv)
         jax.block_until_ready(out)
@@ -104,7 +105,7 @@ def main(argv=None) -> int:
         sols = [direct_geometry_np(par, g["L_T"], par["E"], g) for g in guesses]
         t_scipy = time.perf_counter() - t0
         ok_sc = np.array([s["success"] for s in sols])
-        both = [(s, i) for s, i in zip(sols, idx, strict=True) if s["success"] and status[i] != 1]
+        both = [(s, i) for s, i in zip(sols, idx, strict=True) if s["success"] and not st.failed(status[i])]
         diff = max(float(np.max(np.abs(s["p"] - p_jax[i]))) for s, i in both)
         case = {
             "n": n,
@@ -116,13 +117,13 @@ def main(argv=None) -> int:
             "steady_s": best,
             "us_per_pose": 1e6 * best / n,
             "peak_rss_mb": rss_mb(),
-            "cdpr_jax_status_counts": {k: int(np.sum(status == s)) for s, k in enumerate(cj.statics.STATUS)},
+            "cdpr_jax_status_counts": st.counts(status),
             "cdpr_jax_newton_steps_max": int(np.max(np.asarray(out.iterations))),
             "cdpr_jax_newton_steps_mean": float(np.mean(np.asarray(out.iterations))),
             "scipy_poses": int(len(idx)),
             "scipy_converged": int(ok_sc.sum()),
             "compared_poses": len(both),
-            "cdpr_jax_not_converged_in_subset": int(np.sum(status[idx] == 1)),
+            "cdpr_jax_not_converged_in_subset": int(np.sum(st.failed(status[idx]))),
             "scipy_nfev_mean": float(np.mean([s["nfev"] for s in sols])),
         }
         cases.append(case)
@@ -141,10 +142,12 @@ def main(argv=None) -> int:
         "timestamp": datetime.now(UTC).isoformat(),
         "machine": machine_info(load),
         "targets": {"cdpr_jax_per_s": 1e5, "ratio": 100, "flat_within": 0.2, "compile_s": 10},
+        "quick": args.quick,
+        "strategy": repr(MAPS),
         "time_per_pose_spread": (max(us) - min(us)) / min(us),
         "cases": cases,
     }
-    path = write_results("statics", out, args.json)
+    path = write_results("statics", out, args.json, quick=args.quick)
     print(f"time per pose spread {100 * out['time_per_pose_spread']:.1f} %; wrote {path}")
     return 0
 

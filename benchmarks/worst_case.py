@@ -1,23 +1,23 @@
 """Worst-case position error under parameter uncertainty (accuracy paper, Eq. 25): `Delta p_max = max over a
-box of |p(theta) - p_ini|`, by `cdpr_jax.uncertainty.worst_case` (projected gradient ascent, implicit adjoint
-of the direct model) against exhaustive vertex enumeration and a scipy SLSQP search (the fmincon analog).
+box of |p(theta) - p_ini|`, by `cdpr_jax.search.worst_case_batch` (staged search: linearisation, vertex
+screening, projected Adam ascent through the implicit adjoint of the direct model, vertex polish) against
+exhaustive vertex enumeration and a scipy SLSQP search (the fmincon analog).
 
 Robot `am15`, poses drawn as in `benchmarks/statics.py` (`_accessible_poses`: uniform in
 `[-6.5, 6.5]^2 x [3, 14]` m, kept where the inverse model says they are accessible); at each pose the
 unstrained lengths and the warm start are the nominal inverse model at `p_ini`.
 
 1. Box of the 4 moduli, `E_nom +- 30 %` (`modulus_box`, Eq. 23), for n poses:
-   - `search`: `cdpr_jax.uncertainty.worst_case_batch` (vmapped `worst_case`, Newton solves, then Dogleg on
-     the poses whose search met an unconverged solve), the `worst_case` defaults (centre + linearised
-     vertex + 1 random start, 5 Adam steps, 4 vertices screened on the linearisation, 2 rounds of vertex
-     polish), compiled once and applied in
-     fixed chunks of `--batch` poses (a vmapped Newton solve runs in lockstep until its slowest lane
-     converges: one vmap over all n poses is ~3x slower per pose at n = 1000 on this machine);
+   - `search`: `cdpr_jax.search.worst_case_batch` with the default `SearchSettings` (the box centre's
+     equilibrium by Newton, then Dogleg where it failed; every later solve Newton from it: centre +
+     linearised vertex + 1 random start, 5 Adam steps, 4 vertices screened on the linearisation, 2 rounds
+     of vertex polish), every stage one batch of one compiled solve (the batch engine calls it in rows of
+     `SearchSettings.rows`), on chunks of `--batch` poses;
    - `search_alt`: the same with `--alt` settings (`n_random,steps,polish`; default `2,10,0`, the
      previous default without the vertex polish, for comparison);
    - `vertex`: `|p - p_ini|` at the 16 vertices, `direct_geometry` vmapped over (pose, vertex) pairs via
-     `cdpr_jax.workspace.direct_batch` (Newton with 6 steps, then Dogleg on the pairs that did not
-     converge). Its maximum over the converged vertices is the reference;
+     `cdpr_jax.batch.direct_batch` (`solvers.MAPS`: Newton with 6 steps, then Dogleg on the pairs that did
+     not converge). Its maximum over the converged vertices is the reference;
    - `scipy`: per pose on a subset, `scipy.optimize.minimize(method="SLSQP", bounds=[0, 1]^4)` on the
      normalised moduli from the centre, finite-difference gradients (scipy's default 2-point, step 1.5e-8
      in the normalised coordinates) of the numpy/scipy direct model (`benchmarks/scipy_statics.py`,
@@ -27,8 +27,9 @@ unstrained lengths and the warm start are the nominal inverse model at `p_ini`.
    `frac_within` is the fraction of all poses with `|rel_gap| <= 1e-3` and a converged solve at the
    method's maximiser (target >= 99.9 %).
 2. Box of 16 parameters: the 4 moduli `+- 30 %` and the 12 anchor coordinates (`exits`) `+- 5 mm`, on a few
-   poses: `search` (jit + vmap over the poses, default settings) against the 65,536 vertices (chunked vmap
-   of the same objective, `uncertainty._objective`, one jit). Target: search >= 10x faster.
+   poses: `search` (`worst_case_batch` over the poses, default settings) against the 65,536 vertices
+   (`direct_geometry` vmapped over chunks of 4096 vertices, Newton from the search's box-centre
+   equilibrium, no gradient, one jit). Target: search >= 10x faster.
 
 Timings exclude compilation (`compile_s`: first chunk minus its steady time) and the inverse models (warm
 starts); scipy's numpy inverse models are not timed either. The machine may be shared with other jobs
@@ -55,13 +56,35 @@ from statics import _accessible_poses  # noqa: E402
 SEED = 0
 TOL = 1e-3  # |rel_gap| counted as agreement
 TARGETS = {"frac_within": 0.999, "rel_gap_tol": TOL, "search_vs_enumeration_16": 10.0}
-NOT_CONVERGED = 1
 
 
-def _search_defaults() -> dict:
-    from cdpr_jax.uncertainty import _search_defaults
+def _failed(st):
+    from cdpr_jax.status import failed
 
-    return _search_defaults()
+    return failed(np.asarray(st))
+
+
+def _status_counts(st) -> dict:
+    from cdpr_jax.status import counts
+
+    return counts(st)
+
+
+def _settings(**kw):
+    from cdpr_jax.search import SearchSettings
+
+    return SearchSettings(**kw)
+
+
+def _settings_dict(settings) -> dict:
+    """The search settings as JSON (solver objects by their repr)."""
+    import dataclasses
+
+    return {
+        f.name: (v if isinstance(v, int | float) else repr(v))
+        for f in dataclasses.fields(settings)
+        for v in [getattr(settings, f.name)]
+    }
 
 
 def _tree_take(tree, idx):
@@ -108,24 +131,21 @@ def _agreement(values, ok, vmax) -> dict:
     }
 
 
-def _search_fn(robot, box, **settings):
-    from cdpr_jax import uncertainty as unc
+def _search_fn(robot, box, settings):
+    from cdpr_jax import search
+    from cdpr_jax.solvers import Retry
 
     def fn(inv):
-        w = unc.worst_case_batch(robot, box, inv, inv.p, **settings)
+        w = search.worst_case_batch(robot, box, inv, inv.p, settings=settings)
         return {"value": w.value, "status": w.status, "u_star": w.u_star, "n_failed": w.n_failed}
 
     def warm_up(inv):
-        """Compile the retry pass (centre by Dogleg, 8 rows: the usual size of a retry in a chunk of 100) so
-        that its one-off compilation lands in `compile_s`, not in the steady time of the chunk that first
-        needs it."""
-        kw = unc._search_defaults() | settings  # noqa: SLF001
-        fn8 = unc._batched_search(kw["steps"], kw["n_random"], kw["polish"], "dogleg")  # noqa: SLF001
-        sub = _tree_take(inv, np.arange(8))
-        W = np.tile(np.asarray(unc.objective_weights()), (8, 1))
-        jax.block_until_ready(fn8(robot, box, sub, sub.p, W))
-
-    import jax
+        """Compile the retry pass (the box centre by the robust solver, 8 rows: the smallest retry bucket)
+        so that its one-off compilation lands in `compile_s`, not in the steady time of the chunk that
+        first needs it."""
+        sub = _tree_take(inv, np.arange(min(8, len(inv.p))))
+        robust = Retry(settings.centre.robust, None)
+        search.solve_at(robot, box, sub, np.full(box.size, 0.5), strategy=robust, cap=8)
 
     fn.warm_up = warm_up
     return fn
@@ -135,20 +155,20 @@ def _vertex_4(robot, box, inv, n: int, batch: int):
     """`|p - p_ini|` at the 16 vertices of the modulus box, via `direct_batch` on (pose, vertex) pairs."""
     import jax
 
-    from cdpr_jax import workspace as ws
+    from cdpr_jax.batch import direct_batch
+    from cdpr_jax.solvers import MAPS
     from cdpr_jax.uncertainty import vertices
 
     V = vertices(box.size)
     lo, hi = np.asarray(box.lo["E"]), np.asarray(box.hi["E"])
     E_v = lo + V * (hi - lo)  # (16, m)
     nv = len(V)
-    sharding = ws.batch_sharding()
 
     def fn(inv_b):
         b = len(inv_b.p)
         rep = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), nv, 0), inv_b)
         E = np.tile(E_v, (b, 1))
-        out = ws.direct_batch(robot, rep.lengths, E, rep, sharding=sharding, bucket=b * nv)
+        out = direct_batch(robot, rep.lengths, E, rep, strategy=MAPS, cap=b * nv)
         val = np.linalg.norm(np.asarray(out.p) - rep.p, axis=1).reshape(b, nv)
         return {"values": val, "status": np.asarray(out.status).reshape(b, nv)}
 
@@ -191,11 +211,9 @@ def _scipy_search(par, box, p, maxiter: int = 100) -> dict:
 
 
 def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
-    from cdpr_jax.statics import STATUS
-
     P, inv = _accessible_poses(robot, n, rng)
     ref, c_v, s_v = _vertex_4(robot, box, inv, n, args.vertex_batch)
-    vals = np.where(ref["status"] != NOT_CONVERGED, ref["values"], -np.inf)
+    vals = np.where(~_failed(ref["status"]), ref["values"], -np.inf)
     vmax = vals.max(1)
     v_arg = vals.argmax(1)
     has_ref = np.isfinite(vmax)
@@ -209,24 +227,26 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
             "compile_s": c_v,
             "max_rel_gap": 0.0,
             "frac_within": 1.0,
-            "status_counts": {k: int(np.sum(ref["status"] == s)) for s, k in enumerate(STATUS)},
+            "status_counts": _status_counts(ref["status"]),
             "poses_without_converged_vertex": int(np.sum(~has_ref)),
-            "solver": "direct_batch: Newton 6 steps, then Dogleg 32 on the pairs that did not converge",
+            "solver": "direct_batch, solvers.MAPS: Newton 6 steps, then Dogleg 128 on the pairs that did not "
+            "converge",
             "chunk_poses": args.vertex_batch,
         }
     )
     _print(cases[-1])
-    settings = [("search", {})]
+    settings = [("search", _settings())]
     if alt is not None:
-        settings.append(("search_alt", dict(zip(("n_random", "steps", "polish"), alt, strict=True))))
-    for name, kw in settings:
-        fn = _search_fn(robot, box, **kw)
+        alt_kw = dict(zip(("n_random", "steps", "polish"), alt, strict=True))
+        settings.append(("search_alt", _settings(**alt_kw)))
+    for name, S in settings:
+        fn = _search_fn(robot, box, S)
         t0 = time.perf_counter()
         fn.warm_up(inv)
         c_retry = time.perf_counter() - t0
         out, c_s, s_s = _chunked(fn, inv, n, args.batch)
         c_s += c_retry
-        ok = (out["status"] != NOT_CONVERGED) & has_ref
+        ok = ~_failed(out["status"]) & has_ref
         vertex_hit = np.all(out["u_star"] == np.asarray(_vertices(box.size))[v_arg], axis=1)
         case = (
             base
@@ -235,9 +255,9 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
                 "per_s": n / s_s,
                 "steady_s": s_s,
                 "compile_s": c_s,
-                "settings": _search_defaults() | kw,
+                "settings": _settings_dict(S),
                 "chunk_poses": args.batch,
-                "status_counts": {k: int(np.sum(out["status"] == s)) for s, k in enumerate(STATUS)},
+                "status_counts": _status_counts(out["status"]),
                 "frac_same_vertex": float(np.mean(vertex_hit)),
                 "poses_with_failed_solves": int(np.sum(out["n_failed"] > 0)),
             }
@@ -286,45 +306,50 @@ def _box16_cases(robot, n, rng, cases) -> dict:
     import jax
     import jax.numpy as jnp
 
+    from cdpr_jax import search
     from cdpr_jax import uncertainty as unc
+    from cdpr_jax.statics import direct_geometry
 
     E = np.asarray(robot.E, float)
     X = np.asarray(robot.exits, float)
     box = unc.make_box(robot, {"E": (0.7 * E, 1.3 * E), "exits": (X - 0.005, X + 0.005)})
     _, inv = _accessible_poses(robot, n, rng)
-    invj = jax.tree_util.tree_map(jnp.asarray, inv)
-    # search: jit + vmap over the poses
-    f = jax.jit(jax.vmap(lambda inv, p: unc.worst_case(robot, box, inv.lengths, inv, p)))
+    # search: worst_case_batch over the poses (first call compiles)
     t0 = time.perf_counter()
-    w = jax.block_until_ready(f(invj, invj.p))
+    w = search.worst_case_batch(robot, box, inv, inv.p)
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    w = jax.block_until_ready(f(invj, invj.p))
+    w = search.worst_case_batch(robot, box, inv, inv.p)
     s_s = time.perf_counter() - t0
-    # enumeration: 2^16 vertices per pose, chunked vmap, one jit
+    # enumeration: 2^16 vertices per pose, chunks of 4096, the direct model alone (no gradient), Newton from
+    # the search's box-centre equilibrium (the same continuation start as the search's own solves), one jit
     chunk = 4096
     V = unc.vertices(box.size)
-    g = jax.jit(lambda inv, U: jax.vmap(unc._objective(robot, box, inv.lengths, inv, inv.p, None, 1.0))(U))
-    one = jax.tree_util.tree_map(lambda x: x[0], invj)
+
+    def one(L, warm, p_ref, u):
+        d = direct_geometry(unc.apply(robot, box.from_unit(u)), L, None, warm)
+        return jnp.linalg.norm(d.p - p_ref), d.status
+
+    g = jax.jit(jax.vmap(one, in_axes=(None, None, None, 0)))
+    warm = [jax.tree_util.tree_map(lambda x, i=i: jnp.asarray(np.asarray(x)[i]), w.centre) for i in range(n)]
     t0 = time.perf_counter()
-    jax.block_until_ready(g(one, jnp.asarray(V[:chunk])))
+    jax.block_until_ready(g(inv.lengths[0], warm[0], inv.p[0], jnp.asarray(V[:chunk])))
     c_first = time.perf_counter() - t0
     vmax, n_nc, chunk_s = np.empty(n), 0, []
     t0 = time.perf_counter()
     for i in range(n):
-        inv_i = jax.tree_util.tree_map(lambda x, i=i: x[i], invj)
         best = -np.inf
         for s in range(0, len(V), chunk):
             tc = time.perf_counter()
-            v, (_, st) = g(inv_i, jnp.asarray(V[s : s + chunk]))
-            v, st = np.asarray(v), np.asarray(st)
+            v, st = g(inv.lengths[i], warm[i], inv.p[i], jnp.asarray(V[s : s + chunk]))
+            v, bad = np.asarray(v), _failed(st)
             chunk_s.append(time.perf_counter() - tc)
-            n_nc += int(np.sum(st == NOT_CONVERGED))
-            if np.any(st != NOT_CONVERGED):
-                best = max(best, float(np.max(v[st != NOT_CONVERGED])))
+            n_nc += int(np.sum(bad))
+            if np.any(~bad):
+                best = max(best, float(np.max(v[~bad])))
         vmax[i] = best
     s_v = time.perf_counter() - t0
-    ok = np.asarray(w.status) != NOT_CONVERGED
+    ok = ~_failed(w.status)
     base = {"n": n, "params": box.size, "n_vertices": len(V)}
     cv = base | {
         "method": "vertex",
@@ -333,7 +358,8 @@ def _box16_cases(robot, n, rng, cases) -> dict:
         "compile_s": max(c_first - float(np.median(chunk_s)), 0.0),
         "vertex_solves_not_converged": n_nc,
         "chunk_vertices": chunk,
-        "solver": "direct_geometry Newton (32 steps), vmapped over each chunk",
+        "solver": "direct_geometry Newton (32 steps) from the search's centre equilibrium, vmapped over each "
+        "chunk",
         "max_rel_gap": 0.0,
         "frac_within": 1.0,
     }
@@ -344,7 +370,7 @@ def _box16_cases(robot, n, rng, cases) -> dict:
             "per_s": n / s_s,
             "steady_s": s_s,
             "compile_s": max(first - s_s, 0.0),
-            "settings": _search_defaults(),
+            "settings": _settings_dict(_settings()),
             "values_m": [float(x) for x in np.asarray(w.value)],
             "vertex_max_m": [float(x) for x in vmax],
             "u_star_at_vertex": [bool(np.all((u == 0) | (u == 1))) for u in np.asarray(w.u_star)],
@@ -407,7 +433,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default=None, help="comma-separated pose counts (default 1000,10000)")
     ap.add_argument("--scipy-poses", type=int, default=None, help="scipy poses per size (default 20)")
     ap.add_argument("--poses16", type=int, default=None, help="poses for the 16-parameter box (default 5)")
-    ap.add_argument("--batch", type=int, default=100, help="poses per vmapped search chunk (default 100)")
+    ap.add_argument("--batch", type=int, default=100, help="poses per worst_case_batch call (default 100)")
     ap.add_argument("--vertex-batch", type=int, default=1000, help="poses per vertex chunk (default 1000)")
     ap.add_argument(
         "--alt",
@@ -471,7 +497,7 @@ def main(argv=None) -> int:
         "note": "shared machine: timings are noisy (see machine.load_average_1min_at_start)",
         "cases": rows,
     }
-    path = write_results("worst_case", out, args.json)
+    path = write_results("worst_case", out, args.json, quick=args.quick)
     print(f"wall {out['wall_s']:.0f} s; wrote {path}")
     return 0
 
