@@ -40,6 +40,10 @@ SMALL = 256
 """Batches of at most this many rows are padded to one bucket (compiling a second shape costs more than
 the padding); larger ones to the smallest of `cap, cap/2, cap/4, cap/8` that holds them."""
 
+RETRY_ROWS = 16
+"""Rows per call of the robust solver in a retry pass: the failed rows are few, and a vmapped robust solve
+runs every row for the slowest one's steps, so small calls of one size (one compile)."""
+
 
 # ----------------------------------------------------------------------------------------------------------
 # rows: padding, gathering, scattering
@@ -173,8 +177,7 @@ def solve_rows(
         return out
     log.info("%d of %d rows did not converge: solving them again with %s (first time: compiling)",
              len(again), len(first), type(strategy.robust).__name__)
-    # the retried rows are few: one call size for every retry (one compile of the robust solver)
-    retry = map_rows(make_fn(strategy.robust), shared, take_rows(rows, again), cap=min(cap, SMALL),
+    retry = map_rows(make_fn(strategy.robust), shared, take_rows(rows, again), cap=min(cap, RETRY_ROWS),
                      sharding=sharding)
     wins = np.asarray(retry_wins(first[again], np.asarray(failures(retry)), np.asarray(status(retry))))
     return put_rows(out, again[wins], take_rows(retry, wins))
