@@ -228,7 +228,9 @@ def run_chunked(
         out_dir = Path(out_dir)
         chunk_dir = out_dir / "chunks"
         chunk_dir.mkdir(parents=True, exist_ok=True)
+        # as JSON writes it (tuples become lists), so that a resume compares like with like
         manifest = {"key": key or {}, "points": digest(points), "n": n, "chunk": chunk}
+        manifest = json.loads(json.dumps(manifest))
         mpath = out_dir / "manifest.json"
         if mpath.exists():
             old = json.loads(mpath.read_text())

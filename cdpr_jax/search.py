@@ -103,6 +103,7 @@ class _Context(eqx.Module):
     W: np.ndarray
     cap: int = eqx.field(static=True)
     sharding: object = eqx.field(static=True)
+    solver: Newton | Dogleg = eqx.field(static=True)
 
     def evaluate(self, pose: np.ndarray, U: np.ndarray, W: np.ndarray | None = None) -> unc.Evaluation:
         """`uncertainty.evaluate` at rows `(pose[r], U[r], W[r])` (W default: each pose's objective)."""
@@ -113,7 +114,8 @@ class _Context(eqx.Module):
             "u": np.asarray(U, dtype=float),
             "w": self.W[pose] if W is None else np.asarray(W, dtype=float),
         }
-        return evaluate_batch(self.robot, self.box, rows, cap=self.cap, sharding=self.sharding)
+        return evaluate_batch(self.robot, self.box, rows, strategy=Retry(self.solver, None), cap=self.cap,
+                              sharding=self.sharding)
 
 
 def solve_at(
@@ -202,7 +204,7 @@ def worst_case_batch(
     centre = np.full(k, 0.5)
     d_c = solve_at(robot, box, inv, centre, strategy=S.centre, cap=cap, sharding=sharding)
     n_failed = failed(d_c.status).astype(np.int64)
-    ctx = _Context(robot, box, np.asarray(inv.lengths), d_c.warm, p_ref, W, cap, sharding)
+    ctx = _Context(robot, box, np.asarray(inv.lengths), d_c.warm, p_ref, W, cap, sharding, S.solver)
 
     # 1. linearisation at the centre: row c of J = gradient of (p - p_ref)_c
     lin = ctx.evaluate(np.repeat(poses, 3), np.tile(centre, (3 * n, 1)),

@@ -378,9 +378,6 @@ def test_run_chunked_refuses_other_arguments(tmp_path, change):
     assert calls == []
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: run_chunked compares the manifest read back from JSON "
-                   "with the new one, so a key holding a tuple (JSON-able, documented 'any JSON-able "
-                   "description') reads back as a list and the same arguments are refused on resume")
 def test_run_chunked_resumes_with_a_tuple_in_the_key(tmp_path):
     pts = np.arange(12.0).reshape(4, 3)
     compute, calls = counting()

@@ -267,9 +267,6 @@ def test_delta_p_search_about_the_nominal_position(am15, ebox, E_nom, reference,
         assert float(w.value[j]) >= vmax * (1 - SEARCH_TOL), (p, float(w.value[j]), vmax)
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: SearchSettings.solver is never used; search._Context."
-                   "evaluate calls batch.evaluate_batch without a strategy, so every continuation solve runs "
-                   "batch.EVALUATE = Retry(Newton(), None) whatever the settings say")
 def test_search_settings_solver_is_used(am15, ebox):
     """With one Newton step per continuation solve (never converged), the search must report failures."""
     inv = inverse_rows(am15, [POSE_A])
