@@ -203,24 +203,27 @@ def test_map_rows_over_four_devices(tmp_path):
 
 
 def test_solve_rows_reruns_only_failed_rows():
+    n = 41
     toy = Toy()
-    rows = toy_rows(21)
-    first = engine.map_rows(toy(FAST), 2.0, rows, cap=16, sharding=None)
+    rows = toy_rows(n)
+    first = engine.map_rows(toy(FAST), 2.0, rows, cap=64, sharding=None)
     bad = np.flatnonzero(first.failures > 0)
-    assert 5 <= len(bad) < 21  # the fast pass fails on the large `a`
+    assert engine.RETRY_ROWS < len(bad) < n  # the fast pass fails on the large `a`
     toy = Toy()
-    out = engine.solve_rows(toy, 2.0, rows, strategy=Retry(FAST, ROBUST), cap=16, sharding=None)
+    out = engine.solve_rows(toy, 2.0, rows, strategy=Retry(FAST, ROBUST), cap=64, sharding=None)
     assert toy.made == [FAST, ROBUST]
-    # the robust function saw exactly the failed rows (padded to its bucket with copies of one of them)
+    assert [len(s) for s in toy.seen[FAST]] == [64]
+    # the robust function saw exactly the failed rows, in calls of `RETRY_ROWS` (the last one padded with
+    # copies of a failed row)
+    assert [len(s) for s in toy.seen[ROBUST]] == [engine.RETRY_ROWS] * -(-len(bad) // engine.RETRY_ROWS)
     seen = np.concatenate(toy.seen[ROBUST])
     assert set(seen.tolist()) == set(bad.tolist())
-    assert len(seen) == engine.bucket_size(len(bad), min(16, engine.SMALL))
-    assert set(np.concatenate(toy.seen[FAST]).tolist()) == set(range(21))
+    assert set(np.concatenate(toy.seen[FAST]).tolist()) == set(range(n))
     # every row converged and is the root; the rows the fast pass solved are its own
     assert np.all(out.status == Status.CONVERGED) and np.all(out.failures == 0)
     np.testing.assert_allclose(out.y, 2.0 * np.sqrt(rows["a"]), rtol=1e-12)
     np.testing.assert_array_equal(out.id, rows["id"])
-    ok = np.setdiff1d(np.arange(21), bad)
+    ok = np.setdiff1d(np.arange(n), bad)
     np.testing.assert_array_equal(out.y[ok], first.y[ok])
 
 

@@ -212,8 +212,8 @@ def test_direct_batch_reruns_failed_rows_with_dogleg(am15, reference, ebox_verti
     assert np.all(maps.status != NOT_CONVERGED), maps.status
     # rows Newton solved are kept as they were; the failed ones are Dogleg's (solved here on every row)
     np.testing.assert_array_equal(maps.p[~bad], newton.p[~bad])
-    dogleg = reference(p, E, strategy=Retry(Dogleg(), None))
-    np.testing.assert_array_equal(maps.p[bad], dogleg.p[bad])
+    dogleg = reference(p, E, strategy=Retry(Dogleg(), None))  # (in calls of another size: to rounding)
+    np.testing.assert_allclose(maps.p[bad], dogleg.p[bad], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(maps.status[bad], dogleg.status[bad])
     # independent check: every row is an equilibrium of the platform and closes the commanded lengths
     assert np.all(_platform_imbalance(am15, maps) < 1e-9)
