@@ -139,6 +139,8 @@ def map_rows(fn: Callable, shared, rows, *, cap: int = 4096, sharding: Any = "au
     sharding = batch_sharding() if sharding == "auto" else sharding
     n_dev = device_count(sharding)
     n = n_rows(rows)
+    if n == 0:
+        raise ValueError("map_rows: no rows (the batch is empty)")
     cap = -(-max(cap, 1) // n_dev) * n_dev
     parts = []
     for s in range(0, n, cap):
