@@ -242,8 +242,8 @@ def simulate_batch(
     tolerances (its steps are a refinement of the ones it would take alone). This is about twice as
     fast on a CPU as vmapping `simulate` (which runs a masked, per-sample adaptive loop). The solver
     statistics are then those of the shared integration, and so is a failure: one sample that exhausts
-    `max_steps` (e.g. an absurdly stiff modulus) fails the whole batch (`Status.NOT_CONVERGED` for every sample);
-    every sample pays for the stiffest one's steps. Use `jax.vmap(simulate)` for very heterogeneous
+    `max_steps` (e.g. an absurdly stiff modulus) fails the whole batch (`Status.NOT_CONVERGED` for every
+    sample); every sample pays for the stiffest one's steps. Use `jax.vmap(simulate)` for very heterogeneous
     batches.
     """
     ts = jnp.asarray(ts, dtype=float)

@@ -111,13 +111,14 @@ def reference(am15):
     from cdpr_jax.engine import SMALL
     from cdpr_jax.solvers import MAPS
 
-    def call(p_ini, E, *, robot=None, strategy=MAPS):
+    def call(p_ini, E, *, robot=None, strategy=MAPS, cap=SMALL):
         E = np.atleast_2d(np.asarray(E, dtype=float))
         n = len(E)
         assert n <= SMALL  # one call of the default size
         inv = batch.inverse_batch(am15, np.asarray(p_ini, dtype=float).reshape(1, 3))
         assert bool(inv.accessible[0]), p_ini
         rows = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), n, axis=0), inv)
-        return batch.direct_batch(am15 if robot is None else robot, rows.lengths, E, rows, strategy=strategy)
+        return batch.direct_batch(am15 if robot is None else robot, rows.lengths, E, rows, strategy=strategy,
+                                  cap=cap)
 
     return call

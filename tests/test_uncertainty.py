@@ -27,6 +27,7 @@ from scipy.spatial import ConvexHull, Delaunay
 
 from cdpr_jax import batch, search, statics
 from cdpr_jax import uncertainty as unc
+from cdpr_jax.engine import RETRY_ROWS
 from cdpr_jax.solvers import MAPS, Dogleg, Newton, Retry
 from cdpr_jax.status import Status
 
@@ -212,7 +213,8 @@ def test_direct_batch_reruns_failed_rows_with_dogleg(am15, reference, ebox_verti
     assert np.all(maps.status != NOT_CONVERGED), maps.status
     # rows Newton solved are kept as they were; the failed ones are Dogleg's (solved here on every row)
     np.testing.assert_array_equal(maps.p[~bad], newton.p[~bad])
-    dogleg = reference(p, E, strategy=Retry(Dogleg(), None))  # (in calls of another size: to rounding)
+    # Dogleg alone on every row, in calls of the retry's size (the same compiled solve)
+    dogleg = reference(p, E, strategy=Retry(Dogleg(), None), cap=RETRY_ROWS)
     np.testing.assert_allclose(maps.p[bad], dogleg.p[bad], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(maps.status[bad], dogleg.status[bad])
     # independent check: every row is an equilibrium of the platform and closes the commanded lengths
