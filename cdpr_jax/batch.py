@@ -35,9 +35,22 @@ from .statics import (
 )
 
 
+def _rowwise(one, single: bool):
+    """`one(shared, row)` over a batch of rows: vmapped, or (`single`, calls of one row) the unbatched
+    program with the row axis added back, which compiles about twice as fast as the vmapped one."""
+    if not single:
+        return jax.vmap(one, in_axes=(None, 0))
+
+    def call(shared, rows):
+        out = one(shared, jax.tree_util.tree_map(lambda x: x[0], rows))
+        return jax.tree_util.tree_map(lambda x: x[None], out)
+
+    return call
+
+
 @lru_cache(maxsize=4)
-def _inverse_fn():
-    return Exported("inverse", jax.jit(jax.vmap(inverse_geometry, in_axes=(None, 0))))
+def _inverse_fn(single: bool = False):
+    return Exported("inverse", jax.jit(_rowwise(inverse_geometry, single)), static=single)
 
 
 @lru_cache(maxsize=4)
@@ -51,11 +64,11 @@ def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = SMALL, s
 
 
 @lru_cache(maxsize=16)
-def _direct_fn(solver):
+def _direct_fn(solver, single: bool = False):
     def one(robot, row):
         return direct_geometry(robot, row["lengths"], row["E"], row["guess"], solver=solver)
 
-    return Exported("direct", jax.jit(jax.vmap(one, in_axes=(None, 0))), static=solver)
+    return Exported("direct", jax.jit(_rowwise(one, single)), static=(solver, single))
 
 
 @lru_cache(maxsize=16)
@@ -69,8 +82,9 @@ def _evaluate_fn(solver):
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:
-    """`inverse_geometry` at every row of `points` (host arrays out)."""
-    return map_rows(_inverse_fn(), robot, np.asarray(points, dtype=float), cap=cap, sharding=sharding)
+    """`inverse_geometry` at every row of `points` (host arrays out; `cap=1`: one pose per call, the
+    unbatched program)."""
+    return map_rows(_inverse_fn(cap == 1), robot, np.asarray(points, dtype=float), cap=cap, sharding=sharding)
 
 
 def direct_batch(
@@ -85,12 +99,14 @@ def direct_batch(
 ) -> DirectGeometry:
     """`direct_geometry` over rows (host arrays: `lengths (n, m)`, `E (n, m)` or None for `robot.E`,
     `guess` an `InverseGeometry` / `DirectGeometry` / `WarmStart` with leading axis `n`), by `strategy`
-    (default: Newton with 6 steps on every row, then Dogleg on the rows that did not converge)."""
+    (default: Newton with 6 steps on every row, then Dogleg on the rows that did not converge). `cap=1`:
+    one row per call with the unbatched program (single poses: faster to compile)."""
     lengths = np.asarray(lengths, dtype=float)
     n, m = lengths.shape
     E = np.broadcast_to(np.asarray(robot.E if E is None else E, dtype=float), (n, m))
     rows = {"lengths": lengths, "E": E, "guess": guess}
-    return solve_rows(_direct_fn, robot, rows, strategy=strategy, cap=cap, sharding=sharding)
+    make = (lambda solver: _direct_fn(solver, True)) if cap == 1 else _direct_fn
+    return solve_rows(make, robot, rows, strategy=strategy, cap=cap, sharding=sharding)
 
 
 EVALUATE = Retry(Newton(), None)

@@ -25,7 +25,7 @@ HANDLERS = {
     "simulate": "simulate",
     "statics": "statics",
     "worst-case": "worst_case",
-    "map": "map",
+    "map": "map_grid",  # not `map`: a submodule of that name would shadow the builtin in this package
     "robots": "robots",
 }
 """Subcommand -> handler module of this package (each defines `handle(args) -> int`)."""

@@ -24,11 +24,13 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     from ..batch import direct_batch, inverse_batch
     from ..solvers import ROBUST
 
-    # through the batch engine (one row): Newton, and Dogleg compiled only if Newton fails
+    # through the batch engine, one row per call (the unbatched programs: quicker to compile): Newton, and
+    # Dogleg compiled only if Newton fails
     first = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], tree)  # noqa: E731
-    inv_b = inverse_batch(robot, np.asarray(p_ini, dtype=float)[None])
+    inv_b = inverse_batch(robot, np.asarray(p_ini, dtype=float)[None], cap=1)
     E_b = None if E is None else np.asarray(E, dtype=float)[None]
-    inv, dg = first(inv_b), first(direct_batch(robot, inv_b.lengths, E_b, inv_b, strategy=ROBUST))
+    dg_b = direct_batch(robot, inv_b.lengths, E_b, inv_b, strategy=ROBUST, cap=1)
+    inv, dg = first(inv_b), first(dg_b)
     deg = lambda x: np.degrees(np.asarray(x)).tolist()  # noqa: E731
     dp = 1e3 * (np.asarray(dg.p) - np.asarray(p_ini, dtype=float))
     return {
