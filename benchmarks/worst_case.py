@@ -140,12 +140,14 @@ def _search_fn(robot, box, settings):
         return {"value": w.value, "status": w.status, "u_star": w.u_star, "n_failed": w.n_failed}
 
     def warm_up(inv):
-        """Compile the retry pass (the box centre by the robust solver, 8 rows: the smallest retry bucket)
-        so that its one-off compilation lands in `compile_s`, not in the steady time of the chunk that
-        first needs it."""
-        sub = _tree_take(inv, np.arange(min(8, len(inv.p))))
+        """Compile the retry pass (the box centre by the robust solver, in the engine's retry call size) so
+        that its one-off compilation lands in `compile_s`, not in the steady time of the chunk that first
+        needs it."""
+        from cdpr_jax.engine import RETRY_ROWS
+
+        sub = _tree_take(inv, np.arange(min(RETRY_ROWS, len(inv.p))))
         robust = Retry(settings.centre.robust, None)
-        search.solve_at(robot, box, sub, np.full(box.size, 0.5), strategy=robust, cap=8)
+        search.solve_at(robot, box, sub, np.full(box.size, 0.5), strategy=robust, cap=RETRY_ROWS)
 
     fn.warm_up = warm_up
     return fn
