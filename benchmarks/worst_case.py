@@ -435,7 +435,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default=None, help="comma-separated pose counts (default 1000,10000)")
     ap.add_argument("--scipy-poses", type=int, default=None, help="scipy poses per size (default 20)")
     ap.add_argument("--poses16", type=int, default=None, help="poses for the 16-parameter box (default 5)")
-    ap.add_argument("--batch", type=int, default=100, help="poses per worst_case_batch call (default 100)")
+    ap.add_argument("--batch", type=int, default=1000,
+                    help="poses per worst_case_batch call (default 1000: the engine fills its 256-row calls)")
     ap.add_argument("--vertex-batch", type=int, default=1000, help="poses per vertex chunk (default 1000)")
     ap.add_argument(
         "--alt",

@@ -72,13 +72,13 @@ def _direct_fn(solver, single: bool = False):
 
 
 @lru_cache(maxsize=16)
-def _evaluate_fn(solver):
+def _evaluate_fn(solver, grad: bool = True):
     def one(args, row):
         robot, box = args
         return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
-                            solver=solver)
+                            solver=solver, grad=grad)
 
-    return Exported("evaluate", jax.jit(jax.vmap(one, in_axes=(None, 0))), static=solver)
+    return Exported("evaluate", jax.jit(jax.vmap(one, in_axes=(None, 0))), static=(solver, grad))
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:
@@ -115,8 +115,21 @@ is counted in `n_failed` and never taken as the maximum)."""
 
 
 def evaluate_batch(
-    robot: Robot, box: unc.Box, rows: dict, *, strategy: Retry = EVALUATE, cap: int = SMALL, sharding="auto"
+    robot: Robot,
+    box: unc.Box,
+    rows: dict,
+    *,
+    strategy: Retry = EVALUATE,
+    cap: int = SMALL,
+    sharding="auto",
+    retry_grad: bool = False,
 ) -> unc.Evaluation:
     """`uncertainty.evaluate` over rows `{"lengths" (n, m), "warm" (WarmStart, n), "p_ref" (n, 3),
-    "u" (n, k), "w" (n, 4)}` (host arrays out)."""
-    return solve_rows(_evaluate_fn, (robot, box), rows, strategy=strategy, cap=cap, sharding=sharding)
+    "u" (n, k), "w" (n, 4)}` (host arrays out). The robust solver's pass computes no gradient (the rows
+    it replaced have `grad = 0`) unless `retry_grad`: its callers (the box centre, Omega) use positions only,
+    and the value-only program compiles in a third of the time."""
+
+    def make(solver):
+        return _evaluate_fn(solver, retry_grad or solver == strategy.fast)
+
+    return solve_rows(make, (robot, box), rows, strategy=strategy, cap=cap, sharding=sharding)

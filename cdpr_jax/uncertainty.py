@@ -164,17 +164,23 @@ def evaluate(
     w: Float[Array, "4"],
     *,
     solver: Newton | Dogleg = NEWTON,
+    grad: bool = True,
 ) -> Evaluation:
     """The worst-case objective at normalised parameters `u` (the robot's leaves in `box` set to
     `box.from_unit(u)`, cables at unstrained lengths `lengths`, solve started from `warm`), with its
-    gradient by the implicit adjoint. A solve that did not converge has status `NOT_CONVERGED`; its value
-    and gradient mean nothing (the gradient is zeroed where not finite)."""
+    gradient by the implicit adjoint (`grad=False`: no adjoint, the gradient is 0). A solve that did not
+    converge has status `NOT_CONVERGED`; its value and gradient mean nothing (the gradient is zeroed where
+    not finite)."""
+    u = jnp.asarray(u, dtype=float)
 
     def f(u):
         d = direct_geometry(apply(robot, box.from_unit(u)), lengths, None, warm, solver=solver)
         return objective_value(w, d.p - p_ref), (d.p, d.status, warm_start(d))
 
-    (v, (p, st, ws)), g = jax.value_and_grad(f, has_aux=True)(jnp.asarray(u, dtype=float))
+    if grad:
+        (v, (p, st, ws)), g = jax.value_and_grad(f, has_aux=True)(u)
+    else:
+        (v, (p, st, ws)), g = f(u), jnp.zeros_like(u)
     return Evaluation(v, jnp.where(jnp.isfinite(g), g, 0.0), p, st, jax.lax.stop_gradient(ws))
 
 
