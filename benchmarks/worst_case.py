@@ -147,7 +147,8 @@ def _search_fn(robot, box, settings):
 
         sub = _tree_take(inv, np.arange(min(RETRY_ROWS, len(inv.p))))
         robust = Retry(settings.centre.robust, None)
-        search.solve_at(robot, box, sub, np.full(box.size, 0.5), strategy=robust, cap=RETRY_ROWS)
+        # value only, as the retry pass runs it (evaluate_batch: no gradient in the robust pass)
+        search.solve_at(robot, box, sub, np.full(box.size, 0.5), strategy=robust, cap=RETRY_ROWS, grad=False)
 
     fn.warm_up = warm_up
     return fn

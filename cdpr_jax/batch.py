@@ -122,14 +122,15 @@ def evaluate_batch(
     strategy: Retry = EVALUATE,
     cap: int = SMALL,
     sharding="auto",
+    grad: bool = True,
     retry_grad: bool = False,
 ) -> unc.Evaluation:
     """`uncertainty.evaluate` over rows `{"lengths" (n, m), "warm" (WarmStart, n), "p_ref" (n, 3),
-    "u" (n, k), "w" (n, 4)}` (host arrays out). The robust solver's pass computes no gradient (the rows
-    it replaced have `grad = 0`) unless `retry_grad`: its callers (the box centre, Omega) use positions only,
-    and the value-only program compiles in a third of the time."""
+    "u" (n, k), "w" (n, 4)}` (host arrays out). The fast pass computes gradients when `grad`; the robust
+    pass does not (the rows it replaced have `grad = 0`) unless `retry_grad`: its callers (the box
+    centre, Omega) use positions only, and the value-only program compiles in a third of the time."""
 
     def make(solver):
-        return _evaluate_fn(solver, retry_grad or solver == strategy.fast)
+        return _evaluate_fn(solver, grad if solver == strategy.fast else retry_grad)
 
     return solve_rows(make, (robot, box), rows, strategy=strategy, cap=cap, sharding=sharding)

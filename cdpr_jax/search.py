@@ -127,6 +127,7 @@ def solve_at(
     strategy: Retry = ROBUST,
     cap: int | None = None,
     sharding="auto",
+    grad: bool = True,
 ) -> unc.Evaluation:
     """The direct model at normalised parameters `u` (`(k,)`, the same for every pose of `inv`, host
     arrays) from the inverse model's rigid start, by `strategy` (Newton, then Dogleg where it failed),
@@ -143,7 +144,7 @@ def solve_at(
         "u": np.tile(u, (n, 1)),
         "w": np.tile(np.asarray(unc.objective_weights()), (n, 1)),
     }
-    return evaluate_batch(robot, box, rows, strategy=strategy, cap=cap, sharding=sharding)
+    return evaluate_batch(robot, box, rows, strategy=strategy, cap=cap, sharding=sharding, grad=grad)
 
 
 def nominal_solve(robot: Robot, box: unc.Box, inv: InverseGeometry, **kw) -> unc.Evaluation:
