@@ -122,3 +122,13 @@ def reference(am15):
                                   cap=cap)
 
     return call
+
+
+# the longest files first, so that two xdist workers (`--dist loadfile`) do not end on one long file
+_LONG_FIRST = ("test_uncertainty.py", "test_notebooks.py", "test_workspace.py", "test_statics.py",
+               "test_cli.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(_LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
