@@ -18,7 +18,7 @@ import numpy as np
 
 from . import uncertainty as unc
 from .batch import direct_batch, inverse_batch
-from .engine import bucket_size, digest, run_chunked
+from .engine import digest, run_chunked
 from .robot import Robot
 from .search import DEFAULT, SearchSettings, worst_case_batch
 from .solvers import MAPS, Retry
@@ -76,7 +76,7 @@ def statics_chunk_with_inverse(
     """`(statics_chunk(...), inv)`: also the `InverseGeometry` of every pose (host arrays), for callers that
     go on from the IGM (the worst-case search)."""
     n = len(pts)
-    cap = bucket_size(n, chunk or n)
+    cap = chunk or n  # the engine picks the bucket (bucketing here again would add shapes)
     inv = inverse_batch(robot, pts, cap=cap)
     acc = np.asarray(inv.accessible)
     m = robot.n_cables

@@ -17,6 +17,19 @@ if TYPE_CHECKING:
     from ..robot import Robot
 
 
+_UNITS = {"tension": "N", "tension_platform": "N"}
+
+
+def _geometry(g, *fields) -> dict:
+    """The per-cable fields of an inverse or direct model (`<field>_N` / `_m`), then its pulley angles
+    (deg) and loads (N), as JSON lists."""
+    out = {f"{f}_{_UNITS.get(f, 'm')}": np.asarray(getattr(g, f)).tolist() for f in fields}
+    angles = ("alpha", "beta", "gamma", "theta")
+    out.update({f"{a}_deg": np.degrees(np.asarray(getattr(g, a))).tolist() for a in angles})
+    out.update({f"{f}_N": np.asarray(getattr(g, f)).tolist() for f in ("f_c", "f_p")})
+    return out
+
+
 def statics_report(robot: Robot, p_ini, E=None) -> dict:
     """Inverse model at `p_ini`, then the direct model on its lengths: a JSON-able dict."""
     import jax
@@ -31,7 +44,6 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     E_b = None if E is None else np.asarray(E, dtype=float)[None]
     dg_b = direct_batch(robot, inv_b.lengths, E_b, inv_b, strategy=ROBUST, cap=1)
     inv, dg = first(inv_b), first(dg_b)
-    deg = lambda x: np.degrees(np.asarray(x)).tolist()  # noqa: E731
     dp = 1e3 * (np.asarray(dg.p) - np.asarray(p_ini, dtype=float))
     return {
         "robot": robot.name,
@@ -41,31 +53,13 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
         "p_ini_m": list(map(float, p_ini)),
         "inverse": {
             "L_T_m": np.asarray(inv.lengths).tolist(),
-            "tension_N": np.asarray(inv.tension).tolist(),
-            "useful_length_m": np.asarray(inv.useful_length).tolist(),
-            "dead_length_m": np.asarray(inv.dead_length).tolist(),
-            "wrap_length_m": np.asarray(inv.wrap_length).tolist(),
-            "alpha_deg": deg(inv.alpha),
-            "beta_deg": deg(inv.beta),
-            "gamma_deg": deg(inv.gamma),
-            "theta_deg": deg(inv.theta),
-            "f_c_N": np.asarray(inv.f_c).tolist(),
-            "f_p_N": np.asarray(inv.f_p).tolist(),
+            **_geometry(inv, "tension", "useful_length", "dead_length", "wrap_length"),
             "accessible": bool(inv.accessible),
             "status": status.name(inv.status),
         },
         "direct": {
             "p_m": np.asarray(dg.p).tolist(),
-            "tension_N": np.asarray(dg.tension).tolist(),
-            "tension_platform_N": np.asarray(dg.tension_platform).tolist(),
-            "useful_length_m": np.asarray(dg.useful_length).tolist(),
-            "dead_length_m": np.asarray(dg.dead_length).tolist(),
-            "alpha_deg": deg(dg.alpha),
-            "beta_deg": deg(dg.beta),
-            "gamma_deg": deg(dg.gamma),
-            "theta_deg": deg(dg.theta),
-            "f_c_N": np.asarray(dg.f_c).tolist(),
-            "f_p_N": np.asarray(dg.f_p).tolist(),
+            **_geometry(dg, "tension", "tension_platform", "useful_length", "dead_length"),
             "residual": float(dg.residual),
             "iterations": int(dg.iterations),
             "status": status.name(dg.status),
