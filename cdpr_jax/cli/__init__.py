@@ -1,4 +1,5 @@
-"""Command line: `cdpr-jax run | simulate | statics | worst-case | compensate | map | robots`.
+"""Command line: `cdpr-jax run | simulate | statics | worst-case | compensate | calibrate | design | map |
+robots`.
 
 This module builds the parser with the standard library only: building it, `--help` (of the program and
 of every subcommand) and an argument error (exit status 2) import neither JAX nor numpy, scipy or
@@ -27,6 +28,8 @@ HANDLERS = {
     "statics": "statics",
     "worst-case": "worst_case",
     "compensate": "compensate",
+    "calibrate": "calibrate",
+    "design": "design",
     "map": "map_grid",  # not `map`: a submodule of that name would shadow the builtin in this package
     "robots": "robots",
 }
@@ -227,7 +230,52 @@ def build_parser() -> argparse.ArgumentParser:
     _statics_args(cp)
     cp.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_d (m)")
     _modulus_box_args(cp)
+    cp.add_argument(
+        "--robust",
+        action="store_true",
+        help="also the robust compensation: the lengths that minimise the worst case over the modulus box "
+        "(not only the nominal moduli's), and what it gains over the nominal compensation",
+    )
     cp.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    # --- calibrate (cli/calibrate.py) ---
+    cb = command(
+        "calibrate",
+        "identify the moduli (and optionally exits, winch exits, mass, pulley centre of gravity) from "
+        "measured (cable lengths, platform position) pairs by least squares through the direct model",
+    )
+    _statics_args(cb)
+    cb.add_argument(
+        "--data",
+        required=True,
+        metavar="F.csv",
+        help="measurements: a CSV with a header row L1,...,Lm,x,y,z (m), one measurement a row",
+    )
+    cb.add_argument(
+        "--params",
+        default="E",
+        metavar="NAME[,NAME..]",
+        help="parameters to identify: E, exits, winch_exits, mass, pulley_cog",
+    )
+    cb.add_argument("--json", action="store_true", help="print the result as JSON")
+    cb.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the calibrated robot file")
+    # --- end calibrate ---
+
+    # --- design (cli/design.py) ---
+    dg = command(
+        "design",
+        "optimise design parameters (exits, winch exit heights, cable area, mass, pretension) for the "
+        "worst-case error over a region of poses, by gradients through the direct model",
+    )
+    _statics_args(dg)
+    dg.add_argument("--vary", required=True, metavar="NAME[,NAME..]", help="design parameters to vary")
+    dg.add_argument(
+        "--region", required=True, metavar="X0,X1,Y0,Y1,Z0,Z1", help="box of poses (m) the objective covers"
+    )
+    _modulus_box_args(dg)
+    dg.add_argument("--json", action="store_true", help="print the result as JSON")
+    dg.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the optimised robot file")
+    # --- end design ---
 
     mp = command("map", "Delta p_n and the accessible static workspace over a grid")
     _statics_args(mp)
