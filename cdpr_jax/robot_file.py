@@ -34,6 +34,8 @@ __all__ = [
     "load_robot",
     "load_robot_dict",
     "parse_sections",
+    "robot_dict",
+    "robot_toml",
     "validate_cable",
     "validate_frame",
     "validate_geometry",
@@ -46,6 +48,7 @@ __all__ = [
     "validate_trajectories",
     "validate_trapezoid",
     "validate_winch",
+    "write_robot",
 ]
 
 COINCIDENT_TOL_M = 1e-9
@@ -564,3 +567,133 @@ def load_robot(name_or_path: str | os.PathLike) -> RobotSpec:
     origin = f"preset '{s}'"
     f = presets[s]
     return load_robot_dict(_parse(f.read_text(encoding="utf-8"), origin), origin=origin, path=str(f))
+
+
+# --------------------------------------------------------------------------------------------- 4. write
+
+
+def _plain(x) -> Any:
+    """A leaf as plain Python floats (nested lists for arrays)."""
+    import numpy as np
+
+    a = np.asarray(x, dtype=float)
+    return float(a) if a.ndim == 0 else a.tolist()
+
+
+def _per_cable(values: list[float]) -> Any:
+    """A scalar when every cable has the same value (as a file would say it), else the list."""
+    return values[0] if all(v == values[0] for v in values) else values
+
+
+def robot_dict(
+    robot: Robot, like: RobotSpec | None = None, *, provenance: dict[str, str] | None = None
+) -> dict:
+    """The robot file (as the dict `tomllib` would return) that `load_robot_dict` turns back into `robot`:
+    every `Robot` leaf from `robot`, the description, source, provenance and trajectories from `like` (a
+    loaded file, e.g. the one `robot` was calibrated or optimised from), `provenance` entries added or
+    replaced. The keys come from the same `Field` tables the loader reads."""
+    import numpy as np
+
+    if np.ndim(robot.exits) != 2:
+        raise ValueError(f"robot: expected one robot (exits of shape (m, 3)), got {np.shape(robot.exits)}")
+    rigid = float(np.asarray(robot.dead_rigid)) > 0 and robot.dead_length == "elastic"
+    dead = "rigid" if rigid else robot.dead_length
+    values = {
+        "mass": robot.mass, "g": robot.g, "frame_min": robot.frame_min, "frame_max": robot.frame_max,
+        "exits": robot.exits, "E": robot.E, "area": robot.area, "linear_mass": robot.linear_mass,
+        "damping": robot.damping, "breaking_load": robot.breaking_load, "tension_min": robot.tension_min,
+        "tension_max": robot.tension_max,
+    }
+
+    def table(fields: dict[str, Field]) -> dict:
+        out = {}
+        for name, f in fields.items():
+            if name == "area_kind":
+                out[f.key] = robot.area_kind
+                continue
+            v = _plain(values[name])
+            out[f.key] = _per_cable(v) if f.shape == ("m",) else v
+        return out
+
+    d: dict[str, Any] = {
+        "name": robot.name,
+        "description": like.description if like else "",
+        "source": like.source if like else "",
+        "provenance": dict(like.provenance if like else {}) | dict(provenance or {}),
+        "platform": table(_PLATFORM),
+        "frame": table(_FRAME),
+        "geometry": table(_GEOMETRY),
+        "cable": table(_CABLE) | table(_TENSION),
+    }
+    p = robot.pulley
+    if p.kind == "universal":
+        d["pulley"] = {
+            "kind": p.kind, "radius_m": _plain(p.radius), "lever_arm_m": _plain(p.lever_arm),
+            "weight_n": _plain(p.weight), "cog_m": _plain(p.cog),
+            "alpha_max_deg": math.degrees(_plain(p.alpha_max)),
+        }
+    d["winch"] = {"dead_length": dead}
+    if p.kind == "universal" or dead != "none":
+        d["winch"]["exits_m"] = _plain(robot.winch_exits)
+    trajectories = {}
+    for kind, spec in (like.trajectories if like else {}).items():
+        fields = {"helix": _HELIX, "trapezoid": _TRAPEZOID}[kind]
+        t = {}
+        for name, f in fields.items():
+            if name == "beta":
+                t[f.key] = [float(spec[f"beta{i}"]) for i in range(3)]
+            elif name == "decel" and spec.get("stop") == "instant":
+                continue  # the loader refuses a deceleration with an instant stop (it fills in its own)
+            elif spec.get(name) is not None:
+                v = spec[name]
+                t[f.key] = v if isinstance(v, str) else _plain(v)
+        trajectories[kind] = t
+    if trajectories:
+        d["trajectory"] = trajectories
+    return d
+
+
+def _toml_value(v: Any, indent: str = "") -> str:
+    import json
+
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string: the same escapes
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(float(v))  # repr round-trips float64 exactly
+    if v and isinstance(v[0], list):  # rows: one a line
+        return "[\n" + "".join(f"{indent}    {_toml_value(r)},\n" for r in v) + f"{indent}]"
+    return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+
+
+def robot_toml(
+    robot: Robot, like: RobotSpec | None = None, *, provenance: dict[str, str] | None = None
+) -> str:
+    """`robot_dict` as TOML text (the robot file format of `docs/robot-file.md`)."""
+    d = robot_dict(robot, like, provenance=provenance)
+    lines = [f"{k} = {_toml_value(d[k])}" for k in ("name", "description", "source")]
+
+    def table(name: str, t: dict) -> None:
+        lines.extend(["", f"[{name}]"])
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in t.items())
+
+    table("provenance", d["provenance"])
+    for name in ("platform", "frame", "geometry", "cable", "pulley", "winch"):
+        if name in d:
+            table(name, d[name])
+    for kind, t in d.get("trajectory", {}).items():
+        table(f"trajectory.{kind}", t)
+    return "\n".join(lines) + "\n"
+
+
+def write_robot(path: str | os.PathLike, robot: Robot, like: RobotSpec | None = None, *,
+                provenance: dict[str, str] | None = None) -> Path:
+    """Write `robot_toml(robot, like, provenance=...)` to `path` (atomically); the file loads back with
+    `load_robot` to `robot`'s parameters. Returns the path."""
+    from .engine import write_atomic
+
+    text = robot_toml(robot, like, provenance=provenance)
+    load_robot_dict(tomllib.loads(text), origin=os.fspath(path))  # what is written must load
+    write_atomic(path, text.encode("utf-8"))
+    return Path(path)

@@ -787,3 +787,31 @@ def test_load_robot_dict_is_the_composition_of_the_steps(name):
     assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
     for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("name", [n for n, _ in list_presets()])
+def test_write_robot_round_trip(name, tmp_path):
+    """`write_robot` then `load_robot` gives back every leaf bit for bit (float64 repr), the trajectories,
+    the static fields, and the added provenance; a changed leaf (as calibration writes) survives too."""
+    from cdpr_jax.robot_file import write_robot
+
+    spec = load_robot(name)
+    changed = spec.robot.with_modulus(np.asarray(spec.robot.E) * (1 + 1e-3 * np.arange(spec.robot.n_cables)))
+    path = write_robot(tmp_path / f"{name}.toml", changed, spec, provenance={"calibrated": "by a test"})
+    back = load_robot(path)
+    for a, b in zip(jax.tree_util.tree_leaves(changed), jax.tree_util.tree_leaves(back.robot), strict=True):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=2e-16, atol=0)
+    assert (back.robot.name, back.robot.dead_length, back.robot.area_kind, back.robot.pulley.kind) == (
+        changed.name, changed.dead_length, changed.area_kind, changed.pulley.kind)
+    assert back.trajectories == spec.trajectories
+    assert back.provenance == spec.provenance | {"calibrated": "by a test"}
+
+
+def test_write_robot_refuses_a_batch_of_robots(tmp_path):
+    from cdpr_jax.robot_file import write_robot
+
+    r = load_robot("illustrative3").robot
+    batch = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), r)
+    with pytest.raises(ValueError, match="one robot"):
+        write_robot(tmp_path / "x.toml", batch)
+    assert not (tmp_path / "x.toml").exists()
