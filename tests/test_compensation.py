@@ -94,3 +94,26 @@ def test_cli_compensate_json(am15, capsys):
     vertex_max_mm = 1e3 * np.max(np.linalg.norm(np.asarray(d.p) - p, axis=1))
     assert rep["dp_max_mm"] == pytest.approx(vertex_max_mm, rel=1e-6)
     assert rep["dp_max_mm"] < 0.5 * rep["uncompensated"]["dp_max_mm"] and rep["dp_n_mm"] < 1e-6
+
+
+def test_matches_an_independent_scipy_compensation(am15, compensated):
+    """The compensated lengths equal those of `benchmarks/compensation.py: compensate_np`, the same
+    equations written independently in numpy (`benchmarks/scipy_statics.py`) and solved by scipy
+    `root("hybr")` pose by pose."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("bench_compensation", bench / "compensation.py")
+        ref = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(ref)
+    finally:
+        sys.path.remove(str(bench))
+    par = ref.params_from_robot(am15)
+    for k, p in enumerate(POSES):
+        s = ref.compensate_np(par, p)
+        assert s["success"], s
+        np.testing.assert_allclose(np.asarray(compensated.lengths[k]), s["L_T"], rtol=0, atol=1e-9)
