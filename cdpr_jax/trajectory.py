@@ -48,6 +48,14 @@ class Trajectory(eqx.Module):
     def start(self, robot: Robot) -> Float[Array, "3"]:
         return self.desired(robot, 0.0)
 
+    def input_residual(self, robot: Robot, t) -> Float[Array, ""]:
+        """How well `p_d(t)` reproduces the commanded inputs (relative): for rigid inputs
+        `max_i |l_i(p_d) - l_ref,i| / l_ref,i` (0 for Cartesian trajectories, the forward kinematics'
+        residual for cable-space ones); inputs of another kind (`compensated_motion.Compensated`) say
+        their own."""
+        l_ref = self.lengths(robot, t)
+        return jnp.max(jnp.abs(cable_lengths(robot, self.desired(robot, t)) - l_ref) / l_ref)
+
     @property
     def duration(self) -> float:
         raise NotImplementedError

@@ -204,6 +204,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="DMA frequency for c when log-damped is asked and the robot has no damping",
     )
     s.add_argument("--unilateral", action="store_true", help="cables cannot push: T = max(T, 0)")
+    s.add_argument(
+        "--compensate",
+        action="store_true",
+        help="also run each law with compensated winch inputs (l_ref such that the law's static tensions at "
+        "p_d balance the weight there) and report both tracking errors; also the full catenary model's "
+        "compensated lengths L_T along the path",
+    )
     s.add_argument("--n-out", type=int, default=501, help="number of output times")
     s.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of the ODE solver")
     s.add_argument("--atol", type=float, default=1e-10, help="absolute tolerance of the ODE solver")

@@ -3,9 +3,18 @@
 `finish_dynamics` prints the path check, the modulus and damping of each run with where they came from,
 every note and the table of runs. Exit status 1 when a run failed or when the desired path is not ok
 (unreachable, outside the frame, static tensions outside the window).
+
+`--compensate` (issue 11, sec. 1): each law runs again with compensated winch inputs
+(`compensated_motion.Compensated`), and the summary puts both tracking errors side by side
+(`compensation`, `compensated_runs`); the full catenary model's compensated lengths along the path
+(`studies.compensation.along_trajectory`) go to `static_compensation` and `compensated_lengths.*`. A
+compensated run that failed also gives exit status 1; a flagged pose of the catenary compensation is a
+warning (the dynamics model has straight cables: that model's checks are the path check's).
 """
 
 from __future__ import annotations
+
+import sys
 
 from .common import figure_options, finish_dynamics, out_dir, use_agg
 
@@ -23,7 +32,8 @@ def handle(args) -> int:
 
     out = out_dir(args, "simulate")
     spec = load_robot(args.robot)
-    kind, _, runs = run_laws(
+    compensate = getattr(args, "compensate", False)
+    kind, traj, runs = run_laws(
         spec,
         tuple(args.law),
         trajectory=args.trajectory,
@@ -35,6 +45,25 @@ def handle(args) -> int:
         n_out=args.n_out,
         rtol=args.rtol,
         atol=args.atol,
+        compensate=compensate,
     )
-    summary = write_outputs(out, spec, kind, runs, figures=not args.no_figures, options=options)
-    return finish_dynamics(summary, out, figures=not args.no_figures)
+    path_lengths = None
+    if compensate:
+        from ..studies.compensation import along_trajectory
+
+        robot = spec.robot if args.E is None else spec.robot.with_modulus(args.E)
+        path_lengths = along_trajectory(robot, traj, runs[0].result.ts)
+    summary = write_outputs(out, spec, kind, runs, figures=not args.no_figures, options=options,
+                            path_lengths=path_lengths)
+    rc = finish_dynamics(summary, out, figures=not args.no_figures)
+    failed = [r["law"] for r in summary.get("compensated_runs", []) if not r["solver"]["ok"]]
+    if failed:
+        print(f"cdpr-jax: {len(failed)} run(s) with compensated inputs failed ({', '.join(failed)}): see "
+              "compensated_runs in summary.json", file=sys.stderr)
+        rc = 1
+    st = summary.get("static_compensation")
+    if st is not None and not st["ok"]:
+        print("cdpr-jax: warning: the catenary model's compensation is flagged along the path: "
+              + "; ".join(f"{f['status']} at t = {f['from']:.4g}..{f['to']:.4g} s" for f in st["flagged"]),
+              file=sys.stderr)
+    return rc

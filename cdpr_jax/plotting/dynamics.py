@@ -8,6 +8,10 @@ curve (each law's legend entry carries the modulus and damping it ran with) and 
 panels, the intervals where a cable is slack (its bilateral tension <= 0). `dynamics_figure_objects`
 builds the figures; `dynamics_figures` writes them (`style.save`, in `FigureOptions`' format and
 resolution) and returns, per file, the number of finite data points drawn in each panel.
+
+Compensated motions (issue 11, sec. 1): `tracking_error_compensated` puts each law's tracking error with
+rigid and with compensated winch inputs side by side; `path_lengths_figure` draws the full catenary
+model's compensated lengths along a path (`studies.compensation`).
 """
 
 from __future__ import annotations
@@ -155,14 +159,85 @@ def _path(robot: str, kind: str, runs):
     return fig
 
 
+def _inputs(run) -> str:
+    return getattr(run, "inputs", "rigid")
+
+
+def _compensated_tracking(robot: str, kind: str, runs):
+    """Tracking error with rigid (solid) and compensated (dashed) inputs, one colour per law: x, y, z and
+    the norm (log scale: the compensated error is often orders of magnitude below the rigid one)."""
+    ts = np.asarray(runs[0].result.ts)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), layout="constrained")
+    axes = axes.ravel()
+    laws = list(dict.fromkeys(run.law for run in runs))
+    for run in runs:
+        e = 1e3 * np.asarray(run.result.error)
+        color = _color(run.law, laws.index(run.law))
+        ls = "-" if _inputs(run) == "rigid" else "--"
+        label = f"{run_label(run)}: {_inputs(run)} inputs"
+        for j in range(3):
+            _plot(axes[j], ts, e[:, j], ls, color=color, label=label)
+        _plot(axes[3], ts, np.linalg.norm(e, axis=1), ls, color=color, label=label)
+    for j, ax in enumerate(axes[:3]):
+        ax.set_label(f"tracking error along {'xyz'[j]}")
+        ax.set_title(f"along {'xyz'[j]}")
+        ax.set_ylabel(f"tracking error {'xyz'[j]} - {'xyz'[j]}_d (mm)")
+    axes[3].set_label("tracking error norm")
+    axes[3].set_title("norm (log scale)")
+    axes[3].set_ylabel("|p - p_d| (mm)")
+    axes[3].set_yscale("log")
+    for ax in axes:
+        ax.set_xlabel("t (s)")
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=2,
+               fontsize=LEGEND_FONTSIZE)
+    fig.suptitle(f"{robot}, {kind}: tracking error p - p_d, rigid (solid) and compensated (dashed) inputs")
+    return fig
+
+
 def dynamics_figure_objects(robot: str, kind: str, runs) -> dict:
-    """`{file stem: matplotlib Figure}` for the runs (the caller shows, saves or closes them)."""
-    return {
-        "cables": _cables(robot, kind, runs),
-        "tracking_error": _tracking(robot, kind, runs),
-        "natural_frequencies": _frequencies(robot, kind, runs),
-        "trajectory": _path(robot, kind, runs),
+    """`{file stem: matplotlib Figure}` for the runs (the caller shows, saves or closes them). The
+    paper's figures draw the runs with rigid inputs; where some runs have compensated inputs
+    (`studies.dynamics.Run.inputs`), `tracking_error_compensated` draws both kinds' tracking errors."""
+    rigid = [run for run in runs if _inputs(run) == "rigid"] or list(runs)
+    figs = {
+        "cables": _cables(robot, kind, rigid),
+        "tracking_error": _tracking(robot, kind, rigid),
+        "natural_frequencies": _frequencies(robot, kind, rigid),
+        "trajectory": _path(robot, kind, rigid),
     }
+    if any(_inputs(run) == "compensated" for run in runs):
+        figs["tracking_error_compensated"] = _compensated_tracking(robot, kind, runs)
+    return figs
+
+
+def path_lengths_figure(path, *, title: str = ""):
+    """Compensated lengths along a path (`studies.compensation.PathLengths`): `L_T - L_rigid` (mm) and
+    the platform-end tensions of the compensated equilibrium (N) per cable against the path parameter;
+    shaded: the poses whose compensation is flagged, one colour per status."""
+    from ..status import name as status_name
+
+    s = np.asarray(path.s)
+    d = 1e3 * np.asarray(path.delta)
+    T = np.asarray(path.tension)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True, layout="constrained")
+    for i in range(d.shape[1]):
+        _plot(axes[0], s, d[:, i], "-", color=f"C{i}", label=f"cable {i + 1}")
+        _plot(axes[1], s, T[:, i], "-", color=f"C{i}", label=f"cable {i + 1}")
+    for k, code in enumerate(np.unique(path.status[path.flagged])):
+        for ax in axes:
+            _shade_slack(ax, s, path.status == code, f"C{7 + k}",
+                         f"flagged: {status_name(code)}" if ax is axes[0] else None)
+    axes[0].set_label("compensated minus rigid lengths")
+    axes[0].set_ylabel("L_T - L_rigid (mm)")
+    axes[1].set_label("tensions at the platform")
+    axes[1].set_ylabel("tension at the platform (N)")
+    axes[1].set_xlabel(path.s_label)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncols=min(d.shape[1] + 2, 6),
+               fontsize=LEGEND_FONTSIZE)
+    fig.suptitle(title or f"{path.robot}: compensated (full catenary model) minus rigid lengths")
+    return fig
 
 
 def panel_counts(fig) -> dict[str, int]:

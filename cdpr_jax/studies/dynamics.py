@@ -19,12 +19,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..cable import material
 from ..cable.tension import LAWS, make_law
+from ..compensated_motion import Compensated
 from ..dynamics import PathCheck, SimulationResult, check_path, simulate
 from ..robot import Robot
 from ..robot_file import RobotSpec, load_robot
@@ -32,6 +34,7 @@ from ..trajectory import REST_FRACTION, SampledLengths, SampledPath, Trajectory,
 
 if TYPE_CHECKING:
     from ..plotting.style import FigureOptions
+    from .compensation import PathLengths
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +57,7 @@ class Run:
     c_source: str = ""
     unilateral: bool = False
     path: dict | None = None
+    inputs: str = "rigid"  # "rigid": l_ref = |p_d - b_i|; "compensated": compensated_motion.Compensated
 
 
 def resolve_trajectory(spec: RobotSpec, kind: str | None) -> tuple[str, Trajectory]:
@@ -151,7 +155,7 @@ def read_trajectory_csv(path, robot: Robot) -> tuple[Trajectory, list[str]]:
     return SampledLengths.from_samples(t, y, guess), notes
 
 
-def _intervals(ts: np.ndarray, bad: np.ndarray) -> list[tuple[int, int]]:
+def intervals(ts: np.ndarray, bad: np.ndarray) -> list[tuple[int, int]]:
     """Maximal runs `[a, b]` (sample indices, inclusive) where `bad` is true."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
     return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
@@ -189,7 +193,7 @@ def path_report(robot: Robot, check: PathCheck, kind: str) -> dict:
     for key, good in flags.items():
         if key != "defined" and not np.all(flags["defined"]):
             continue  # the other checks mean nothing where the pose is not defined
-        for a, b in _intervals(ts, ~good):
+        for a, b in intervals(ts, ~good):
             problems.append({"check": key, "t_start_s": float(ts[a]), "t_end_s": float(ts[b])})
             at = f"first at t = {ts[a]:.4g} s, p_d = {_vec(p[a])} m"
             if key == "reachable":
@@ -254,7 +258,7 @@ def _tension_notes(res: SimulationResult, unilateral: bool) -> list[str]:
     if not np.all(np.isfinite(T)) or not slack.any():
         return []
     cables = [i + 1 for i in range(T.shape[1]) if slack[:, i].any()]
-    n = sum(len(_intervals(ts, slack[:, i])) for i in range(T.shape[1]))
+    n = sum(len(intervals(ts, slack[:, i])) for i in range(T.shape[1]))
     if unilateral:
         return [f"cable(s) {cables} go slack (T = 0) in {n} interval(s) of the run (see slack_intervals)"]
     k, i = np.unravel_index(np.argmin(T), T.shape)
@@ -279,13 +283,17 @@ def run_laws(
     rtol: float = 1e-8,
     atol: float = 1e-10,
     trajectory_csv: str | Path | None = None,
+    compensate: bool = False,
 ) -> tuple[str, Trajectory, list[Run]]:
     """Simulate each law on the robot; validation of every argument happens here, before jit.
 
     `trajectory` names a trajectory of the robot file; `trajectory_csv` reads one from a CSV file
     instead (`read_trajectory_csv`; the kind is then `"csv"`). The whole desired path is checked at the
     output times before integrating (`path_report`, in every run's `path`); a path that is not defined
-    is an error. Each run says where its modulus and damping came from (`E_source`, `c_source`, notes)."""
+    is an error. Each run says where its modulus and damping came from (`E_source`, `c_source`, notes).
+    `compensate`: each law also runs with compensated inputs (`compensated_motion.Compensated`: the
+    same `p_d`, `l_ref` such that the law's static tensions at `p_d` balance the weight there), right
+    after its rigid run (`Run.inputs == "compensated"`); see `compare_inputs`."""
     for name in laws:
         make_law(name)  # raises on an unknown name
     if len(set(laws)) != len(laws):
@@ -354,13 +362,37 @@ def run_laws(
                     f"{float(material.storage_modulus(fc)):.6g} Pa)"
                 )
         law = make_law(name, unilateral=unilateral)
-        fn = jax.jit(lambda rob, law=law: simulate(rob, traj, law, ts, rtol=rtol, atol=atol))
-        t0 = time.perf_counter()
-        res = jax.block_until_ready(fn(r))
-        notes += _tension_notes(res, unilateral)
-        runs.append(Run(name, np.asarray(r.E), np.asarray(r.damping), res, time.perf_counter() - t0, notes,
-                        E_source=e_src, c_source=d_src, unilateral=unilateral, path=path))
+        for inputs in ("rigid", "compensated") if compensate else ("rigid",):
+            res, wall = _simulate(r, traj, law, ts, rtol, atol, compensated=inputs == "compensated")
+            run_notes = list(notes) + ([COMPENSATED_NOTE] if inputs == "compensated" else [])
+            run_notes += _tension_notes(res, unilateral)
+            runs.append(Run(name, np.asarray(r.E), np.asarray(r.damping), res, wall, run_notes,
+                            E_source=e_src, c_source=d_src, unilateral=unilateral, path=path, inputs=inputs))
     return kind, traj, runs
+
+
+COMPENSATED_NOTE = (
+    "compensated inputs: l_ref(t) such that the law's static tension at |p_d(t) - b_i| is the static tension "
+    "distribution at p_d(t) (compensated_motion.Compensated); the same p_d and initial state as the rigid run"
+)
+
+
+def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensated: bool = False):
+    """One compiled simulation and its wall time. With `compensated`, the inputs are
+    `compensated_motion.Compensated(traj, law)` and `desired_residual` is their own
+    (`Trajectory.input_residual`: the inversion's residual, not the distance to the rigid lengths)."""
+
+    def run(rob):
+        if not compensated:
+            return simulate(rob, traj, law, ts, rtol=rtol, atol=atol)
+        comp = Compensated(traj, law)
+        res = simulate(rob, comp, law, ts, rtol=rtol, atol=atol)
+        residual = jax.vmap(lambda t: comp.input_residual(rob, t))(res.ts)
+        return eqx.tree_at(lambda x: x.desired_residual, res, residual)
+
+    t0 = time.perf_counter()
+    res = jax.block_until_ready(jax.jit(run)(robot))
+    return res, time.perf_counter() - t0
 
 
 def slack_intervals(ts: np.ndarray, slack: np.ndarray) -> list[dict]:
@@ -368,20 +400,31 @@ def slack_intervals(ts: np.ndarray, slack: np.ndarray) -> list[dict]:
     return [
         {"cable": i, "t_start_s": float(ts[a]), "t_end_s": float(ts[b])}
         for i in range(slack.shape[1])
-        for a, b in _intervals(ts, slack[:, i])
+        for a, b in intervals(ts, slack[:, i])
     ]
+
+
+def tracking_error(result: SimulationResult) -> dict:
+    """The tracking error `p - p_d` in mm: its largest magnitude (`max`) and its RMS over the output
+    times (`rms`), per axis and of the norm."""
+    err = np.asarray(result.error) * 1e3
+    norm = np.linalg.norm(err, axis=1)
+    stat = {"max": lambda x: float(np.max(np.abs(x))), "rms": lambda x: float(np.sqrt(np.mean(x**2)))}
+    return {k: {"x": f(err[:, 0]), "y": f(err[:, 1]), "z": f(err[:, 2]), "norm": f(norm)}
+            for k, f in stat.items()}
 
 
 def summarise(spec: RobotSpec, kind: str, run: Run) -> dict:
     r = run.result
     ts = np.asarray(r.ts)
     err = np.asarray(r.error) * 1e3
-    norm = np.linalg.norm(err, axis=1)
     freq = np.asarray(r.frequency_hz)
+    track = tracking_error(r)
     return {
         "robot": spec.robot.name,
         "trajectory": kind,
         "law": run.law,
+        "inputs": run.inputs,
         "unilateral": run.unilateral,
         "E_pa": run.E.tolist(),
         "E_source": run.E_source,
@@ -391,12 +434,8 @@ def summarise(spec: RobotSpec, kind: str, run: Run) -> dict:
         "area_kind": spec.robot.area_kind,
         "T0_N": np.asarray(r.T0).tolist(),
         "l0_m": np.asarray(r.l0).tolist(),
-        "max_error_mm": {
-            "x": float(np.max(np.abs(err[:, 0]))),
-            "y": float(np.max(np.abs(err[:, 1]))),
-            "z": float(np.max(np.abs(err[:, 2]))),
-            "norm": float(np.max(norm)),
-        },
+        "max_error_mm": track["max"],
+        "rms_error_mm": track["rms"],
         "final_error_mm": err[-1].tolist(),
         "max_elongation_mm": (np.max(np.abs(np.asarray(r.elongation)), axis=0) * 1e3).tolist(),
         "max_strain": np.max(np.abs(np.asarray(r.strain)), axis=0).tolist(),
@@ -450,6 +489,22 @@ def compare(a: Run, b: Run) -> dict:
     }
 
 
+def compare_inputs(compensated: Run, rigid: Run) -> dict:
+    """One law's tracking error with compensated inputs beside its rigid run's (`tracking_error`: max and
+    RMS, per axis and of the norm, mm), the ratio of the largest error norms, and `compare`'s largest
+    differences (`error_diff_mm` per axis: what the compensation changed, the quasi-static sag first)."""
+    c, r = tracking_error(compensated.result), tracking_error(rigid.result)
+    diff = compare(compensated, rigid)
+    return {
+        "law": rigid.law,
+        "rigid_error_mm": r,
+        "compensated_error_mm": c,
+        "max_norm_ratio": c["max"]["norm"] / r["max"]["norm"] if r["max"]["norm"] > 0 else None,
+        "error_diff_mm": diff["error_diff_mm"],
+        "elongation_diff_mm": diff["elongation_diff_mm"],
+    }
+
+
 def write_outputs(
     out: Path,
     spec: RobotSpec,
@@ -458,29 +513,45 @@ def write_outputs(
     *,
     figures: bool = True,
     options: FigureOptions | None = None,
+    path_lengths: PathLengths | None = None,
 ) -> dict:
     """`summary.json` (`path`: the check of the desired path; `notes`: what it and the trajectory file
-    say; `runs`: `summarise` of each run, with its own `notes`; `comparisons`), `timeseries.npz` and the
-    figures in `options.format` at `options.dpi` (default `FigureOptions()`: png; `summary["figures"]`:
-    their file names)."""
+    say; `runs`: `summarise` of each run with rigid inputs, with its own `notes`; `comparisons`; with
+    compensated runs, `compensated_runs` and `compensation`: `compare_inputs` per law), `timeseries.npz`
+    (`<law>/<field>`, compensated runs `compensated/<law>/<field>`) and the figures in `options.format`
+    at `options.dpi` (default `FigureOptions()`: png; `summary["figures"]`: their file names).
+    `path_lengths` (`studies.compensation.along_trajectory`): the full catenary model's compensated
+    lengths along the path, in `static_compensation` and `compensated_lengths.*`."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path = runs[0].path
     summary = {"notes": [] if path is None else list(path["notes"])}
     if path is not None:
         summary["path"] = {k: v for k, v in path.items() if k != "notes"}
-    summary["runs"] = [summarise(spec, kind, run) for run in runs]
-    by = {r.law: r for r in runs}
+    rigid = [r for r in runs if r.inputs == "rigid"]
+    comp = [r for r in runs if r.inputs == "compensated"]
+    summary["runs"] = [summarise(spec, kind, run) for run in rigid]
+    by = {r.law: r for r in rigid}
     ref = by.get("log")
     if ref is not None:
         summary["comparisons"] = [
-            compare(r, ref) for r in runs if r.law in ("linear-frozen", "linear-current")
+            compare(r, ref) for r in rigid if r.law in ("linear-frozen", "linear-current")
         ]
+    if comp:
+        summary["compensated_runs"] = [summarise(spec, kind, run) for run in comp]
+        summary["compensation"] = [compare_inputs(c, by[c.law]) for c in comp if c.law in by]
     arrays = {"ts": np.asarray(runs[0].result.ts)}
     for run in runs:
+        prefix = run.law if run.inputs == "rigid" else f"{run.inputs}/{run.law}"
         for key in ("p", "p_d", "error", "tension", "elongation", "strain", "slack", "frequency_hz"):
-            arrays[f"{run.law}/{key}"] = np.asarray(getattr(run.result, key))
+            arrays[f"{prefix}/{key}"] = np.asarray(getattr(run.result, key))
     np.savez(out / "timeseries.npz", **arrays)
+    if path_lengths is not None:
+        from . import compensation
+
+        title = f"{spec.robot.name}, {kind}: compensated (full catenary model) minus rigid lengths"
+        summary["static_compensation"] = compensation.write(out, path_lengths, title=title, figures=figures,
+                                                            options=options)
     if figures:
         from ..plotting import dynamics_figures
         from ..plotting.style import FigureOptions
@@ -488,16 +559,18 @@ def write_outputs(
         options = FigureOptions() if options is None else options
         drawn = dynamics_figures(out, spec.robot.name, kind, runs, options=options)
         summary["figures"] = [p.name for p in drawn]
-    (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2, allow_nan=False))
+        if path_lengths is not None:
+            summary["figures"].append(summary["static_compensation"]["figure"])
+    (out / "summary.json").write_text(json.dumps(json_finite(summary), indent=2, allow_nan=False))
     return summary
 
 
-def _finite(x):
+def json_finite(x):
     """JSON-safe copy: non-finite numbers (a failed run) become null; `solver.ok` says why."""
     if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
+        return {k: json_finite(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
+        return [json_finite(v) for v in x]
     if isinstance(x, float) and not np.isfinite(x):
         return None
     return x
@@ -529,4 +602,39 @@ def report_lines(summary: dict) -> list[str]:
             f"c = {_moduli_text(run['c_pa_s'], 'Pa.s')} ({run['c_source']})"
         )
         lines += [f"note ({run['law']}): {n}" for n in run["notes"]]
+    for run in summary.get("compensated_runs", []):
+        lines += [f"note ({run['law']}, compensated inputs): {n}" for n in run["notes"]]
+    lines += compensation_lines(summary)
+    return lines
+
+
+def compensation_lines(summary: dict) -> list[str]:
+    """The tracking error with compensated inputs beside the rigid one (`compensation`), each compensated
+    run's solver, and the full catenary model's compensated lengths along the path (`static_compensation`)."""
+
+    def axes(e: dict) -> str:
+        return f"{e['norm']:.3f} (x {e['x']:.3f}, y {e['y']:.3f}, z {e['z']:.3f})"
+
+    lines = []
+    ok = {r["law"]: r["solver"]["ok"] for r in summary.get("compensated_runs", [])}
+    for c in summary.get("compensation", []):
+        r, k = c["rigid_error_mm"], c["compensated_error_mm"]
+        lines += [
+            f"{c['law']}: tracking error max |e| {axes(r['max'])} mm rigid -> {axes(k['max'])} mm "
+            f"compensated inputs (solver ok {ok.get(c['law'])})",
+            f"{c['law']}: tracking error RMS {axes(r['rms'])} mm rigid -> {axes(k['rms'])} mm "
+            "compensated inputs",
+        ]
+    st = summary.get("static_compensation")
+    if st is not None:
+        d = st["delta_mm"]
+        what = "no pose converged"
+        if d is not None:
+            ranges = zip(d["min_per_cable"], d["max_per_cable"], strict=True)
+            what = "L_T - L_rigid per cable " + ", ".join(f"{a:.2f}..{b:.2f}" for a, b in ranges) + " mm"
+        flags = "; ".join(f"{f['status']} at {f['from']:.4g}..{f['to']:.4g}" for f in st["flagged"])
+        lines.append(
+            f"compensated lengths along the path ({st['model']}, {st['dead_length']} dead length, "
+            f"{st['poses']} poses): {what}" + (f"; flagged: {flags} ({st['parameter']})" if flags else "")
+        )
     return lines

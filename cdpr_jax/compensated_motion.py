@@ -1,0 +1,124 @@
+"""Compensated winch inputs along a motion (issue 11, sec. 1; the tension laws of dyn. Eq. 1, 3, 12 inverted).
+
+With rigid inputs `l_ref,i(t) = |p_d(t) - b_i|` (dyn. Eq. 6) the cables would hold, at `p_d(t)`, the
+tensions `T_i0` of the initial equilibrium (`r = 0`), which balance the weight only at `p_d(0)`: the
+platform sags away from `p_d` along the path, the quasi-static part of the tracking error. Compensated
+inputs remove it: at each `t`, `l_ref,i(t)` is such that the law's static tension (its value with the
+rates `l'`, `l_ref'` zero) at the geometric length `l_i = |p_d(t) - b_i|` is `T_s,i(t)`, the static tension
+distribution at `p_d(t)` (`dynamics.static_equilibrium`, what the point-mass ODE balances). `p_d(t)` is
+then an equilibrium of the elastic model at every `t`; at `t = 0`, `T_s = T_0` and `l_ref = l_0`, so the
+simulation starts from the same state as the rigid one.
+
+The inversion is one mechanism for every law (`invert_static_tension`): per cable, the static tension is a
+monotone function of `l_ref` (it decreases as the commanded length grows), and its root is found by
+Newton's method (optimistix) from the rigid length, scaled by `E S` (a strain). optimistix differentiates
+the root by the implicit function theorem, so `Trajectory.lengths_and_rates` (`jax.jvp`) gives the
+compensated winch velocities. The damped law's static tension is its Hencky part. Closed forms, which the
+tests check the root against: `LinearFrozen` `l_ref = l - l_0 (T - T_0) / (E S)`, `LinearCurrent`
+`l_ref = l (1 - (T - T_0) / (E S))`, `Hencky` `l_ref = l exp(-(T - T_0) / (E S))`.
+
+`Compensated(base, law)` is the trajectory with those inputs: the same `p_d` (the tracking error is
+measured against the same target), start, duration and non-smooth times as `base`.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array, Bool, Float
+
+from .cable.tension import CableState, TensionLaw
+from .dynamics import Equilibrium, static_equilibrium
+from .kinematics import cable_lengths
+from .robot import Robot
+from .solvers import Newton
+from .trajectory import Trajectory
+
+INVERT = Newton(rtol=1e-13, atol=1e-14, max_steps=16)
+"""The root of the static tension in `l_ref`: Newton on the strain `(T(l_ref) - T_s) / (E S)` (one step for
+the linear laws, 3-4 for the logarithmic ones from the rigid length)."""
+
+
+def static_tension(
+    robot: Robot, law: TensionLaw, eq: Equilibrium, l: Float[Array, " m"], l_ref: Float[Array, " m"]
+) -> Float[Array, " m"]:
+    """The law's bilateral tension at rest (`l' = l_ref' = 0`) for geometric lengths `l` and commanded
+    lengths `l_ref`, with the initial equilibrium `eq` (`T_0`, `l_0`) the laws are written about."""
+    zero = jnp.zeros_like(l)
+    return law.bilateral(CableState(l=l, l_dot=zero, l_ref=l_ref, l_ref_dot=zero, l0=eq.l0, T0=eq.T0,
+                                    EA=robot.EA, cA=robot.damping * robot.area))
+
+
+class Inversion(eqx.Module):
+    """Commanded lengths `l_ref` whose static tension at `l` is the target; `ok`: Newton converged to
+    finite, positive lengths (else `l_ref` is NaN); `residual`: `max |T(l_ref) - T| / (E S)`."""
+
+    l_ref: Float[Array, " m"]
+    ok: Bool[Array, ""]
+    residual: Float[Array, ""]
+
+
+def invert_static_tension(
+    robot: Robot,
+    law: TensionLaw,
+    eq: Equilibrium,
+    l: Float[Array, " m"],
+    T: Float[Array, " m"],
+    *,
+    solver: Newton = INVERT,
+) -> Inversion:
+    """`l_ref` with `static_tension(robot, law, eq, l, l_ref) = T` (see the module docstring)."""
+
+    def strain(l_ref, _):
+        return (static_tension(robot, law, eq, l, l_ref) - T) / robot.EA
+
+    sol = optx.root_find(strain, optx.Newton(rtol=solver.rtol, atol=solver.atol), l,
+                         max_steps=solver.max_steps, throw=False)
+    l_ref = sol.value
+    residual = jnp.max(jnp.abs(strain(l_ref, None)))
+    ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(l_ref)) & jnp.all(l_ref > 0)
+    return Inversion(l_ref=jnp.where(ok, l_ref, jnp.nan), ok=ok, residual=residual)
+
+
+def compensated_inputs(
+    robot: Robot, law: TensionLaw, p_d: Float[Array, "3"], eq0: Equilibrium, *, solver: Newton = INVERT
+) -> Inversion:
+    """The compensated commanded lengths at the desired pose `p_d`, for a motion that started at the
+    equilibrium `eq0`: the law's static tension at `|p_d - b_i|` is `static_equilibrium(robot, p_d).T0`."""
+    target = static_equilibrium(robot, p_d).T0
+    return invert_static_tension(robot, law, eq0, cable_lengths(robot, p_d), target, solver=solver)
+
+
+class Compensated(Trajectory):
+    """`base`'s desired motion with compensated winch inputs for `law` (see the module docstring)."""
+
+    base: Trajectory
+    law: TensionLaw
+    solver: Newton = eqx.field(static=True, default=INVERT)
+
+    def desired(self, robot: Robot, t) -> Float[Array, "3"]:
+        return self.base.desired(robot, t)
+
+    def start(self, robot: Robot) -> Float[Array, "3"]:
+        return self.base.start(robot)
+
+    def inputs(self, robot: Robot, t) -> Inversion:
+        eq0 = static_equilibrium(robot, self.start(robot))
+        return compensated_inputs(robot, self.law, self.desired(robot, t), eq0, solver=self.solver)
+
+    def lengths(self, robot: Robot, t) -> Float[Array, " m"]:
+        return self.inputs(robot, t).l_ref
+
+    def input_residual(self, robot: Robot, t) -> Float[Array, ""]:
+        """The base's (does `p_d` follow its rigid inputs?) and the inversion's residual: `p_d` is the
+        static equilibrium of the compensated inputs."""
+        return jnp.maximum(self.base.input_residual(robot, t), self.inputs(robot, t).residual)
+
+    @property
+    def duration(self) -> float:
+        return self.base.duration
+
+    @property
+    def jump_times(self) -> tuple[float, ...]:
+        return self.base.jump_times
