@@ -1,13 +1,15 @@
 """Workspace error maps (accuracy paper, Sec. 4.1, Fig. 9-13): the maps layer.
 
-This file owns the map drivers: pose grids (3-D boxes, horizontal planes), the accessible static
-workspace mask (tension window, pulley limits, inside the frame), the map
-`Delta p_n = p(L_T(p_ini), E_nom) - p_ini` (`statics_chunk`, `statics_map`) and the worst-case fields
-`Delta p_max`, `delta p`, `Delta p_z` min / max (`worst_case_chunk`, `worst_case_map`). Every solve goes
-through the batch engine (`cdpr_jax.engine`: buckets, sharding over every device, Newton then Dogleg on
-the poses that failed), and every long sweep through `engine.run_chunked` (chunks on disk, checked on
-resume, one run per directory, progress bar); a map too large for the memory is refused before it starts
-(`map_estimate`).
+This file owns the map drivers: pose grids (3-D boxes, horizontal planes), the accessible static workspace
+mask (tension window, pulley limits, inside the frame), the map `Delta p_n = p(L_T(p_ini), E_nom) - p_ini`
+(`statics_chunk`, `statics_map`) and the worst-case fields `Delta p_max`, `delta p`, `Delta p_z` min / max
+(`worst_case_chunk`, `worst_case_map`), for the commanded lengths of the rigid inverse model (the paper's
+maps) and / or the compensated ones (`compensation.compensate`, beyond the paper: its Sec. 5 claim that only
+`delta p` remains; fields with `_comp`: `COMMANDED`, `commanded_field`), in one search over every
+(objective, commanded, pose) row and compared by `summarise_compensation`. Every solve goes through the
+batch engine (`cdpr_jax.engine`: buckets, sharding over every device, Newton then Dogleg on the poses that
+failed), and every long sweep through `engine.run_chunked` (chunks on disk, checked on resume, one run per
+directory, progress bar); a map too large for the memory is refused before it starts (`map_estimate`).
 """
 
 from __future__ import annotations
@@ -16,12 +18,13 @@ import logging
 import math
 from pathlib import Path
 
+import equinox as eqx
 import jax
 import numpy as np
 
 from . import uncertainty as unc
-from .batch import direct_batch, inverse_batch
-from .engine import SweepEstimate, check_fits, digest, estimate_sweep, run_chunked
+from .batch import compensate_batch, direct_batch, inverse_batch
+from .engine import SweepEstimate, check_fits, digest, estimate_sweep, run_chunked, take_rows
 from .robot import Robot
 from .search import DEFAULT, SearchSettings, worst_case_batch
 from .solvers import MAPS, Retry
@@ -30,7 +33,8 @@ from .status import Status, counts, failed
 __all__ = [
     "box_grid", "plane_grid", "frame_bounds", "statics_chunk", "statics_chunk_with_inverse", "statics_map",
     "worst_case_chunk", "worst_case_map", "summarise_map", "direct_batch", "run_chunked", "map_estimate",
-    "map_bytes_per_pose", "grid_shape",
+    "map_bytes_per_pose", "grid_shape", "COMMANDED", "commanded_readings", "commanded_field",
+    "compensated_commands", "summarise_compensation",
 ]
 
 log = logging.getLogger(__name__)
@@ -152,15 +156,20 @@ def statics_map(
                 progress, "statics")
 
 
-def _map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc, objectives=0, **extra_key):
-    """The one map driver: `engine.run_chunked` with a manifest key naming the robot and the settings,
-    refused before it starts where it would not fit in memory (`map_estimate`)."""
+def _map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc, objectives=0,
+         commanded=("rigid",), **extra_key):
+    """The one map driver: `engine.run_chunked` with a manifest key naming the robot and the settings
+    (and the commanded lengths, where they are not the rigid inverse model's alone: a map made with other
+    commanded lengths is never resumed from), refused before it starts where it would not fit in memory
+    (`map_estimate`)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected (N, 3) poses, got shape {points.shape}")
-    estimate = map_estimate(robot, len(points), chunk=chunk, objectives=objectives)
+    estimate = map_estimate(robot, len(points), chunk=chunk, objectives=objectives, commanded=commanded)
     log.info("map of %s", estimate)
     check_fits(estimate, "map")
+    if tuple(commanded) != ("rigid",):
+        extra_key["commanded"] = list(commanded)
     key = {"robot": digest(robot), "dead_length": robot.dead_length, **extra_key, **(key or {})}
     return run_chunked(chunk_fn, points, out_dir=out_dir, key=key, chunk=chunk, progress=progress, desc=desc,
                        points_field="p_ini")
@@ -180,6 +189,8 @@ _WORST_CASE_FIELDS = {
     "wc_status": (4, 1, 0), "wc_failed": (4, 1, 0), "dp_max_vec": (8, 3, 0),
 }
 
+_COMPENSATION_FIELDS = {"comp_lengths": (8, 0, 1), "comp_status": (4, 1, 0), "comp_residual_mm": (8, 1, 0)}
+
 MAP_OVERHEAD_BYTES = 128
 """Per pose, besides the result fields: the grid itself and its construction (`box_grid`), the masks and
 copies of the summary and the figures."""
@@ -196,22 +207,33 @@ WORST_CASE_ROWS_PER_S = 100.0
 (accessible pose, objective) row. An accelerator is faster."""
 
 
-def map_bytes_per_pose(n_cables: int, *, worst_case: bool = False) -> int:
+def map_bytes_per_pose(n_cables: int, *, worst_case: bool = False, commanded="rigid") -> int:
     """Bytes per pose of a map's result fields: `statics_chunk`'s (and with `worst_case`
-    `worst_case_chunk`'s)."""
-    fields = {**_STATICS_FIELDS, **(_WORST_CASE_FIELDS if worst_case else {})}
+    `worst_case_chunk`'s for the `commanded` lengths)."""
+    fields = dict(_STATICS_FIELDS)
+    if worst_case:
+        readings = commanded_readings(commanded)
+        for r in readings:
+            fields |= {commanded_field(f, r): v for f, v in _WORST_CASE_FIELDS.items()}
+        if "compensated" in readings:
+            fields |= _COMPENSATION_FIELDS
     return sum(b * (fixed + per_cable * n_cables) for b, fixed, per_cable in fields.values())
 
 
 def map_estimate(robot: Robot, n_poses: int, *, chunk: int = 4096, objectives: int = 0,
-                 available: int | None = None) -> SweepEstimate:
+                 available: int | None = None, commanded="rigid") -> SweepEstimate:
     """Memory and time of a map of `n_poses` poses in chunks of `chunk` (`objectives`: 0 for the statics
-    map, 1 for the worst-case map, 3 with its `Delta p_z` range), before it starts: the assembled fields
-    (`map_bytes_per_pose`) plus `MAP_OVERHEAD_BYTES` per pose, one chunk's working memory; the time at the
-    rough CPU rates, as if every pose were accessible."""
-    per_pose = map_bytes_per_pose(robot.n_cables, worst_case=objectives > 0) + MAP_OVERHEAD_BYTES
+    map, 1 for the worst-case map, 3 with its `Delta p_z` range; each searched for every `commanded`
+    reading), before it starts: the assembled fields (`map_bytes_per_pose`) plus `MAP_OVERHEAD_BYTES` per
+    pose, one chunk's working memory; the time at the rough CPU rates, as if every pose were accessible
+    (a compensation costs about one statics pose)."""
+    readings = commanded_readings(commanded)
+    per_pose = map_bytes_per_pose(robot.n_cables, worst_case=objectives > 0, commanded=readings)
+    per_pose += MAP_OVERHEAD_BYTES
+    comp = objectives > 0 and "compensated" in readings
+    objectives *= len(readings)
     work = STATICS_WORK_BYTES + objectives * WORST_CASE_WORK_BYTES
-    rate = 1.0 / (1.0 / STATICS_POSES_PER_S + objectives / WORST_CASE_ROWS_PER_S)
+    rate = 1.0 / ((1.0 + comp) / STATICS_POSES_PER_S + objectives / WORST_CASE_ROWS_PER_S)
     return estimate_sweep(n_poses, bytes_per_row=per_pose, chunk=chunk, work_bytes_per_row=work,
                           rows_per_s=rate, available=available, unit="poses")
 
@@ -254,6 +276,55 @@ def field_stats(res: dict[str, np.ndarray], field: str, where=None) -> dict | No
     }
 
 
+COMMANDED = ("rigid", "compensated")
+"""Where a worst-case map's commanded lengths come from: `rigid`, the inverse geometric model (acc. Sec.
+2.1: the paper's maps); `compensated`, `compensation.compensate` (the lengths that put the platform at the
+pose under the full direct model with the nominal moduli)."""
+
+
+def commanded_readings(commanded) -> tuple[str, ...]:
+    """`commanded` (one of `COMMANDED`, or several) as a tuple in `COMMANDED` order (`ValueError` for
+    anything else)."""
+    names = (commanded,) if isinstance(commanded, str) else tuple(commanded)
+    bad = [c for c in names if c not in COMMANDED]
+    if bad or not names or len(set(names)) != len(names):
+        raise ValueError(f"commanded: expected one or more distinct of {list(COMMANDED)}, got {commanded!r}")
+    return tuple(c for c in COMMANDED if c in names)
+
+
+def commanded_field(field: str, commanded: str) -> str:
+    """The name of a worst-case field for the `commanded` lengths: the rigid ones keep the paper's names
+    (`dp_max_mm`), the compensated ones have `_comp` before the unit (`dp_max_comp_mm`, `wc_status_comp`)."""
+    if commanded == "rigid":
+        return field
+    return field[:-3] + "_comp_mm" if field.endswith("_mm") else field + "_comp"
+
+
+def compensated_commands(robot: Robot, pts: np.ndarray, inv, *, cap: int | None = None,
+                         strategy: Retry = MAPS) -> dict[str, np.ndarray]:
+    """The compensated lengths at the poses `pts` (`batch.compensate_batch`) and their check: the direct
+    model at those lengths with the nominal moduli, from the rigid start `inv` (the `InverseGeometry` of
+    `pts`, host arrays). Returns `comp_lengths` (NaN where the compensation failed), `comp_p` (the check's
+    position), `comp_residual_mm` (`|comp_p - pts|`) and `comp_status`: the compensation's status
+    (`NOT_CONVERGED`, or a warning such as `TENSION_WINDOW`), else `NOT_CONVERGED` where the check did not
+    converge; where it is `failed`, every number is NaN."""
+    n = len(pts)
+    cap = cap or max(n, 1)
+    c = compensate_batch(robot, pts, cap=cap)
+    status = np.asarray(c.status, dtype=np.int32).copy()
+    lengths = np.asarray(c.lengths, dtype=float).copy()
+    p = np.full((n, 3), np.nan)
+    ok = np.flatnonzero(~failed(status))
+    if len(ok):
+        d = direct_batch(robot, lengths[ok], None, take_rows(inv, ok), strategy=strategy, cap=cap)
+        p[ok] = d.p
+        status[ok] = np.where(failed(d.status), d.status, status[ok])
+    bad = failed(status)
+    lengths[bad], p[bad] = np.nan, np.nan
+    return {"comp_lengths": lengths, "comp_p": p, "comp_status": status,
+            "comp_residual_mm": 1e3 * np.linalg.norm(p - pts, axis=-1)}
+
+
 def worst_case_chunk(
     robot: Robot,
     box: unc.Box,
@@ -262,40 +333,74 @@ def worst_case_chunk(
     z_range: bool = False,
     settings: SearchSettings = DEFAULT,
     chunk: int | None = None,
+    commanded="rigid",
 ) -> dict:
     """The statics map fields of `statics_chunk` plus, on the accessible poses, `dp_max_mm` (Eq. 25),
     `delta_p_mm` (`|Delta p - Delta p_n|` at the maximiser), `dp_max_vec`, `wc_status`, `wc_failed` (solves
     of the norm search that did not converge), and with `z_range` the min and max of `Delta p_z` over the
-    box (`dp_z_min_mm`, `dp_z_max_mm`, acc. Fig. 13)."""
+    box (`dp_z_min_mm`, `dp_z_max_mm`, acc. Fig. 13).
+
+    `commanded` (`COMMANDED`: `"rigid"`, `"compensated"` or both) says which commanded lengths those fields
+    are for; the compensated ones are named by `commanded_field` (`dp_max_comp_mm`, `delta_p_comp_mm`:
+    `|Delta p - Delta p_n|` with `Delta p_n` the compensated nominal error, ...), beside
+    `compensated_commands`' `comp_lengths`, `comp_status`, `comp_residual_mm` (the check: `Delta p_n` of
+    the compensated lengths). They are computed where the compensation did not fail (`comp_status`), NaN /
+    `NOT_COMPUTED` elsewhere. Every reading and objective goes through ONE worst-case search."""
+    readings = commanded_readings(commanded)
     res, inv_all = statics_chunk_with_inverse(robot, pts, chunk=chunk)
     n = len(pts)
-    for k in ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm"):
-        res[k] = np.full(n, np.nan)
-    res["wc_status"] = np.full(n, Status.NOT_COMPUTED, dtype=np.int32)
-    res["wc_failed"] = np.zeros(n, dtype=np.int32)
-    res["dp_max_vec"] = np.full((n, 3), np.nan)
-    idx = np.flatnonzero(res["accessible"])
-    if len(idx) == 0:
+    for r in readings:
+        for k in ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm"):
+            res[commanded_field(k, r)] = np.full(n, np.nan)
+        res[commanded_field("wc_status", r)] = np.full(n, Status.NOT_COMPUTED, dtype=np.int32)
+        res[commanded_field("wc_failed", r)] = np.zeros(n, dtype=np.int32)
+        res[commanded_field("dp_max_vec", r)] = np.full((n, 3), np.nan)
+    acc = np.flatnonzero(res["accessible"])
+    # per reading: (poses, commanded lengths, the nominal position Delta p_n is measured to)
+    cmd = {}
+    if "rigid" in readings:
+        cmd["rigid"] = (acc, np.asarray(inv_all.lengths)[acc], res["p"][acc])
+    if "compensated" in readings:
+        res["comp_lengths"] = np.full((n, robot.n_cables), np.nan)
+        res["comp_status"] = np.full(n, Status.NOT_COMPUTED, dtype=np.int32)
+        res["comp_residual_mm"] = np.full(n, np.nan)
+        if len(acc):
+            c = compensated_commands(robot, pts[acc], take_rows(inv_all, acc), cap=chunk)
+            for k in ("comp_lengths", "comp_status", "comp_residual_mm"):
+                res[k][acc] = c[k]
+            ok = ~failed(c["comp_status"])
+            cmd["compensated"] = (acc[ok], c["comp_lengths"][ok], c["comp_p"][ok])
+    cmd = {r: v for r, v in cmd.items() if len(v[0])}
+    if not cmd:
         return res
-    # every objective (the norm; with z_range also +-Delta p_z) in one search over (pose, objective) rows
+    # every objective (the norm; with z_range also +-Delta p_z) of every reading in one search over
+    # (objective, reading, pose) rows
     W = [unc.objective_weights()] + (
         [unc.objective_weights(2, 1.0), unc.objective_weights(2, -1.0)] if z_range else []
     )
-    k = len(idx)
-    rows = np.tile(idx, len(W))
-    w_rows = np.repeat(np.stack([np.asarray(w) for w in W]), k, axis=0)
-    inv = jax.tree_util.tree_map(lambda x: np.asarray(x)[rows], inv_all)
+    blocks = [(j, r) for j in range(len(W)) for r in cmd]
+    rows = np.concatenate([cmd[r][0] for _, r in blocks])
+    w_rows = np.concatenate([np.tile(np.asarray(W[j]), (len(cmd[r][0]), 1)) for j, r in blocks])
+    inv = eqx.tree_at(lambda i: i.lengths, take_rows(inv_all, rows),
+                      np.concatenate([cmd[r][1] for _, r in blocks]))
     out = worst_case_batch(robot, box, inv, pts[rows], w_rows, settings=settings)
-    value = np.asarray(out.value)
-    res["dp_max_mm"][idx] = 1e3 * value[:k]
-    p_star = np.asarray(out.p_star)[:k]
-    res["delta_p_mm"][idx] = 1e3 * np.linalg.norm(p_star - res["p"][idx], axis=-1)
-    res["wc_status"][idx] = np.asarray(out.status)[:k]
-    res["wc_failed"][idx] = np.asarray(out.n_failed)[:k]
-    res["dp_max_vec"][idx] = p_star - pts[idx]
-    if z_range:
-        res["dp_z_max_mm"][idx] = 1e3 * value[k : 2 * k]
-        res["dp_z_min_mm"][idx] = -1e3 * value[2 * k : 3 * k]
+    value, p_star = np.asarray(out.value), np.asarray(out.p_star)
+    s = 0
+    for j, r in blocks:
+        idx, _, p_n = cmd[r]
+        b = slice(s, s + len(idx))
+        s += len(idx)
+        f = lambda k, r=r: commanded_field(k, r)  # noqa: E731
+        if j == 0:
+            res[f("dp_max_mm")][idx] = 1e3 * value[b]
+            res[f("delta_p_mm")][idx] = 1e3 * np.linalg.norm(p_star[b] - p_n, axis=-1)
+            res[f("wc_status")][idx] = np.asarray(out.status)[b]
+            res[f("wc_failed")][idx] = np.asarray(out.n_failed)[b]
+            res[f("dp_max_vec")][idx] = p_star[b] - pts[idx]
+        elif j == 1:
+            res[f("dp_z_max_mm")][idx] = 1e3 * value[b]
+        else:
+            res[f("dp_z_min_mm")][idx] = -1e3 * value[b]
     return res
 
 
@@ -310,10 +415,55 @@ def worst_case_map(
     key: dict | None = None,
     chunk: int = 4096,
     progress: bool = True,
+    commanded="rigid",
 ) -> dict[str, np.ndarray]:
-    """`worst_case_chunk` over `points` (chunked, resumable, sharded)."""
+    """`worst_case_chunk` over `points` (chunked, resumable, sharded); `commanded` is part of the manifest
+    key (a map of other commanded lengths is not resumed from)."""
+    readings = commanded_readings(commanded)
     return _map(
-        lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk),
+        lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk,
+                                     commanded=readings),
         robot, points, key, out_dir, chunk, progress, "worst case", objectives=3 if z_range else 1,
-        box=digest(box), settings=repr(settings), z_range=z_range,
+        commanded=readings, box=digest(box), settings=repr(settings), z_range=z_range,
     )
+
+
+PERCENTILES = (50, 90, 95)
+
+
+def summarise_compensation(res: dict[str, np.ndarray]) -> dict:
+    """The compensated worst case beside the uncompensated one (where the map has it), over the accessible
+    poses where every reading's `Delta p_max` is finite (the same poses for both): `n`; per reading
+    (`uncompensated`, `compensated`) `min`, `mean`, the `PERCENTILES` (`p50`, ...) and `max` of
+    `Delta p_max` and `delta p`; `dp_max_ratio`, compensated / uncompensated, of their max and mean; the
+    compensation's status counts, its failures and the largest residual of its check."""
+    acc = np.asarray(res["accessible"], dtype=bool)
+    readings = {"uncompensated": "rigid", "compensated": "compensated"}
+    readings = {k: r for k, r in readings.items() if commanded_field("dp_max_mm", r) in res}
+    both = acc.copy()
+    for r in readings.values():
+        both &= np.isfinite(res[commanded_field("dp_max_mm", r)])
+    by_name = counts(res["comp_status"], where=acc)
+    by_name.pop(Status.NOT_COMPUTED.label)
+    out = {
+        "n": int(both.sum()),
+        "comp_status_counts": by_name,
+        "compensation_failures": int(np.sum(acc & failed(res["comp_status"]))),
+        "comp_residual_mm_max": None,
+    }
+    residual = res["comp_residual_mm"][acc]
+    if np.isfinite(residual).any():
+        out["comp_residual_mm_max"] = float(np.nanmax(residual))
+    if not both.any():
+        return out
+
+    def stats(v):
+        return {"min": float(v.min()), "mean": float(v.mean())} | {
+            f"p{q}": float(np.percentile(v, q)) for q in PERCENTILES} | {"max": float(v.max())}
+
+    for field in ("dp_max_mm", "delta_p_mm"):
+        out[field] = {k: stats(res[commanded_field(field, r)][both]) for k, r in readings.items()}
+    if len(readings) == 2:
+        u, c = out["dp_max_mm"]["uncompensated"], out["dp_max_mm"]["compensated"]
+        out["dp_max_ratio"] = {"max": c["max"] / u["max"], "mean": c["mean"] / u["mean"]}
+    return out

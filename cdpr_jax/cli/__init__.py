@@ -306,6 +306,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also Delta p_max and delta p over the modulus box (with --plane: Delta p_z min and max too)",
     )
+    mp.add_argument(
+        "--compensate",
+        action="store_true",
+        help="with --worst-case: also the worst case with the compensated cable lengths (the lengths that "
+        "put the platform at each pose under the nominal moduli, as `compensate`), beside the rigid inverse "
+        "model's: fields *_comp_mm, the compensation's check comp_residual_mm, its statistics in the "
+        "summary and figures of both side by side",
+    )
     _modulus_box_args(mp)
     mp.add_argument("--no-progress", action="store_true", help="no progress bar")
     mp.add_argument("--no-figures", action="store_true", help="write no figures")

@@ -1,5 +1,9 @@
 """`cdpr-jax map`: Delta p_n (and with `--worst-case` Delta p_max, delta p) and the accessible static
-workspace over a grid, in resumable chunks (`workspace.statics_map`, `workspace.worst_case_map`).
+workspace over a grid, in resumable chunks (`workspace.statics_map`, `workspace.worst_case_map`). With
+`--worst-case --compensate` also the worst case with the compensated commanded lengths
+(`compensation.compensate`) beside the rigid inverse model's: the `_comp` fields, the statistics of both
+(`workspace.summarise_compensation`, summary key `compensation`) and a figure of both on one colour scale
+with their ratio (`plotting.maps.compensation_figure`).
 
 Before anything is computed: `--grid` is NX,NY,NZ (with `--plane`: NX,NY), integers >= 1; `--bounds` a box
 with X0 < X1, Y0 < Y1, Z0 < Z1 inside the frame; `--plane` a finite height in the frame's z range; and the
@@ -8,9 +12,10 @@ the output directory's lock (`engine.dir_lock`): a second run into the same dire
 chunks on disk are checked on resume (`engine.run_chunked`); `map.npz` and `summary.json` are written
 atomically once the map is complete (`summary.json` last).
 
-Exit status: 0; 1 when solves did not converge, or when no pose of the grid is accessible (the map and its
-summary are written, the figures skipped: a map of nothing is not what was asked for); 2 for bad arguments,
-a directory another run is writing, or a map too large for the memory.
+Exit status: 0; 1 when solves did not converge (the compensation's included), or when no pose of the grid
+is accessible (the map and its summary are written, the figures skipped: a map of nothing is not what was
+asked for); 2 for bad arguments (`--compensate` without `--worst-case`), a directory another run is
+writing, or a map too large for the memory.
 """
 
 from __future__ import annotations
@@ -83,8 +88,12 @@ def map_points(robot: Robot, args) -> tuple[np.ndarray, tuple[int, int, int], np
     bounds = grid_box(robot, args)
     if args.chunk < 1:
         raise ValueError(f"--chunk: must be >= 1, got {args.chunk}")
+    if args.compensate and not args.worst_case:
+        raise ValueError("--compensate: needs --worst-case (it adds the compensated worst case beside the "
+                         "rigid one)")
     objectives = (3 if args.plane is not None else 1) if args.worst_case else 0
-    estimate = map_estimate(robot, math.prod(shape), chunk=args.chunk, objectives=objectives)
+    estimate = map_estimate(robot, math.prod(shape), chunk=args.chunk, objectives=objectives,
+                            commanded=commanded(args))
     if not estimate.fits:
         raise ValueError(
             f"--grid {args.grid}: the map of {estimate.rows} poses needs about {estimate.memory / 1e9:.3g} "
@@ -92,6 +101,19 @@ def map_points(robot: Robot, args) -> tuple[np.ndarray, tuple[int, int, int], np
             "starting (a coarser --grid, a smaller --bounds box or a --plane; or several maps)"
         )
     return box_grid(bounds, shape), shape, bounds
+
+
+def commanded(args) -> tuple[str, ...]:
+    """The commanded lengths of the worst-case map (`workspace.COMMANDED`): the rigid inverse model's,
+    and with `--compensate` the compensated ones too."""
+    return ("rigid", "compensated") if args.compensate else ("rigid",)
+
+
+WORST_CASE_FIELDS = ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm")
+COMPENSATED_FIELDS = ("dp_max_comp_mm", "delta_p_comp_mm", "dp_z_min_comp_mm", "dp_z_max_comp_mm",
+                      "comp_residual_mm")
+"""The per-pose fields the summary gives statistics of (`summarise_fields`), with `--worst-case` and
+with `--compensate`."""
 
 
 def summarise_fields(res: dict, fields) -> dict:
@@ -114,8 +136,11 @@ def summarise_fields(res: dict, fields) -> dict:
     return out
 
 
-def _figures(out: Path, robot: Robot, res: dict, shape, worst_case: bool, options=None) -> list[Path]:
-    """The map figures of every field with an accessible pose where it is finite; a warning for the others."""
+def _figures(out: Path, robot: Robot, res: dict, shape, worst_case: bool, options=None,
+             note: str = "") -> list[Path]:
+    """The map figures of every field with an accessible pose where it is finite; a warning for the others;
+    with the compensated fields (`note`: the reading and box), the rigid and compensated `Delta p_max` side
+    by side (`plotting.maps.compensation_figure`)."""
     figs = []
     fields = [("dp_n_mm", None)] + ([("dp_max_mm", r"$\Delta p_{max}$ (mm)")] if worst_case else [])
     for field, label in fields:
@@ -127,6 +152,10 @@ def _figures(out: Path, robot: Robot, res: dict, shape, worst_case: bool, option
         kw = {"field": field, "label": label} if label else {}
         # its paths (a list, or a dict of them)
         figs.extend(map_figures(out, robot.name, res, shape, options=options, **kw))
+    if "dp_max_comp_mm" in res:
+        from ..plotting.maps import compensation_figure
+
+        figs.extend(compensation_figure(out, robot.name, res, shape, note=note, options=options))
     return figs
 
 
@@ -156,6 +185,7 @@ def handle(args) -> int:
                 key={**key, "worst_case": True},
                 chunk=args.chunk,
                 progress=not args.no_progress and args.verbosity >= 0,
+                commanded=commanded(args),
             )
         else:
             res = statics_map(
@@ -174,11 +204,20 @@ def handle(args) -> int:
             **summarise_map(res),
         }
         if args.worst_case:
-            summary.update(summarise_fields(res, ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm")))
+            summary.update(summarise_fields(res, WORST_CASE_FIELDS))
+        note = ""
+        if args.compensate:
+            from ..workspace import summarise_compensation
+
+            summary.update(summarise_fields(res, COMPENSATED_FIELDS))
+            summary["compensation"] = summarise_compensation(res)
+            lo, hi = np.min(box.lo["E"]), np.max(box.hi["E"])
+            note = f"dead length {robot.dead_length}, E in {lo / 1e9:.1f}..{hi / 1e9:.1f} GPa"
         text = json.dumps(json_safe(summary), indent=2, allow_nan=False)  # before any file is written
         write_atomic(out / "map.npz", lambda f: np.savez(f, shape=np.asarray(shape), bounds=bounds, **res))
         if not args.no_figures:
-            summary["figures"] = [p.name for p in _figures(out, robot, res, shape, args.worst_case, options)]
+            figs = _figures(out, robot, res, shape, args.worst_case, options, note)
+            summary["figures"] = [p.name for p in figs]
             text = json.dumps(json_safe(summary), indent=2, allow_nan=False)
         write_atomic(out / "summary.json", text.encode())
     d = summary.get("dp_n_mm")
@@ -187,6 +226,16 @@ def handle(args) -> int:
         f"({100 * summary['accessible_fraction']:.1f} %), solver failures {summary['solver_failures']}"
         + (f", dp_n min {d['min']:.2f} / median {d['median']:.2f} / max {d['max']:.2f} mm" if d else "")
     )
+    c = summary.get("compensation")
+    if c is not None and "dp_max_mm" in c:
+        u, k = c["dp_max_mm"]["uncompensated"], c["dp_max_mm"]["compensated"]
+        print(
+            f"dp_max over {c['n']} poses: rigid lengths mean {u['mean']:.2f} / p95 {u['p95']:.2f} / max "
+            f"{u['max']:.2f} mm; compensated mean {k['mean']:.2f} / p95 {k['p95']:.2f} / max {k['max']:.2f} "
+            f"mm (ratio of the maxima {c['dp_max_ratio']['max']:.3f}, of the means "
+            f"{c['dp_max_ratio']['mean']:.3f}); compensation residual max "
+            f"{c['comp_residual_mm_max']:.1e} mm, failures {c['compensation_failures']}"
+        )
     figures = summary.get("figures")
     print(f"wrote {out}/map.npz, summary.json" + (f" and {len(figures)} figures" if figures else ""))
     if summary["n_accessible"] == 0:
@@ -196,4 +245,5 @@ def handle(args) -> int:
             file=sys.stderr,
         )
         return 1
-    return 0 if summary["solver_failures"] == 0 else 1
+    failures = summary["solver_failures"] + (c["compensation_failures"] if c is not None else 0)
+    return 0 if failures == 0 else 1

@@ -1,4 +1,6 @@
-"""Workspace maps of `Delta p_n` / `Delta p_max` on box and plane grids (acc. Fig. 9).
+"""Workspace maps of `Delta p_n` / `Delta p_max` on box and plane grids (acc. Fig. 9), and the worst case
+with compensated commanded lengths beside the rigid ones (`compensation_figure`: one colour scale for both,
+and their ratio).
 
 Every figure uses the constrained layout, labels every axis with its unit and returns, per written file,
 the number of finite data points each panel drew (`style.drawn_counts`). A field with no accessible
@@ -23,6 +25,11 @@ LABELS = {
     "delta_p_mm": r"$\delta p$ (mm)",
     "dp_z_min_mm": r"$\Delta p_{z,min}$ (mm)",
     "dp_z_max_mm": r"$\Delta p_{z,max}$ (mm)",
+    "dp_max_comp_mm": r"$\Delta p_{max}$, compensated lengths (mm)",
+    "delta_p_comp_mm": r"$\delta p$, compensated lengths (mm)",
+    "dp_z_min_comp_mm": r"$\Delta p_{z,min}$, compensated lengths (mm)",
+    "dp_z_max_comp_mm": r"$\Delta p_{z,max}$, compensated lengths (mm)",
+    "comp_residual_mm": r"compensation residual $|p(L_{comp}, E_{nom}) - p|$ (mm)",
 }
 """Axis / colour-bar labels (with units) of the map fields."""
 
@@ -154,3 +161,67 @@ def map_figures(
         path, counts = save_counted(fig, out, "components_dp_n", options)
         written[path] = counts
     return written
+
+
+def compensation_figure(
+    out: Path,
+    robot: str,
+    res: dict,
+    shape: tuple[int, int, int],
+    field: str = "dp_max_mm",
+    compensated: str = "dp_max_comp_mm",
+    *,
+    note: str = "",
+    options: FigureOptions | None = None,
+) -> dict[Path, dict[str, int]]:
+    """`compensation_<field>`: the worst-case map `field` with the rigid inverse model's commanded lengths
+    beside `compensated` (the same quantity with the compensated lengths) on ONE colour scale from 0, and
+    their ratio compensated / rigid, one row per horizontal slice (up to `MAX_SLICES` of the levels where
+    both are finite; one row for a plane). `note` (the dead-length reading, the modulus box) goes into the
+    title. Returns `{path: {panel: finite data points drawn}}`; `{}` with a warning when no accessible
+    pose has both finite."""
+    out = Path(out)
+    nx, ny, nz = shape
+    P = np.asarray(res["p_ini"])
+    a, b = (np.asarray(res[f], dtype=float) for f in (field, compensated))
+    ok = np.asarray(res["accessible"], dtype=bool) & np.isfinite(a) & np.isfinite(b)
+    if not ok.any():
+        log.warning("%s: no accessible pose with both %s and %s finite: no compensation figure", robot,
+                    field, compensated)
+        return {}
+    A, B = (_field_grid(res, np.where(ok, v, np.nan), shape) for v in (a, b))
+    ratio = B / A
+    X = P.reshape(nx, ny, nz, 3)
+    ks = slice_levels(A)
+    view = _zoom(X, np.isfinite(A))
+    vmax = float(max(np.nanmax(A), np.nanmax(B))) or 1.0
+    r_lo, r_hi = float(np.nanmin(ratio)), float(np.nanmax(ratio))
+    if r_hi <= r_lo:
+        r_lo, r_hi = r_lo - 0.01, r_hi + 0.01
+    label = LABELS.get(field, field)
+    fig, axes = plt.subplots(len(ks), 3, figsize=(12.8, 3.9 * len(ks) + 0.5), squeeze=False,
+                             layout="constrained")
+    for row, k in zip(axes, ks, strict=True):
+        z = X[0, 0, k, 2]
+        ext = cell_extent(X[:, :, k])
+        for ax, grid, what in ((row[0], A, "rigid lengths (inverse model)"),
+                               (row[1], B, "compensated lengths")):
+            im = ax.imshow(grid[:, :, k].T, origin="lower", extent=ext, vmin=0.0, vmax=vmax, cmap="viridis",
+                           interpolation="nearest")
+            ax.set_title(f"{what}, z = {z:.2f} m")
+            ax.set_label(f"{what}, z = {z:.2f} m")
+            _plan_axes(ax, view)
+        fig.colorbar(im, ax=row[:2].tolist(), label=label, shrink=0.9)
+        im = row[2].imshow(ratio[:, :, k].T, origin="lower", extent=ext, vmin=r_lo, vmax=r_hi, cmap="magma",
+                           interpolation="nearest")
+        row[2].set_title(f"ratio compensated / rigid, z = {z:.2f} m")
+        row[2].set_label(f"ratio, z = {z:.2f} m")
+        _plan_axes(row[2], view)
+        fig.colorbar(im, ax=row[2], label="ratio compensated / rigid (-)", shrink=0.9)
+    n = int(ok.sum())
+    name = label.removesuffix(" (mm)")
+    fig.suptitle(f"{robot}: {name} with the rigid and with the compensated cable lengths\n"
+                 + (f"{note}; " if note else "") + f"{n} accessible pose{'s' * (n != 1)}, max "
+                 f"{np.nanmax(A):.1f} -> {np.nanmax(B):.1f} mm")
+    path, counts = save_counted(fig, out, f"compensation_{field}", options)
+    return {path: counts}
