@@ -254,9 +254,10 @@ def build_parser() -> argparse.ArgumentParser:
     _statics_args(cb)
     cb.add_argument(
         "--data",
-        required=True,
+        default=None,
         metavar="F.csv",
-        help="measurements: a CSV with a header row L1,...,Lm,x,y,z (m), one measurement a row",
+        help="measurements: a CSV with a header row L1,...,Lm,x,y,z (m), one measurement a row (required "
+        "unless --suggest)",
     )
     cb.add_argument(
         "--params",
@@ -264,6 +265,44 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME[,NAME..]",
         help="parameters to identify: E, exits, winch_exits, mass, pulley_cog",
     )
+    cb.add_argument(
+        "--noise-mm",
+        type=float,
+        default=None,
+        help="known measurement noise per coordinate (mm) for the covariance (default: estimated from the "
+        "residuals)",
+    )
+    cb.add_argument(
+        "--suggest",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also choose the N poses that best determine the parameters (greedy D-optimal) among the "
+        "--candidates grid (default: off)",
+    )
+    cb.add_argument(
+        "--candidates",
+        default="5,5,5",
+        metavar="NX,NY,NZ",
+        help="--suggest: candidate poses at the cell centres of this grid over the robot's frame",
+    )
+    cb.add_argument(
+        "--plan-csv",
+        default=None,
+        metavar="OUT.csv",
+        help="--suggest: write the suggested poses as a measurement CSV (commanded lengths; x,y,z the "
+        "nominal model's prediction, to be replaced by the measured positions)",
+    )
+    cb.add_argument(
+        "--accuracy-at",
+        action="append",
+        default=[],
+        metavar="X,Y,Z",
+        help="also the worst case and delta p at this pose (repeatable) before (the --rel/--E-bounds box) "
+        "and after calibration (E +- --k-sigma std inside it) (default: none)",
+    )
+    _modulus_box_args(cb)
+    cb.add_argument("--k-sigma", type=float, default=2.0, help="--accuracy-at: the calibrated box E +- k std")
     cb.add_argument("--json", action="store_true", help="print the result as JSON")
     cb.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the calibrated robot file")
     # --- end calibrate ---

@@ -1,0 +1,683 @@
+"""Calibration (issue 11, sec. 2): identify robot parameters from measured (commanded lengths, platform
+position) pairs by least squares through the direct geometrico-catenary model (acc. Sec. 2.2), the
+experiment design that says where to measure, and the smaller modulus box that the estimate makes.
+
+- Parameters by name (`PARAMS`): `E` (m moduli), `exits` and `winch_exits` (m x 3, m), `mass` (kg),
+  `pulley_cog` (3, m, the moving parts' centre of gravity in the pulley frame). Internally each is scaled
+  (`x`): `E` and `mass` relative to their initial value, positions in metres. The singular values, the
+  directions and the identifiability test are in these scaled units.
+- Bounds by a transform, not by clipping: the least squares runs in `z` with
+  `x = c + w tanh((z - c) / w)` (`c`, `w` the centre and half-width of the bounds), so every iterate is
+  inside the bounds and the map is the identity at the centre; the covariance is computed from the
+  Jacobian in `x` itself. An estimate within `1e-6` (relative to the width) of a bound is flagged
+  `at_bound` (its standard deviation is then the unconstrained one's, a lower bound on the truth).
+  Default bounds (`default_bounds`): `E` and `mass` in [0.2, 5] x initial, positions initial +- 0.5 m,
+  `pulley_cog` initial +- 0.1 m.
+- Residual `r_k(x) = p(x; L_k) - p_k` for each measurement, the direct model (`statics.direct_geometry`,
+  Newton from the rigid solution at the measured position), vmapped over measurements; minimised with
+  optimistix (`LevenbergMarquardt`, or `GaussNewton`) whose Jacobian (forward mode) goes through the
+  direct model's implicit adjoint. A direct solve that fails at a trial point makes its residual 1 m (the
+  step is rejected).
+- At the optimum: `sigma = sqrt(|r|^2 / (3 N - k))` (or the known noise level), `J = dr/dx` and its SVD
+  `J = U S V^T`; a direction whose singular value is below `RANK_RTOL` times the largest is not
+  determined by the data, and a parameter whose unit vector has a component larger than `NULL_TOL` in
+  the span of those directions is *unidentifiable*: its standard deviation is `inf` (its covariance row
+  NaN), never a number. Covariance `sigma^2 V S^-2 V^T` over the determined directions (the
+  pseudo-inverse of `J^T J`), in physical units.
+- `design_experiment`: greedy D-optimal choice of `n` poses among candidates on the Fisher information
+  `sum_k J_k^T J_k` (`J_k = dp/dx` at pose `k`, lengths of the inverse model), regularised.
+- `calibrated_box` / `accuracy_before_after`: the new box `estimate +- k_sigma std`, clipped to the old
+  one, and the worst case / `delta p` at given poses (`search.pose_accuracy`) before and after.
+
+`solve` is pure (jittable, vmappable over stacked `Problem`s); `calibrate` validates, builds the problem
+and calls it compiled. Nothing here reads or writes files (the CSV edge is `cdpr_jax.cli.calibrate`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from functools import lru_cache
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Bool, Float, Int
+
+from .batch import direct_batch, inverse_batch
+from .engine import SMALL, map_rows, take_rows
+from .exported import Exported
+from .robot import Robot, concrete
+from .search import pose_accuracy
+from .solvers import ROBUST, Newton, Retry
+from .statics import WarmStart, check_lengths, direct_geometry, warm_start
+from .status import Status
+from .uncertainty import Box
+
+PARAMS = ("E", "exits", "winch_exits", "mass", "pulley_cog")
+"""The parameters `calibrate` can identify (robot leaves; `pulley_cog` is `robot.pulley.cog`)."""
+
+UNITS = {"E": "Pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m"}
+RELATIVE = ("E", "mass")
+"""Parameters scaled by their initial value (the others are positions, in metres)."""
+
+RANK_RTOL = 1e-6
+"""A singular value of the scaled Jacobian below this times the largest: a direction the data do not
+determine (the direct model's positions are accurate to ~1e-12 m, far below this floor)."""
+
+NULL_TOL = 1e-2
+"""A parameter whose scaled unit vector has a component larger than this in the undetermined directions
+is reported unidentifiable (std = inf)."""
+
+PENALTY_M = 1.0
+"""The residual (m) of a measurement whose direct solve fails at a trial point (the step is rejected)."""
+
+AT_BOUND_RTOL = 1e-6
+
+_LEAVES = {
+    "E": lambda r: r.E,
+    "exits": lambda r: r.exits,
+    "winch_exits": lambda r: r.winch_exits,
+    "mass": lambda r: r.mass,
+    "pulley_cog": lambda r: r.pulley.cog,
+}
+
+
+class LeastSquares(eqx.Module):
+    """The calibration's solver: optimistix `LevenbergMarquardt` (or `GaussNewton`), its tolerances
+    (on the scaled parameters and the residual, m) and step budget, and the direct model's solver."""
+
+    method: str = eqx.field(static=True, default="levenberg-marquardt")
+    rtol: float = eqx.field(static=True, default=1e-10)
+    atol: float = eqx.field(static=True, default=1e-12)
+    max_steps: int = eqx.field(static=True, default=64)
+    direct: Newton = eqx.field(static=True, default=Newton())
+
+    def __check_init__(self):
+        if self.method not in ("levenberg-marquardt", "gauss-newton"):
+            raise ValueError(f"method: expected 'levenberg-marquardt' or 'gauss-newton', got {self.method!r}")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps: must be >= 1, got {self.max_steps}")
+
+    def optimistix(self):
+        if self.method == "gauss-newton":
+            return optx.GaussNewton(rtol=self.rtol, atol=self.atol)
+        return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
+
+
+LEAST_SQUARES = LeastSquares()
+NEWTON = Newton()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# parameters by name
+
+
+def get_param(robot: Robot, name: str):
+    """The robot's current value of parameter `name` (one of `PARAMS`)."""
+    return _LEAVES[name](robot)
+
+
+def set_params(robot: Robot, theta: Mapping) -> Robot:
+    """The robot with the parameters in `theta` (`{name: value}`, names in `PARAMS`) replaced."""
+    names = tuple(theta)
+    return eqx.tree_at(
+        lambda r: tuple(_LEAVES[k](r) for k in names), robot,
+        tuple(jnp.asarray(theta[k], dtype=float) for k in names),
+    )
+
+
+def check_params(params: Sequence[str]) -> tuple[str, ...]:
+    """`params` as a tuple after checking the names (known, no repeats); raises ValueError."""
+    params = tuple(params)
+    if not params:
+        raise ValueError(f"params: give at least one of {', '.join(PARAMS)}")
+    for k in params:
+        if k not in PARAMS:
+            raise ValueError(f"params: unknown parameter {k!r}; expected one of {', '.join(PARAMS)}")
+    if len(set(params)) != len(params):
+        raise ValueError(f"params: each parameter once, got {', '.join(params)}")
+    return params
+
+
+def labels(robot: Robot, params: Sequence[str]) -> tuple[str, ...]:
+    """One label per scaled parameter, in the flattened order: `E[0]`, `exits[1].z`, `mass`, ..."""
+    out = []
+    for k in params:
+        shape = np.shape(get_param(robot, k))
+        if shape == ():
+            out.append(k)
+        elif len(shape) == 1 and k != "pulley_cog":
+            out += [f"{k}[{i}]" for i in range(shape[0])]
+        elif k == "pulley_cog":
+            out += [f"{k}.{c}" for c in "xyz"]
+        else:
+            out += [f"{k}[{i}].{c}" for i in range(shape[0]) for c in "xyz"]
+    return tuple(out)
+
+
+def _scales(robot: Robot, params) -> np.ndarray:
+    parts = []
+    for k in params:
+        v = np.asarray(get_param(robot, k), dtype=float)
+        parts.append((v if k in RELATIVE else np.ones_like(v)).reshape(-1))
+    return np.concatenate(parts)
+
+
+def _unflatten(robot: Robot, params, flat) -> dict:
+    out, i = {}, 0
+    for k in params:
+        shape = np.shape(get_param(robot, k))
+        n = int(np.prod(shape, dtype=int))
+        out[k] = flat[i : i + n].reshape(shape)
+        i += n
+    return out
+
+
+def _flatten(params, theta: Mapping) -> np.ndarray:
+    return np.concatenate([np.asarray(theta[k], dtype=float).reshape(-1) for k in params])
+
+
+def default_bounds(robot: Robot, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds `calibrate` uses for `name` when none are given (physical units; see the module)."""
+    v = np.asarray(get_param(robot, name), dtype=float)
+    if name in RELATIVE:
+        return 0.2 * v, 5.0 * v
+    half = 0.1 if name == "pulley_cog" else 0.5
+    return v - half, v + half
+
+
+def _bounds(robot: Robot, params, bounds: Mapping | None, x0: np.ndarray, scale: np.ndarray):
+    """Scaled `(lo, hi)`, checked: finite, `lo < hi`, the initial values strictly inside."""
+    bounds = dict(bounds or {})
+    for k in bounds:
+        if k not in params:
+            raise ValueError(f"bounds: {k!r} is not among the parameters {', '.join(params)}")
+    lo, hi = [], []
+    for k in params:
+        shape = np.shape(get_param(robot, k))
+        if k in bounds:
+            try:
+                a, b = bounds[k]
+                a = np.broadcast_to(np.asarray(a, dtype=float), shape)
+                b = np.broadcast_to(np.asarray(b, dtype=float), shape)
+            except (TypeError, ValueError):
+                raise ValueError(f"bounds[{k!r}]: expected a pair (lo, hi) broadcasting to {shape}") from None
+        else:
+            a, b = default_bounds(robot, k)
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(a < b)):
+            raise ValueError(f"bounds[{k!r}]: need finite lo < hi, got {np.asarray(a).tolist()} .. "
+                             f"{np.asarray(b).tolist()}")
+        if k in RELATIVE and np.any(a <= 0):
+            raise ValueError(f"bounds[{k!r}]: must be > 0, got lo {np.asarray(a).tolist()}")
+        lo.append(np.asarray(a).reshape(-1))
+        hi.append(np.asarray(b).reshape(-1))
+    lo, hi = np.concatenate(lo) / scale, np.concatenate(hi) / scale
+    if not np.all((x0 > lo) & (x0 < hi)):
+        bad = [labels(robot, params)[i] for i in np.flatnonzero(~((x0 > lo) & (x0 < hi)))]
+        raise ValueError(f"bounds: the initial values of {', '.join(bad)} are not strictly inside the bounds")
+    return lo, hi
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the problem and its solution (pure)
+
+
+class Parametrisation(eqx.Module):
+    """Which robot leaves the scaled vector `x` sets, and how (`physical = x * scale`)."""
+
+    robot: Robot  # the initial robot: parameters not identified keep its values
+    scale: Float[Array, " k"]
+    names: tuple[str, ...] = eqx.field(static=True)
+
+    def theta(self, x) -> dict:
+        """Physical parameters `{name: value}` at scaled `x`."""
+        return _unflatten(self.robot, self.names, x * self.scale)
+
+    def robot_at(self, x) -> Robot:
+        return set_params(self.robot, self.theta(x))
+
+
+def parametrisation(robot: Robot, params: Sequence[str]) -> tuple[Parametrisation, np.ndarray]:
+    """`(Parametrisation, x0)`: the scaled parameters `params` of `robot` and their current values."""
+    params = check_params(params)
+    scale = _scales(robot, params)
+    x0 = _flatten(params, {k: get_param(robot, k) for k in params}) / scale
+    return Parametrisation(robot=_blank(robot), scale=jnp.asarray(scale), names=params), x0
+
+
+class Problem(eqx.Module):
+    """One calibration problem (rows padded to a bucket; padding rows have `weight = 0`)."""
+
+    par: Parametrisation
+    lengths: Float[Array, "n m"]
+    positions: Float[Array, "n 3"]
+    weight: Float[Array, " n"]  # 1 for a measurement, 0 for padding
+    guess: WarmStart  # the initial robot's equilibria at the commanded lengths (every solve's start)
+    x0: Float[Array, " k"]  # scaled initial values
+    lo: Float[Array, " k"]
+    hi: Float[Array, " k"]
+    noise: Float[Array, ""]  # known measurement std (m) per coordinate, or NaN: estimated
+
+
+class Calibration(eqx.Module):
+    """The result of `calibrate` (per-parameter dicts in physical units, flat arrays in `labels` order).
+
+    `std` is `inf` for unidentifiable parameters (`identifiable == False`), whose covariance rows and
+    columns are NaN (diagonal inf). `singular_values` and `directions` (columns: right singular vectors)
+    are those of the scaled Jacobian `dr/dx` at the estimate, largest first."""
+
+    estimate: dict
+    std: dict
+    x: Float[Array, " k"]  # scaled estimate
+    x_std: Float[Array, " k"]
+    covariance: Float[Array, "k k"]  # physical units
+    sigma: Float[Array, ""]  # noise per coordinate (m): estimated from the residuals, or the given one
+    singular_values: Float[Array, " k"]
+    directions: Float[Array, "k k"]
+    determined: Bool[Array, " k"]  # per singular value: above RANK_RTOL * the largest
+    identifiable: Bool[Array, " k"]  # per parameter
+    at_bound: Bool[Array, " k"]
+    residuals: Float[Array, "n 3"]  # p(estimate; L_k) - p_k (m)
+    rms_residual: Float[Array, ""]  # sqrt(mean_k |r_k|^2) (m)
+    n_failed: Int[Array, ""]  # direct solves that failed at the estimate
+    iterations: Int[Array, ""]
+    status: Int[Array, ""]  # CONVERGED, or NOT_CONVERGED (least squares or a direct solve at the estimate)
+    names: tuple[str, ...] = eqx.field(static=True)
+    labels: tuple[str, ...] = eqx.field(static=True)
+
+    @property
+    def unidentifiable(self) -> list[str]:
+        """Labels of the parameters the data cannot determine."""
+        ok = np.asarray(self.identifiable)
+        return [lab for lab, good in zip(self.labels, ok, strict=True) if not good]
+
+
+def _positions(problem: Problem, x, solver: Newton):
+    """Direct-model positions `(n, 3)` and convergence `(n,)` at scaled parameters `x`."""
+    robot = problem.par.robot_at(x)
+
+    def one(L, guess):
+        d = direct_geometry(robot, L, None, guess, solver=solver)
+        return d.p, d.converged
+
+    return jax.vmap(one)(problem.lengths, problem.guess)
+
+
+def _residuals_x(problem: Problem, x, solver: Newton):
+    p, ok = _positions(problem, x, solver)
+    r = jnp.where(ok[:, None], p - problem.positions, PENALTY_M)
+    return r * problem.weight[:, None], ok
+
+
+def _to_x(problem: Problem, z):
+    c, w = 0.5 * (problem.lo + problem.hi), 0.5 * (problem.hi - problem.lo)
+    return c + w * jnp.tanh((z - c) / w)
+
+
+def _to_z(problem: Problem, x):
+    c, w = 0.5 * (problem.lo + problem.hi), 0.5 * (problem.hi - problem.lo)
+    return c + w * jnp.arctanh((x - c) / w)
+
+
+def solve(problem: Problem, settings: LeastSquares = LEAST_SQUARES) -> Calibration:
+    """The least-squares estimate and what it is worth (pure: `jit`, `vmap` over stacked problems)."""
+
+    def fn(z, problem):
+        return _residuals_x(problem, _to_x(problem, z), settings.direct)
+
+    sol = optx.least_squares(fn, settings.optimistix(), _to_z(problem, problem.x0), args=problem,
+                             has_aux=True, max_steps=settings.max_steps, throw=False)
+    # the residual, its Jacobian (a linearisation: no new trace of the direct model) and the solves' flags
+    # at the last accepted point, which is `sol.value`
+    info = sol.state.f_info
+    r, ok = info.residual, sol.state.aux
+    x = _to_x(problem, sol.value)
+    c, w = 0.5 * (problem.lo + problem.hi), 0.5 * (problem.hi - problem.lo)
+    dxdz = 1.0 - jnp.tanh((sol.value - c) / w) ** 2
+    k = x.shape[0]
+    J_z = info.jac.as_matrix()
+    J = jnp.where(dxdz > 0, J_z / jnp.where(dxdz > 0, dxdz, 1.0), 0.0)  # dr/dx
+    _, s, Vt = jnp.linalg.svd(J, full_matrices=False)
+    V = Vt.T
+    s = jnp.concatenate([s, jnp.zeros(k - s.shape[0])]) if s.shape[0] < k else s
+    determined = s > RANK_RTOL * s[0]
+    null_part = jnp.sqrt(jnp.sum(jnp.where(determined[None, :], 0.0, V**2), axis=1))
+    identifiable = (null_part <= NULL_TOL) & (s[0] > 0)
+
+    n = jnp.sum(problem.weight)
+    dof = 3 * n - k
+    rr = jnp.sum(r**2)
+    sigma = jnp.where(jnp.isfinite(problem.noise), problem.noise,
+                      jnp.where(dof > 0, jnp.sqrt(rr / jnp.where(dof > 0, dof, 1.0)), jnp.nan))
+    inv_s2 = jnp.where(determined, 1.0 / jnp.where(determined, s, 1.0) ** 2, 0.0)
+    cov_x = sigma**2 * (V * inv_s2) @ V.T
+    both = identifiable[:, None] & identifiable[None, :]
+    eye = jnp.eye(k, dtype=bool)
+    cov_x = jnp.where(both, cov_x, jnp.where(eye, jnp.inf, jnp.nan))
+    x_std = jnp.sqrt(jnp.diag(cov_x))
+    scale = problem.par.scale
+    cov = cov_x * scale[:, None] * scale[None, :]
+
+    width = problem.hi - problem.lo
+    at_bound = (jnp.minimum(x - problem.lo, problem.hi - x) <= AT_BOUND_RTOL * width)
+    real = problem.weight > 0
+    n_failed = jnp.sum(real & ~ok).astype(jnp.int32)
+    solved = (sol.result == optx.RESULTS.successful) & (n_failed == 0)
+    return Calibration(
+        estimate=problem.par.theta(x),
+        std=problem.par.theta(x_std),
+        x=x,
+        x_std=x_std,
+        covariance=cov,
+        sigma=sigma,
+        singular_values=s,
+        directions=V,
+        determined=determined,
+        identifiable=identifiable,
+        at_bound=at_bound,
+        residuals=r,
+        rms_residual=jnp.sqrt(rr / n),
+        n_failed=n_failed,
+        iterations=sol.stats["num_steps"],
+        status=jnp.where(solved, Status.CONVERGED, Status.NOT_CONVERGED).astype(jnp.int32),
+        names=problem.par.names,
+        labels=labels(problem.par.robot, problem.par.names),
+    )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# host edges: validation, problems, the compiled solve
+
+
+def bucket(n: int) -> int:
+    """Padded row count for `n` measurements: the next power of two, at least 8 (few compiles)."""
+    return max(8, 1 << (max(n, 1) - 1).bit_length())
+
+
+def _blank(robot: Robot) -> Robot:
+    """The robot without its name (a static field: part of the compiled program's key)."""
+    return dataclasses.replace(robot, name="")
+
+
+def _check_measurements(robot: Robot, lengths, positions, k: int):
+    lengths = np.asarray(check_lengths(robot, np.asarray(lengths, dtype=float), batch=True), dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    n = lengths.shape[0]
+    if positions.shape != (n, 3):
+        raise ValueError(f"positions: expected shape ({n}, 3), one measured position per row of lengths, "
+                         f"got {positions.shape}")
+    if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(positions))):
+        raise ValueError("measurements: lengths and positions must be finite")
+    if 3 * n < k:
+        raise ValueError(f"measurements: {n} rows give {3 * n} equations for {k} parameters; need at least "
+                         f"{-(-k // 3)} rows")
+    return lengths, positions
+
+
+def _equilibria(robot: Robot, lengths, positions) -> tuple[WarmStart, np.ndarray]:
+    """The direct model of `robot` at each row of `lengths` (started from the inverse model at the
+    measured positions; Newton, then Dogleg where it failed): `(WarmStart rows, converged (n,))`."""
+    inv = inverse_batch(robot, positions)
+    d = direct_batch(robot, lengths, None, inv, strategy=ROBUST)
+    return warm_start(d), np.asarray(d.converged) & np.all(np.isfinite(np.asarray(d.p)), axis=1)
+
+
+def problem(
+    robot: Robot,
+    lengths,
+    positions,
+    params: Sequence[str] = ("E",),
+    *,
+    bounds: Mapping | None = None,
+    noise: float | None = None,
+    rows: int | None = None,
+) -> Problem:
+    """The validated `Problem` (raises ValueError): `lengths (N, m)` commanded, `positions (N, 3)`
+    measured (m), the robot's current values as the initial guess, `bounds` `{name: (lo, hi)}` in
+    physical units (default `default_bounds`), `noise` the known measurement std per coordinate (m) or
+    None (estimated from the residuals). Rows are padded to `rows` (default `bucket(N)`)."""
+    if concrete(robot.exits) is None or np.ndim(robot.exits) != 2:
+        raise ValueError("robot: expected one robot (not a batch, not traced)")
+    par, x0 = parametrisation(robot, params)
+    params, scale = par.names, np.asarray(par.scale)
+    lengths, positions = _check_measurements(robot, lengths, positions, x0.size)
+    lo, hi = _bounds(robot, params, bounds, x0, scale)
+    if noise is not None and not (np.isfinite(noise) and noise > 0):
+        raise ValueError(f"noise: must be > 0 and finite (m), got {noise}")
+    n = lengths.shape[0]
+    size = bucket(n) if rows is None else rows
+    if size < n:
+        raise ValueError(f"rows: {size} < {n} measurements")
+    take = np.concatenate([np.arange(n), np.zeros(size - n, dtype=int)])
+    guess, ok = _equilibria(robot, lengths, positions)
+    if not ok.all():
+        raise ValueError(f"measurements: the direct model does not converge at the initial parameters for "
+                         f"row(s) {(np.flatnonzero(~ok) + 1).tolist()} (lengths that do not fit the robot?)")
+    guess = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)[take]), guess)
+    return Problem(
+        par=par,
+        lengths=jnp.asarray(lengths[take]),
+        positions=jnp.asarray(positions[take]),
+        weight=jnp.asarray((np.arange(size) < n).astype(float)),
+        guess=guess,
+        x0=jnp.asarray(x0), lo=jnp.asarray(lo), hi=jnp.asarray(hi),
+        noise=jnp.asarray(np.nan if noise is None else float(noise)),
+    )
+
+
+@lru_cache(maxsize=8)
+def _solve_fn(settings: LeastSquares):
+    return Exported("calibrate", jax.jit(lambda pb: solve(pb, settings)), static=settings)
+
+
+def trim(cal: Calibration, n: int) -> Calibration:
+    """`cal` with the residuals of the first `n` rows only (the measurements, not the padding)."""
+    return eqx.tree_at(lambda c: c.residuals, cal, cal.residuals[:n])
+
+
+def calibrate(
+    robot: Robot,
+    lengths,
+    positions,
+    params: Sequence[str] = ("E",),
+    *,
+    bounds: Mapping | None = None,
+    noise: float | None = None,
+    settings: LeastSquares = LEAST_SQUARES,
+) -> Calibration:
+    """Identify `params` (names in `PARAMS`) from commanded lengths `(N, m)` and measured positions
+    `(N, 3)` by least squares through the direct model, starting from the robot's own values (see the
+    module docstring; `problem` for the arguments). Host numpy out; check `status` and `unidentifiable`."""
+    pb = problem(robot, lengths, positions, params, bounds=bounds, noise=noise)
+    cal = _solve_fn(settings)(pb)
+    cal = jax.tree_util.tree_map(np.asarray, cal)
+    return trim(cal, int(np.sum(np.asarray(pb.weight))))
+
+
+def calibrated_robot(robot: Robot, cal: Calibration) -> Robot:
+    """`robot` with the estimated parameters (checked as any robot: raises ValueError if invalid)."""
+    out = set_params(robot, {k: np.asarray(v, dtype=float) for k, v in cal.estimate.items()})
+    Robot.__check_init__(out)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# experiment design (D-optimal)
+
+
+class Design(eqx.Module):
+    """`design_experiment`'s choice: candidate `indices` (in picking order), their `points` and the
+    inverse model's `lengths` there (what to command), the direct model's `predicted` positions at them
+    (the nominal robot's), `log_det` of the regularised Fisher information
+    `eps I + sum J_k^T J_k` after each pick (scaled units), `valid` the candidates that could be used,
+    `jacobians (M, 3, k)` `dp/dx` at every candidate (NaN where not valid) and `eps`."""
+
+    indices: np.ndarray
+    points: np.ndarray
+    lengths: np.ndarray
+    predicted: np.ndarray
+    log_det: np.ndarray
+    valid: np.ndarray
+    jacobians: np.ndarray
+    eps: float
+
+
+@lru_cache(maxsize=16)
+def _sensitivity_fn(solver: Newton):
+    def one(shared, row):
+        par, x0 = shared
+
+        def pos(x):
+            d = direct_geometry(par.robot_at(x), row["lengths"], None, row["warm"], solver=solver)
+            return d.p, d.converged
+
+        J, ok = jax.jacfwd(pos, has_aux=True)(x0)
+        return {"J": J, "ok": ok}
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+
+
+class Sensitivities(NamedTuple):
+    """`sensitivities` at M points (host numpy)."""
+
+    J: np.ndarray  # (M, 3, k) dp/dx, NaN where not valid
+    valid: np.ndarray  # (M,) accessible, direct model converged with every check passed
+    lengths: np.ndarray  # (M, m) the inverse model's lengths (what to command)
+    p: np.ndarray  # (M, 3) the direct model's position at those lengths (NaN where not accessible)
+
+
+CANDIDATES = Retry(Newton(), None)
+"""The candidates' direct solves: Newton (32 steps) from the inverse model, no retry (a candidate where it
+fails is not used)."""
+
+
+def sensitivities(robot: Robot, points, params: Sequence[str] = ("E",), *, solver: Newton = NEWTON
+                  ) -> Sensitivities:
+    """`dp/dx` (scaled parameters) of the direct model at the inverse model's lengths of each point, and
+    whether the point is valid: accessible (inverse model), its direct solve converged with every check
+    passed (inside the frame, ...; Newton, no retry: `CANDIDATES`). Two passes: the batched direct model at the accessible points, then
+    the derivatives at the valid points only, from their equilibria (under `vmap`, one failed
+    implicit-adjoint solve would turn every row's derivative into NaN: equinox's runtime checks reduce over
+    the batch). One compile per robot structure and parameter set."""
+    par, x0 = parametrisation(robot, params)
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0 or not np.all(np.isfinite(points)):
+        raise ValueError(f"candidates: expected finite points of shape (M, 3), one pose a row, got "
+                         f"{points.shape}")
+    M = len(points)
+    inv = inverse_batch(robot, points)
+    lengths = np.asarray(inv.lengths)
+    J, p, valid = np.full((M, 3, x0.size), np.nan), np.full((M, 3), np.nan), np.zeros(M, dtype=bool)
+    acc = np.flatnonzero(np.asarray(inv.accessible))
+    if acc.size:
+        d = direct_batch(robot, lengths[acc], None, take_rows(inv, acc), strategy=CANDIDATES)
+        p[acc] = np.asarray(d.p)
+        ok = np.asarray(d.status) == Status.CONVERGED
+        if ok.any():
+            rows = {"lengths": lengths[acc[ok]], "warm": take_rows(warm_start(d), np.flatnonzero(ok))}
+            out = map_rows(_sensitivity_fn(solver), (par, jnp.asarray(x0)), rows, cap=SMALL)
+            good = np.asarray(out["ok"]) & np.all(np.isfinite(np.asarray(out["J"])), axis=(1, 2))
+            J[acc[ok][good]] = np.asarray(out["J"])[good]
+            valid[acc[ok][good]] = True
+    return Sensitivities(J, valid, lengths, p)
+
+
+def information_log_det(J: np.ndarray, eps: float = 0.0) -> float:
+    """`log det(eps I + sum_k J_k^T J_k)` of a set of sensitivities `J (n, 3, k)` (-inf if singular)."""
+    J = np.asarray(J, dtype=float)
+    F = np.einsum("nik,nil->kl", J, J) + eps * np.eye(J.shape[-1])
+    sign, logdet = np.linalg.slogdet(F)
+    return float(logdet) if sign > 0 else -np.inf
+
+
+def design_experiment(
+    robot: Robot, candidates, n: int, params: Sequence[str] = ("E",), *, regulariser: float = 1e-8
+) -> Design:
+    """Greedy D-optimal choice of `n` distinct poses among `candidates (M, 3)`: each pick maximises
+    `log det(F + J_k^T J_k)`, `F = eps I + sum of the picked J_j^T J_j` (`eps = regulariser * mean
+    trace(J_k^T J_k) / k` over the valid candidates: a start that makes the first picks well defined).
+    Invalid candidates (not accessible, direct solve failing or outside the frame) are never picked."""
+    if not (isinstance(n, int | np.integer) and n >= 1):
+        raise ValueError(f"n: expected an integer >= 1, got {n!r}")
+    if not (np.isfinite(regulariser) and regulariser > 0):
+        raise ValueError(f"regulariser: must be > 0, got {regulariser}")
+    candidates = np.asarray(candidates, dtype=float)
+    sens = sensitivities(robot, candidates, params)
+    J, valid = sens.J, sens.valid
+    if valid.sum() < n:
+        raise ValueError(f"n: {n} poses asked, but only {int(valid.sum())} of the {len(candidates)} "
+                         "candidates are accessible with a converged direct model")
+    k = J.shape[-1]
+    Jv = J[valid]
+    eps = float(regulariser * np.mean(np.einsum("nik,nik->n", Jv, Jv)) / k)
+    if not eps > 0:
+        raise ValueError("design: the parameters do not move the platform at any candidate")
+    F = eps * np.eye(k)
+    free = valid.copy()
+    picks, logdets = [], []
+    for _ in range(n):
+        Finv = np.linalg.inv(F)
+        M = np.eye(3) + np.einsum("nik,kl,njl->nij", np.nan_to_num(J), Finv, np.nan_to_num(J))
+        sign, gain = np.linalg.slogdet(M)
+        gain = np.where(free & (sign > 0), gain, -np.inf)
+        i = int(np.argmax(gain))
+        picks.append(i)
+        free[i] = False
+        F = F + J[i].T @ J[i]
+        logdets.append(np.linalg.slogdet(F)[1])
+    idx = np.asarray(picks)
+    return Design(indices=idx, points=candidates[idx], lengths=sens.lengths[idx], predicted=sens.p[idx],
+                  log_det=np.asarray(logdets), valid=valid, jacobians=J, eps=eps)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the new box and the accuracy before / after
+
+
+def calibrated_box(cal: Calibration, box, *, k_sigma: float = 2.0):
+    """The box `estimate +- k_sigma std` intersected with `box` (an `uncertainty.Box`) for every parameter
+    of both; the others (and unidentifiable entries, std inf) keep `box`'s bounds. Raises ValueError when
+    an interval is empty (the estimate contradicts the old box)."""
+    if not (np.isfinite(k_sigma) and k_sigma > 0):
+        raise ValueError(f"k_sigma: must be > 0, got {k_sigma}")
+    lo, hi = dict(box.lo), dict(box.hi)
+    for k in box.names:
+        if k not in cal.names:
+            continue
+        est, std = np.asarray(cal.estimate[k]), np.asarray(cal.std[k])
+        std = np.where(np.isfinite(std), std, np.inf)
+        a = np.maximum(np.asarray(box.lo[k]), est - k_sigma * std)
+        b = np.minimum(np.asarray(box.hi[k]), est + k_sigma * std)
+        if np.any(a > b):
+            raise ValueError(f"calibrated box: the estimate of {k} +- {k_sigma} std lies outside the old box")
+        lo[k], hi[k] = jnp.asarray(a), jnp.asarray(b)
+    return Box(lo=lo, hi=hi, names=box.names)
+
+
+def accuracy_before_after(
+    robot: Robot, cal: Calibration, box, points: Mapping[str, Sequence[float]], *, k_sigma: float = 2.0,
+    n_interior: int = 0,
+) -> dict:
+    """At each named pose (e.g. `studies.accuracy.PAPER`'s Table 1 points), `search.pose_accuracy`
+    before (the initial robot over `box`) and after calibration (the calibrated robot over
+    `calibrated_box`): `{tag: {"before": .., "after": ..}}` with `dp_max`, `delta_p` (|.|), `dp_n` (|.|)
+    in m and the statuses, plus the two boxes."""
+    new_box = calibrated_box(cal, box, k_sigma=k_sigma)
+    after_robot = calibrated_robot(robot, cal)
+
+    def summary(r):
+        return {"dp_max": float(r["dp_max"]), "delta_p": float(np.linalg.norm(r["delta_p"])),
+                "dp_n": float(np.linalg.norm(r["dp_n"])), "status_star": int(r["status_star"]),
+                "dgm_status_nominal": int(r["dgm_status_nominal"])}
+
+    out = {"box_before": {k: (np.asarray(box.lo[k]), np.asarray(box.hi[k])) for k in box.names},
+           "box_after": {k: (np.asarray(new_box.lo[k]), np.asarray(new_box.hi[k])) for k in new_box.names}}
+    for tag, p in points.items():
+        before = pose_accuracy(robot, box, p, n_interior=n_interior, certificate=False)
+        after = pose_accuracy(after_robot, new_box, p, n_interior=n_interior, certificate=False)
+        out[tag] = {"p": np.asarray(p, dtype=float), "before": summary(before), "after": summary(after)}
+    return out

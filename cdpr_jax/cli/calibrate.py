@@ -1,0 +1,243 @@
+"""`cdpr-jax calibrate`: identify robot parameters from measured (commanded lengths, platform position)
+pairs (`calibration.calibrate`), and where to measure (`--suggest N`: `calibration.design_experiment`).
+
+The measurements are a CSV file with a header row `L1,...,Lm,x,y,z` (m; lines starting with `#` and blank
+lines skipped), one measurement a row: `read_measurements` / `write_measurements` are this edge. JSON
+keys: `E_pa`, `E_std_pa` (per cable; `null` where not identified or unidentifiable), the other
+parameters' `<name>_<unit>` / `<name>_std_<unit>`, `rms_residual_mm`, `sigma_mm`, `singular_values`,
+`unidentifiable` (labels), `at_bound`, `status`; `--write-robot OUT.toml` writes the calibrated robot
+file (`robot_file.write_robot`, which loads back to the estimate). A least squares that did not converge
+is a failed check (exit 1); unidentifiable parameters are a warning.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .. import status
+from .common import (
+    box_from_args,
+    check,
+    json_text,
+    parse_floats,
+    report_failures,
+    robot_from_args,
+)
+
+_JSON_UNITS = {"E": "pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m"}
+"""The JSON key suffix of each parameter (`E_pa`, `exits_m`, ...)."""
+
+
+def measurement_header(m: int) -> list[str]:
+    return [*(f"L{i + 1}" for i in range(m)), "x", "y", "z"]
+
+
+def read_measurements(path, m: int, *, min_rows: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """`(lengths (N, m), positions (N, 3))` from a CSV with the header `L1,...,Lm,x,y,z` (case and spaces
+    ignored). Raises ValueError naming the file and line: no file, a wrong header, a row with another
+    column count, a value that is not a finite number, a length <= 0, fewer than `min_rows` rows."""
+    name = f"--data {path}"
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise ValueError(f"{name}: file not found") from None
+    except OSError as e:
+        raise ValueError(f"{name}: cannot read ({e.strerror})") from None
+    lines = [(k, r) for k, r in enumerate(csv.reader(text.splitlines()), start=1)
+             if any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    want = measurement_header(m)
+    if not lines:
+        raise ValueError(f"{name}: empty file (expected a header {','.join(want)})")
+    k0, head = lines[0]
+    if [c.strip().lower() for c in head] != [c.lower() for c in want]:
+        raise ValueError(f"{name}: header {','.join(c.strip() for c in head)!r} (line {k0}): expected "
+                         f"{','.join(want)!r} (the {m} cable lengths, then the measured position, m)")
+    rows = []
+    for k, r in lines[1:]:
+        if len(r) != len(want):
+            raise ValueError(f"{name}: line {k} has {len(r)} columns, the header {len(want)}")
+        try:
+            vals = [float(c) for c in r]
+        except ValueError:
+            raise ValueError(f"{name}: line {k}: expected numbers, got {','.join(r)!r}") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"{name}: line {k}: numbers must be finite, got {','.join(r)!r}")
+        if any(v <= 0 for v in vals[:m]):
+            raise ValueError(f"{name}: line {k}: cable lengths must be > 0 m")
+        rows.append(vals)
+    if len(rows) < min_rows:
+        raise ValueError(f"{name}: {len(rows)} measurement row(s); the parameters need at least {min_rows}")
+    a = np.asarray(rows, dtype=float)
+    return a[:, :m], a[:, m:]
+
+
+def write_measurements(path, lengths, positions) -> Path:
+    """Write the measurement CSV that `read_measurements` reads (full float precision, atomically)."""
+    from ..engine import write_atomic
+
+    lengths, positions = np.atleast_2d(lengths), np.atleast_2d(positions)
+    lines = [",".join(measurement_header(lengths.shape[1]))]
+    lines += [",".join(repr(float(v)) for v in (*L, *p)) for L, p in zip(lengths, positions, strict=True)]
+    write_atomic(path, ("\n".join(lines) + "\n").encode())
+    return Path(path)
+
+
+def _params(text: str) -> tuple[str, ...]:
+    from ..calibration import check_params
+
+    return check_params([t.strip() for t in text.split(",") if t.strip()])
+
+
+def candidate_grid(robot, counts) -> np.ndarray:
+    """Cell centres of a `NX x NY x NZ` grid over the robot's frame (no point on its faces)."""
+    lo, hi = np.asarray(robot.frame_min, dtype=float), np.asarray(robot.frame_max, dtype=float)
+    axes = [lo[i] + (np.arange(n) + 0.5) / n * (hi[i] - lo[i]) for i, n in enumerate(counts)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+
+def _suggest(robot, params, args) -> dict:
+    """`--suggest N` over the `--candidates` grid: the chosen poses, their commanded lengths and the
+    nominal model's predicted positions (the plan's CSV, to be replaced by the measured ones)."""
+    from ..calibration import design_experiment
+
+    counts = [int(v) for v in parse_floats(args.candidates, "--candidates", 3)]
+    if any(c < 1 or c != v for c, v in zip(counts, parse_floats(args.candidates, "--candidates", 3),
+                                           strict=True)):
+        raise ValueError(f"--candidates: expected three integers >= 1, got {args.candidates}")
+    cands = candidate_grid(robot, counts)
+    d = design_experiment(robot, cands, args.suggest, params)
+    pred = d.predicted
+    if args.plan_csv is not None:
+        write_measurements(args.plan_csv, d.lengths, pred)
+    return {"n_candidates": len(cands), "n_valid": int(d.valid.sum()), "log_det": float(d.log_det[-1]),
+            "points_m": d.points.tolist(), "lengths_m": d.lengths.tolist(), "predicted_m": pred.tolist(),
+            "plan_csv": args.plan_csv}
+
+
+def _report(robot, cal, n: int) -> dict:
+    rep = {"robot": robot.name, "dead_length": robot.dead_length, "params": list(cal.names),
+           "n_measurements": n}
+    for k, unit in _JSON_UNITS.items():
+        if k in cal.names:
+            rep[f"{k}_{unit}"] = np.asarray(cal.estimate[k]).tolist()
+            rep[f"{k}_std_{unit}"] = np.asarray(cal.std[k]).tolist()
+    if "E" not in cal.names:
+        rep["E_pa"] = np.asarray(robot.E).tolist()
+        rep["E_std_pa"] = [None] * robot.n_cables
+    r = np.asarray(cal.residuals)
+    rep.update({
+        "rms_residual_mm": 1e3 * float(cal.rms_residual),
+        "max_residual_mm": 1e3 * float(np.max(np.linalg.norm(r, axis=1))),
+        "sigma_mm": 1e3 * float(cal.sigma),
+        "singular_values": np.asarray(cal.singular_values).tolist(),
+        "labels": list(cal.labels),
+        "unidentifiable": cal.unidentifiable,
+        "at_bound": [lab for lab, b in zip(cal.labels, np.asarray(cal.at_bound), strict=True) if b],
+        "iterations": int(cal.iterations),
+        "n_failed": int(cal.n_failed),
+        "residuals_mm": (1e3 * r).tolist(),
+        "status": status.name(cal.status),
+    })
+    return rep
+
+
+def _before_after(robot, cal, args) -> dict:
+    from ..calibration import accuracy_before_after
+
+    points = {}
+    for i, text in enumerate(args.accuracy_at, start=1):
+        points[f"at{i}"] = parse_floats(text, "--accuracy-at", 3)
+    res = accuracy_before_after(robot, cal, box_from_args(robot, args), points, k_sigma=args.k_sigma)
+    mm = 1e3
+    out = {"E_box_before_pa": [np.asarray(v).tolist() for v in res["box_before"]["E"]],
+           "E_box_after_pa": [np.asarray(v).tolist() for v in res["box_after"]["E"]], "points": []}
+    for tag in points:
+        r = res[tag]
+        out["points"].append({"p_m": r["p"].tolist(), **{
+            when: {"dp_max_mm": mm * r[when]["dp_max"], "delta_p_mm": mm * r[when]["delta_p"],
+                   "dp_n_mm": mm * r[when]["dp_n"], "status_star": status.name(r[when]["status_star"])}
+            for when in ("before", "after")}})
+    return out
+
+
+def handle(args) -> int:
+    from ..calibration import calibrate, calibrated_robot, labels
+    from ..robot_file import write_robot
+
+    spec, robot, E = robot_from_args(args)
+    if E is not None:
+        robot = robot.with_modulus(E)
+    params = _params(args.params)
+    if args.data is None and args.suggest is None:
+        raise ValueError("give --data F.csv (the measurements to calibrate from) or --suggest N (where to "
+                         "measure)")
+    if args.suggest is not None and args.suggest < 1:
+        raise ValueError(f"--suggest: expected a number of poses >= 1, got {args.suggest}")
+    if args.plan_csv is not None and args.suggest is None:
+        raise ValueError("--plan-csv: needs --suggest N")
+    if args.noise_mm is not None and not (math.isfinite(args.noise_mm) and args.noise_mm > 0):
+        raise ValueError(f"--noise-mm: must be > 0, got {args.noise_mm}")
+    if args.accuracy_at and "E" not in params:
+        raise ValueError("--accuracy-at: the calibrated box is a modulus box; --params must include E")
+    if args.data is not None and args.accuracy_at:
+        box_from_args(robot, args)  # checked before anything runs
+    k = len(labels(robot, params))
+    rep: dict = {}
+    if args.suggest is not None:
+        rep["suggest"] = _suggest(robot, params, args)
+    checks = []
+    if args.data is not None:
+        lengths, positions = read_measurements(args.data, robot.n_cables, min_rows=-(-k // 3))
+        noise = None if args.noise_mm is None else 1e-3 * args.noise_mm
+        cal = calibrate(robot, lengths, positions, params, noise=noise)
+        rep.update(_report(robot, cal, len(lengths)))
+        checks.append(check("calibration (least squares through the direct model)", cal.status))
+        if args.accuracy_at:
+            rep["accuracy"] = _before_after(robot, cal, args)
+        if args.write_robot is not None and status.is_ok(int(cal.status)):
+            prov = {"calibration": f"cdpr-jax calibrate: {', '.join(params)} from {len(lengths)} "
+                    f"measurements in {args.data} (rms residual {rep['rms_residual_mm']:.3g} mm)"}
+            write_robot(args.write_robot, calibrated_robot(robot, cal), like=spec, provenance=prov)
+            rep["robot_file"] = str(args.write_robot)
+        elif args.write_robot is not None:
+            print("cdpr-jax: --write-robot: not written, the calibration did not converge", file=sys.stderr)
+    if args.json:
+        print(json_text(rep))
+    else:
+        _print(rep)
+    if rep.get("unidentifiable"):
+        print(f"cdpr-jax: warning: calibration: the measurements do not determine "
+              f"{', '.join(rep['unidentifiable'])} (std reported as null/inf; measure at more varied poses, "
+              "see --suggest)", file=sys.stderr)
+    return report_failures(checks)
+
+
+def _print(rep: dict) -> None:
+    if "suggest" in rep:
+        s = rep["suggest"]
+        print(f"suggested poses ({s['n_valid']} of {s['n_candidates']} candidates usable), log det "
+              f"{s['log_det']:.3f}:")
+        for p, L in zip(s["points_m"], s["lengths_m"], strict=True):
+            print(f"  p {np.round(p, 4).tolist()} m  lengths {np.round(L, 6).tolist()} m")
+        if s["plan_csv"]:
+            print(f"wrote {s['plan_csv']} (x,y,z: the nominal model's prediction; replace with the measured)")
+    if "status" not in rep:
+        return
+    print(f"robot {rep['robot']} (dead length {rep['dead_length']}), {rep['n_measurements']} measurements, "
+          f"params {','.join(rep['params'])}: status {rep['status']}, {rep['iterations']} iterations")
+    for k in rep["params"]:
+        unit = _JSON_UNITS[k]
+        print(f"  {k}_{unit}: {rep[f'{k}_{unit}']}\n    std: {rep[f'{k}_std_{unit}']}")
+    print(f"  rms_residual_mm  {rep['rms_residual_mm']:.4g}  sigma_mm {rep['sigma_mm']:.4g}")
+    print(f"  singular_values  {np.array2string(np.asarray(rep['singular_values']), precision=3)}")
+    for pt in rep.get("accuracy", {}).get("points", []):
+        b, a = pt["before"], pt["after"]
+        print(f"  at {pt['p_m']}: dp_max_mm {b['dp_max_mm']:.3f} -> {a['dp_max_mm']:.3f}, delta_p_mm "
+              f"{b['delta_p_mm']:.3f} -> {a['delta_p_mm']:.3f}")
+    if "robot_file" in rep:
+        print(f"wrote {rep['robot_file']}")
