@@ -149,7 +149,7 @@ def write(out: Path, path: PathLengths, *, stem: str = "compensated_lengths", ti
     return summary
 
 
-def print_helix(out: Path | None = None, *, robot: str = "am15", n: int = 120, dead_length: str | None = None,
+def print_helix(out: Path | None = None, *, robot: str = "am15", n: int = 391, dead_length: str | None = None,
                 figures: bool = True, options: FigureOptions | None = None) -> tuple[PathLengths, dict]:
     """The accuracy study's print helix (`studies.accuracy.helix_points(n)`) on `robot`: compensated and
     rigid lengths with the parameter the helix height `z`; writes `write`'s files into `out` (if given).
