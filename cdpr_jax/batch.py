@@ -31,7 +31,9 @@ from .compensation import Compensation, compensate
 from .engine import SMALL, map_rows, solve_rows
 from .exported import Exported
 from .robot import Robot, check_positive
-from .solvers import MAPS, Newton, Retry
+from .robust import DEFAULT as ROBUST_SETTINGS
+from .robust import RobustCompensation, RobustSettings, check_box, robust_compensate
+from .solvers import MAPS, Dogleg, Newton, Retry
 from .statics import (
     DirectGeometry,
     InverseGeometry,
@@ -174,3 +176,53 @@ def evaluate_batch(
         return _evaluate_fn(solver, grad if solver == strategy.fast else retry_grad)
 
     return solve_rows(make, (_structure(robot), box), rows, strategy=strategy, cap=cap, sharding=sharding)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# robust compensation (`cdpr_jax.robust`, issue 11 sec. 1): this block only
+
+
+ROBUST_RETRY = Dogleg()
+"""The direct solves of `robust_compensate_batch`'s retry pass (the rows where Newton failed)."""
+
+
+@lru_cache(maxsize=8)
+def _robust_fn(settings: RobustSettings, single: bool = False):
+    def one(args, row):
+        robot, box = args
+        return robust_compensate(robot, box, row["p"], row["lengths"], settings=settings)
+
+    return Exported("robust", jax.jit(_rowwise(one, single)), static=(settings, single))
+
+
+def robust_compensate_batch(
+    robot: Robot,
+    box: unc.Box,
+    points: np.ndarray,
+    lengths: np.ndarray | None = None,
+    *,
+    settings: RobustSettings = ROBUST_SETTINGS,
+    robust: Newton | Dogleg | None = ROBUST_RETRY,
+    cap: int = SMALL,
+    sharding="auto",
+) -> RobustCompensation:
+    """`robust.robust_compensate` at every row of `points` (host arrays out), from `lengths` (`(n, m)`,
+    default the nominal compensation, `compensate_batch`); the rows that fail with `settings.solver` run
+    again with the direct solves by `robust` (None: no retry). `cap=1`: one pose per call, the unbatched
+    program (a single pose: faster to compile)."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
+    check_box(box)
+    if lengths is None:
+        lengths = compensate_batch(robot, points, cap=cap, sharding=sharding).lengths
+    lengths = np.asarray(lengths, dtype=float)
+    if lengths.shape != (len(points), robot.n_cables):
+        raise ValueError(f"lengths: expected shape {(len(points), robot.n_cables)}, got {lengths.shape}")
+    rows = {"p": points, "lengths": lengths}
+
+    def make(solver):
+        return _robust_fn(dataclasses.replace(settings, solver=solver), cap == 1)
+
+    return solve_rows(make, (_structure(robot), box), rows, strategy=Retry(settings.solver, robust), cap=cap,
+                      sharding=sharding)

@@ -1,6 +1,8 @@
 """`cdpr-jax compensate`: the compensated cable lengths at one pose (`compensation.compensate`) and the
 worst-case error that remains with them over the modulus box (`search.pose_accuracy(lengths=...)`),
-beside the uncompensated (rigid inverse model) lengths' error.
+beside the uncompensated (rigid inverse model) lengths' error. `--robust` adds the robust compensation
+(`robust.robust_compensate`: the lengths that minimise the worst case over the box's vertices), its worst
+case checked by the same independent search, and what it gains over the nominal compensation.
 
 `residual_mm` is the independent check: the direct model, solved from the rigid start at the compensated
 lengths with the nominal moduli, lands that far from `p_d`. As `statics`: a failed check (the pose not
@@ -19,7 +21,7 @@ from .common import check, json_text, pose_robot_box, report_failures
 def handle(args) -> int:
     import jax
 
-    from ..batch import compensate_batch, direct_batch, inverse_batch
+    from ..batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
     from ..search import pose_accuracy
     from ..solvers import ROBUST
 
@@ -58,6 +60,30 @@ def handle(args) -> int:
         check("direct model at the compensated lengths", np.asarray(d.status)[0], warn=True),
         check("direct model at the worst-case moduli", after["status_star"], warn=True),
     ]
+    if args.robust:
+        one = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], tree)  # noqa: E731
+        r = one(robust_compensate_batch(robot, box, p_d[None], c.lengths[None], cap=1))
+        ok = bool(np.all(np.isfinite(r.lengths)))
+        acc = pose_accuracy(robot, box, p_d, lengths=r.lengths, n_interior=0) if ok else None
+        dp = 1e3 * acc["dp_max"] if ok else float("nan")
+        rep["robust"] = {
+            "lengths_m": r.lengths.tolist(),
+            "dp_max_mm": dp,
+            "vertex_max_mm": 1e3 * float(r.value),
+            "gain_mm": rep["dp_max_mm"] - dp,
+            "gain_ratio": rep["dp_max_mm"] / dp if dp > 0 else float("nan"),
+            "p_nominal_m": r.p_nominal.tolist(),
+            "dp_n_mm": 1e3 * float(np.linalg.norm(r.p_nominal - p_d)),
+            "tension_N": r.tension.tolist(),
+            "window_active": bool(r.window_active),
+            "iterations": int(r.iterations),
+            "status": status.name(r.status),
+        }
+        checks.append(check("robust compensation (the direct model at its lengths, nominal moduli)", r.status,
+                            warn=True))
+        if ok:
+            checks.append(check("direct model at the robust lengths' worst-case moduli", acc["status_star"],
+                                warn=True))
     rep["failed_checks"] = [x for x in checks if x is not None]
     if args.json:
         print(json_text(rep))
@@ -73,4 +99,12 @@ def handle(args) -> int:
             f"{rep['dp_max_mm']:.3f} compensated vs {u['dp_max_mm']:.3f} rigid; dp_n_mm {rep['dp_n_mm']:.3f} "
             f"vs {u['dp_n_mm']:.3f}; delta_p_mm {rep['delta_p_mm']:.3f} vs {u['delta_p_mm']:.3f}"
         )
+        if args.robust:
+            r = rep["robust"]
+            print(f"robust lengths_m {f(r['lengths_m'], 6)}   status {r['status']}")
+            print(
+                f"robust: dp_max_mm {r['dp_max_mm']:.3f} (gain {r['gain_mm']:.3f} mm, {r['gain_ratio']:.3f}x "
+                f"over the nominal compensation); the nominal moduli put the platform {r['dp_n_mm']:.3f} mm "
+                f"off p_d{' (tension window active)' if r['window_active'] else ''}"
+            )
     return report_failures(rep["failed_checks"])
