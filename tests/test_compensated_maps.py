@@ -173,3 +173,20 @@ def test_cli_map_worst_case_compensate(tmp_path, capsys):
     assert {"slices_dp_max_mm.png", "compensation_dp_max_mm.png"} <= set(s["figures"])
     assert main([a for a in argv if a != "--worst-case"]) == 2  # --compensate without --worst-case
     assert "--compensate: needs --worst-case" in capsys.readouterr().err
+
+
+def test_accuracy_study_compensated_points(am15, ebox, ebox_vertices):
+    """`cdpr-jax run`'s compensated worst case at the Table 1 point P2 against the box's vertices at the
+    compensated lengths (P1 lies on the floor: its maximiser is outside the frame)."""
+    from cdpr_jax.studies import accuracy as acc
+
+    r = acc.compensated_points(am15, ebox)
+    assert set(r) == {"P1", "P2"} and r["P1"]["status"] == r["P2"]["status"] == "converged"
+    p = np.array(acc.PAPER["P2"]["p"])
+    L = np.asarray(compensate_batch(am15, p[None]).lengths)
+    E_v = ebox_vertices[1]
+    inv = inverse_batch(am15, np.repeat(p[None], len(E_v), axis=0))
+    d = direct_batch(am15, np.repeat(L, len(E_v), axis=0), E_v, inv)
+    vertex_max = 1e3 * np.max(np.linalg.norm(np.asarray(d.p) - p, axis=1))
+    assert vertex_max * (1 - 1e-6) <= r["P2"]["dp_max_mm"] <= vertex_max * (1 + 1e-3)
+    assert r["P2"]["residual_mm"] < 1e-3 and r["P1"]["residual_mm"] < 1e-3

@@ -6,7 +6,9 @@ volume and the vertex certificate), `study_sets` (a workspace grid over the fram
 path) and `plane_sets` (the horizontal planes at 0 m and 7.5 m, each gridded over its accessible region,
 found first by `accessible_extent`: coarse passes of the inverse model's accessibility, no direct solve),
 `map_sets` (`workspace.worst_case_map`, resumable and chunked: Delta p_n, Delta p_max, delta p; on the
-planes also Delta p_z min / max), then figures, `summary.json` and `report.md`.
+planes also Delta p_z min / max), `compensated_points` (beyond the paper, its Sec. 5 claim: the worst case
+left at P1 and P2 when the commanded lengths are the compensated ones, `compensation.compensate`), then
+figures, `summary.json` and `report.md`.
 
 `default_study` runs one or both readings of the dead segment (`READINGS`, each into its own
 subdirectory) and puts them beside the paper in one `report.md` and `summary.json`: the paper's equations
@@ -162,6 +164,25 @@ def table1(robot, box, *, n_interior=128) -> dict[str, dict]:
     return {tag: pose_accuracy(robot, box, PAPER[tag]["p"], n_interior=n_interior) for tag in ("P1", "P2")}
 
 
+def compensated_points(robot, box) -> dict[str, dict]:
+    """The worst case left at the Table 1 points with the compensated commanded lengths (one search for
+    both, `workspace.worst_case_chunk(commanded="compensated")`): per point `dp_max_mm`, `delta_p_mm`,
+    `residual_mm` (the direct model at those lengths and the nominal moduli, from the pose: the check),
+    `status` (the compensation's) and `status_star` (the direct model's at the maximiser)."""
+    from ..engine import SMALL
+    from ..workspace import worst_case_chunk
+
+    tags = ("P1", "P2")
+    r = worst_case_chunk(robot, box, np.array([PAPER[t]["p"] for t in tags]), chunk=SMALL,
+                         commanded="compensated")
+    return {
+        t: {"dp_max_mm": float(r["dp_max_comp_mm"][i]), "delta_p_mm": float(r["delta_p_comp_mm"][i]),
+            "residual_mm": float(r["comp_residual_mm"][i]), "status": status_name(r["comp_status"][i]),
+            "status_star": status_name(r["wc_status_comp"][i])}
+        for i, t in enumerate(tags)
+    }
+
+
 def study_robot(dead_length: str | None = None):
     """The `am15` preset, with `dead_length` (one of `robot.DEAD_LENGTH_MODELS`) when given."""
     robot = load_robot("am15").robot
@@ -193,6 +214,9 @@ def accuracy_study(
     log.info("accuracy study, dead length %s: Table 1 points P1, P2 (search, Omega, vertex certificate)",
              robot.dead_length)
     points = table1(robot, box, n_interior=n_interior)
+    log.info("accuracy study, dead length %s: the worst case left with the compensated lengths at P1, P2",
+             robot.dead_length)
+    compensated = compensated_points(robot, box)
     key = {"study": "accuracy", "grid": list(grid), "n_helix": n_helix}
     log.info("accuracy study, dead length %s: worst-case maps over %d poses (workspace %s, helix %d), planes "
              "over %d poses", robot.dead_length, sum(len(p) for p in sets.values()),
@@ -210,7 +234,7 @@ def accuracy_study(
         }
         for tag, a in points.items()
     }
-    summary = _summary(robot, box, points, parts) | {"setup": setup}
+    summary = _summary(robot, box, points, parts, compensated) | {"setup": setup}
     np.savez(
         out / "accuracy.npz",
         **{f"{n}/{k}": v for n, d in parts.items() for k, v in d.items()},
@@ -299,7 +323,7 @@ def _setup(robot, box, rel, grid, n_helix, n_interior, planes) -> dict:
     }
 
 
-def _summary(robot, box, points, parts) -> dict:
+def _summary(robot, box, points, parts, compensated: dict | None = None) -> dict:
     table = []
     for tag, a in points.items():
         ours = {
@@ -317,6 +341,9 @@ def _summary(robot, box, points, parts) -> dict:
         }
         for k, v in ours.items():
             row[k] = {"ours": v, "paper": PAPER[tag][k], "ratio": v / PAPER[tag][k]}
+        if compensated is not None:
+            c = compensated[tag]
+            row["compensated"] = c | {"dp_max_ratio": c["dp_max_mm"] / ours["dp_max_mm"]}
         table.append(row)
     helix = parts["helix"]
     lower = parts["workspace"]["p_ini"][:, 2] <= 7.5
@@ -433,6 +460,21 @@ def report(runs: dict, figure_dir: dict | None = None) -> str:
                   "frame's boundary (P1 on the floor, z = 0) and the platform, hanging free in the model, "
                   "settles outside the frame box; the errors are those of the free-hanging equilibrium (a "
                   "real platform would touch the floor)."]
+    comp = [(r, row) for r in readings for row in runs[r]["table1"] if "compensated" in row]
+    if comp:
+        lines += ["", "## Compensated lengths at the Table 1 points (beyond the paper)", "",
+                  "The commanded lengths are the compensated ones (`cdpr-jax compensate`: the direct model "
+                  "with the nominal moduli lands on the pose; residual below), not the rigid inverse "
+                  "model's: `Delta p_max` over the same box is what remains.", "",
+                  "| point | dead length | `Delta p_max` rigid lengths (mm) | `Delta p_max` compensated (mm) "
+                  "| ratio | `delta p` compensated (mm) | residual (mm) | status |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for r, row in comp:
+            c = row["compensated"]
+            lines.append(f"| {row['point']} | {r} | {_fmt(row['dp_max_mm']['ours'], '.1f')} | "
+                         f"{_fmt(c['dp_max_mm'], '.1f')} | {_fmt(c['dp_max_ratio'], '.3f')} | "
+                         f"{_fmt(c['delta_p_mm'], '.1f')} | {_fmt(c['residual_mm'], '.1e')} | {c['status']}, "
+                         f"{c['status_star']} at the maximiser |")
     lines += ["", note(runs), "", "## Maps", "",
               "| quantity | paper | " + " | ".join(readings) + " |", "|---|---|" + "---|" * len(readings)]
 
