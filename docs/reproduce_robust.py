@@ -101,7 +101,7 @@ def main(argv=None) -> int:
         t1 += table1(robot, box)
         maps.append(plane(robot, box, a.n, a.z, a.half))
     print("| point | reading | nominal compensation (mm) | robust (mm) | gain (mm) | ratio | "
-          "robust `|p(E_nom) - p_d|` (mm) | iterations | window active | status |")
+          "robust: `p(E_nom)` off `p_d` (mm) | iterations | window active | status |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(t1))
     print()
