@@ -2,12 +2,17 @@
 
 With rigid inputs `l_ref,i(t) = |p_d(t) - b_i|` (dyn. Eq. 6) the cables would hold, at `p_d(t)`, the
 tensions `T_i0` of the initial equilibrium (`r = 0`), which balance the weight only at `p_d(0)`: the
-platform sags away from `p_d` along the path, the quasi-static part of the tracking error. Compensated
-inputs remove it: at each `t`, `l_ref,i(t)` is such that the law's static tension (its value with the
-rates `l'`, `l_ref'` zero) at the geometric length `l_i = |p_d(t) - b_i|` is `T_s,i(t)`, the static tension
-distribution at `p_d(t)` (`dynamics.static_equilibrium`, what the point-mass ODE balances). `p_d(t)` is
-then an equilibrium of the elastic model at every `t`; at `t = 0`, `T_s = T_0` and `l_ref = l_0`, so the
-simulation starts from the same state as the rigid one.
+platform sags away from `p_d` along the path (the quasi-static part of the tracking error) and lags
+behind it (the inertial part). Compensated inputs remove both: at each `t`, `l_ref,i(t)` is such that the
+law's static tension (its value with the rates `l'`, `l_ref'` zero) at the geometric length
+`l_i = |p_d(t) - b_i|` is `T_d,i(t)`, the tensions that give the platform the desired acceleration there,
+`W(p_d) T_d = m (p_d'' - g)` (`dynamics.balancing_tensions`: exact for 3 cables, the minimum-norm
+distribution in the window for more; dyn. Eq. 5 solved for the tensions, an inverse-dynamics
+feedforward). `inertia=False` keeps the weight only (`T_d = T_s`, the static distribution: the
+quasi-static compensation). `p_d(t)` is then a solution of the elastic model's equation of motion
+(up to the damping term's rates); where the path starts at rest (`p_d''(0) = 0`, the quintic-timed helix,
+a sampled path at rest) `T_d(0) = T_0` and `l_ref(0) = l_0`, so the simulation starts from the same state
+as the rigid one.
 
 The inversion is one mechanism for every law (`invert_static_tension`): per cable, the static tension is a
 monotone function of `l_ref` (it decreases as the commanded length grows), and its root is found by
@@ -24,12 +29,13 @@ measured against the same target), start, duration and non-smooth times as `base
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
 from .cable.tension import CableState, TensionLaw
-from .dynamics import Equilibrium, static_equilibrium
+from .dynamics import Equilibrium, balancing_tensions, static_equilibrium
 from .kinematics import cable_lengths
 from .robot import Robot
 from .solvers import Newton
@@ -82,19 +88,31 @@ def invert_static_tension(
 
 
 def compensated_inputs(
-    robot: Robot, law: TensionLaw, p_d: Float[Array, "3"], eq0: Equilibrium, *, solver: Newton = INVERT
+    robot: Robot,
+    law: TensionLaw,
+    p_d: Float[Array, "3"],
+    eq0: Equilibrium,
+    a_d: Float[Array, "3"] | None = None,
+    *,
+    solver: Newton = INVERT,
 ) -> Inversion:
-    """The compensated commanded lengths at the desired pose `p_d`, for a motion that started at the
-    equilibrium `eq0`: the law's static tension at `|p_d - b_i|` is `static_equilibrium(robot, p_d).T0`."""
-    target = static_equilibrium(robot, p_d).T0
+    """The compensated commanded lengths at the desired pose `p_d` with the desired acceleration `a_d`
+    (default 0: the static distribution), for a motion that started at the equilibrium `eq0`: the law's
+    static tension at `|p_d - b_i|` is `balancing_tensions(robot, p_d, a_d)`."""
+    target, _ = balancing_tensions(robot, p_d, a_d)
     return invert_static_tension(robot, law, eq0, cable_lengths(robot, p_d), target, solver=solver)
 
 
 class Compensated(Trajectory):
-    """`base`'s desired motion with compensated winch inputs for `law` (see the module docstring)."""
+    """`base`'s desired motion with compensated winch inputs for `law` (see the module docstring);
+    `inertia`: also the tensions of the desired acceleration (default), else the weight only; `model`:
+    the robot the inputs are computed for (default: the simulated one; e.g. its nominal moduli while the
+    simulated robot has the true ones, to see what a modulus error leaves)."""
 
     base: Trajectory
     law: TensionLaw
+    inertia: bool = eqx.field(static=True, default=True)
+    model: Robot | None = None
     solver: Newton = eqx.field(static=True, default=INVERT)
 
     def desired(self, robot: Robot, t) -> Float[Array, "3"]:
@@ -103,16 +121,24 @@ class Compensated(Trajectory):
     def start(self, robot: Robot) -> Float[Array, "3"]:
         return self.base.start(robot)
 
+    def acceleration(self, robot: Robot, t) -> Float[Array, "3"]:
+        """`p_d''(t)` (forward-mode autodiff of `desired`, twice)."""
+        t = jnp.asarray(t, dtype=float)
+        velocity = lambda s: jax.jvp(lambda u: self.desired(robot, u), (s,), (jnp.ones_like(s),))[1]  # noqa: E731
+        return jax.jvp(velocity, (t,), (jnp.ones_like(t),))[1]
+
     def inputs(self, robot: Robot, t) -> Inversion:
+        robot = robot if self.model is None else self.model
         eq0 = static_equilibrium(robot, self.start(robot))
-        return compensated_inputs(robot, self.law, self.desired(robot, t), eq0, solver=self.solver)
+        a = self.acceleration(robot, t) if self.inertia else None
+        return compensated_inputs(robot, self.law, self.desired(robot, t), eq0, a, solver=self.solver)
 
     def lengths(self, robot: Robot, t) -> Float[Array, " m"]:
         return self.inputs(robot, t).l_ref
 
     def input_residual(self, robot: Robot, t) -> Float[Array, ""]:
         """The base's (does `p_d` follow its rigid inputs?) and the inversion's residual: `p_d` is the
-        static equilibrium of the compensated inputs."""
+        solution of the compensated inputs (for `model`)."""
         return jnp.maximum(self.base.input_residual(robot, t), self.inputs(robot, t).residual)
 
     @property

@@ -38,19 +38,28 @@ class Equilibrium(eqx.Module):
     feasible: Bool[Array, ""]
 
 
-def static_equilibrium(robot: Robot, p: Float[Array, "3"]) -> Equilibrium:
-    """Tensions balancing the weight at `p` with straight rigid cables (`W T = -m g`).
+def balancing_tensions(
+    robot: Robot, p: Float[Array, "3"], a: Float[Array, "3"] | None = None
+) -> tuple[Float[Array, " m"], Bool[Array, ""]]:
+    """Tensions of straight rigid cables at `p` that give the platform the acceleration `a` (default 0,
+    statics): `W T = m (a - g)` (dyn. Eq. 5 solved for the tensions), and whether they lie in the window.
 
-    Three cables: the unique solution `W^-1 (-m g)` (the physics, whatever the window says);
-    `feasible` then says whether it lies in the tension window. More cables: the minimum-norm tensions in
-    the window (`tension_distribution`), `feasible=False` where there are none."""
-    W, f = wrench_matrix(robot, p), -robot.weight
+    Three cables: the unique solution (the physics, whatever the window says); more cables: the
+    minimum-norm tensions in the window (`tension_distribution`), `feasible=False` where there are none."""
+    W = wrench_matrix(robot, p)
+    f = robot.mass * ((jnp.zeros(3) if a is None else a) - robot.gravity)
     if robot.n_cables == 3:
-        T0 = jnp.linalg.solve(W, f)
-        ok = jnp.all((T0 >= robot.tension_min) & (T0 <= robot.tension_max))
-        return Equilibrium(p=p, T0=T0, l0=cable_lengths(robot, p), feasible=ok)
+        T = jnp.linalg.solve(W, f)
+        return T, jnp.all((T >= robot.tension_min) & (T <= robot.tension_max))
     td = distribute_tensions(W, f, robot.tension_min, robot.tension_max)
-    return Equilibrium(p=p, T0=td.tau, l0=cable_lengths(robot, p), feasible=td.feasible)
+    return td.tau, td.feasible
+
+
+def static_equilibrium(robot: Robot, p: Float[Array, "3"]) -> Equilibrium:
+    """Tensions balancing the weight at `p` with straight rigid cables (`W T = -m g`,
+    `balancing_tensions` with no acceleration), the lengths `|p - b_i|`."""
+    T0, ok = balancing_tensions(robot, p)
+    return Equilibrium(p=p, T0=T0, l0=cable_lengths(robot, p), feasible=ok)
 
 
 class PathCheck(eqx.Module):
@@ -83,7 +92,7 @@ def check_path(robot: Robot, traj: Trajectory, ts: Float[Array, " n"]) -> PathCh
         p = traj.desired(robot, t)
         l_ref = traj.lengths(robot, t)
         defined = jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(l_ref)) & jnp.all(l_ref > 0)
-        residual = jnp.max(jnp.abs(cable_lengths(robot, p) - l_ref) / l_ref)
+        residual = traj.input_residual(robot, t)
         inside = jnp.all(p >= robot.frame_min - 1e-9) & jnp.all(p <= robot.frame_max + 1e-9)
         eq = static_equilibrium(robot, p)
         return p, l_ref, defined, residual, inside, eq.T0, eq.feasible
@@ -218,9 +227,9 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result, modal=True) -> Simul
             k = jnp.where(slack & law.unilateral, 0.0, axial_stiffness(law, s))
             modes = natural_modes(robot.mass, u, T, s.l, k)
         p_d = traj.desired(robot, t)
-        # how well p_d reproduces the commanded lengths (0 for Cartesian trajectories; the forward
-        # kinematics residual for cable-space inputs such as the trapezoid)
-        reach = jnp.max(jnp.abs(cable_lengths(robot, p_d) - s.l_ref) / s.l_ref)
+        # how well p_d reproduces the commanded inputs (0 for Cartesian trajectories; the forward
+        # kinematics residual for cable-space inputs such as the trapezoid; compensated inputs say theirs)
+        reach = traj.input_residual(robot, t)
         return p_d, T, s.elongation, s.elongation / s.l, s.l, slack, modes, reach
 
     p_d, T, r, eps, l, slack, modes, reach = jax.vmap(at)(ts, p, v)

@@ -62,7 +62,7 @@ def test_inputs_reproduce_the_static_tensions_through_every_law(robot, helix):
     def inputs(rob, ts):
         out = {}
         for name in laws:
-            traj = Compensated(helix, make_law(name))
+            traj = Compensated(helix, make_law(name), inertia=False)
             out[name] = jax.vmap(lambda t, traj=traj: traj.lengths_and_rates(rob, t))(ts)
         return out, jax.vmap(lambda t: helix.desired(rob, t))(ts)
 
@@ -95,7 +95,7 @@ def test_inputs_of_a_four_cable_robot_make_p_d_an_equilibrium(am15):
 
     helix = Helix(R=1.5, pitch=0.5, beta0=0.0, beta1=0.0, beta2=3.0, t_sim=10.0,
                   coeffs=(0.0, 0.0, 0.0, 40.0, -60.0, 24.0))
-    traj = Compensated(helix, make_law("log"))
+    traj = Compensated(helix, make_law("log"), inertia=False)
     ts = jnp.asarray([0.0, 2.5, 5.0, 10.0])
     at = jax.vmap(lambda t: (traj.lengths(am15, t), traj.desired(am15, t)))
     l_ref, p_d, T0 = jax.jit(lambda: (*at(ts), static_equilibrium(am15, helix.start(am15)).T0))()
@@ -145,7 +145,7 @@ def slow_runs(robot):
     law = make_law("log")
     ts = jnp.linspace(0.0, SLOW.duration, 13)
     run = jax.jit(lambda rob, traj: simulate(rob, traj, law, ts))
-    return run(robot, SLOW), run(robot, Compensated(SLOW, law))
+    return run(robot, SLOW), run(robot, Compensated(SLOW, law, inertia=False))
 
 
 def test_slow_motion_compensated_inputs_remove_the_static_sag(robot, slow_runs):
@@ -238,5 +238,40 @@ def test_outputs_put_both_inputs_side_by_side(tmp_path, robot, slow_runs, helix_
 def test_simulate_compensate_option_parses():
     from cdpr_jax.cli import build_parser
 
-    args = build_parser().parse_args(["simulate", "--robot", "caroca3", "--compensate"])
-    assert args.compensate and not build_parser().parse_args(["simulate", "--robot", "caroca3"]).compensate
+    parse = build_parser().parse_args
+    assert parse(["simulate", "--robot", "caroca3", "--compensate"]).compensate == "dynamic"
+    assert parse(["simulate", "--robot", "caroca3", "--compensate", "static"]).compensate == "static"
+    assert parse(["simulate", "--robot", "caroca3"]).compensate is None
+
+
+def test_dynamic_compensation_gives_the_desired_acceleration_and_tracks_the_helix(robot, helix):
+    """Inverse-dynamics feedforward: the law's tensions at `p_d(t)` with the compensated inputs satisfy
+    `U T = m (p_d'' - g)` (numpy, `p_d''` by central differences of the path), and the simulated platform
+    follows the fast helix to the integrator's tolerance, where the rigid inputs leave tens of mm; with
+    inputs computed for a modulus 30 % low, a part of the rigid error comes back."""
+    law = make_law("log")
+    traj = Compensated(helix, law)
+    ts = np.array([5.0, 12.5, 25.0, 40.0])
+    l_ref = np.asarray(jax.jit(jax.vmap(lambda t: traj.lengths(robot, t)))(jnp.asarray(ts)))
+    B, EA, m = np.asarray(robot.exits), np.asarray(robot.EA), float(robot.mass)
+    g = np.array([0.0, 0.0, -float(robot.g)])
+    p0 = np.asarray(helix.start(robot))
+    l0, T0 = np.linalg.norm(B - p0, axis=1), _static_tensions(B, p0, m * float(robot.g))
+    desired = jax.jit(jax.vmap(lambda t: helix.desired(robot, t)))
+    h = 1e-3
+    for k, t in enumerate(ts):
+        p_m, p, p_p = np.asarray(desired(jnp.asarray([t - h, t, t + h])))
+        a = (p_p - 2 * p + p_m) / h**2
+        d = B - p
+        l = np.linalg.norm(d, axis=1)
+        T = _law_numpy("log", l, l_ref[k], T0, l0, EA)
+        force = (d / l[:, None]).T @ T
+        np.testing.assert_allclose(force, m * (a - g), rtol=0, atol=1e-5 * m * float(robot.g))
+    out_ts = jnp.linspace(0.0, helix.duration, 51)
+    run = jax.jit(lambda traj: simulate(robot, traj, law, out_ts, modal=False))
+    rigid, comp = run(helix), run(traj)
+    low = run(Compensated(helix, law, model=robot.with_modulus(0.7 * robot.E)))
+    e = {k: np.max(np.linalg.norm(np.asarray(r.error), axis=1)) for k, r in
+         (("rigid", rigid), ("comp", comp), ("low", low))}
+    assert bool(comp.ok) and bool(low.ok) and e["rigid"] > 0.03
+    assert e["comp"] < 1e-6 and 0.1 * e["rigid"] < e["low"] < e["rigid"], e

@@ -206,10 +206,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--unilateral", action="store_true", help="cables cannot push: T = max(T, 0)")
     s.add_argument(
         "--compensate",
-        action="store_true",
-        help="also run each law with compensated winch inputs (l_ref such that the law's static tensions at "
-        "p_d balance the weight there) and report both tracking errors; also the full catenary model's "
-        "compensated lengths L_T along the path",
+        nargs="?",
+        const="dynamic",
+        default=None,
+        choices=["dynamic", "static"],
+        help="also run each law with compensated winch inputs and report both tracking errors: l_ref such "
+        "that the law's static tensions at p_d give the desired acceleration (dynamic, the default when "
+        "the option is given: inverse dynamics feedforward) or balance the weight only (static); also the "
+        "full catenary model's compensated lengths L_T along the path (default: off)",
+    )
+    s.add_argument(
+        "--compensate-E",
+        type=float,
+        default=None,
+        metavar="PA",
+        help="with --compensate: the modulus the compensation assumes (the simulation keeps the robot's or "
+        "--E's), to see the tracking error a modulus error leaves (default: the simulated modulus)",
     )
     s.add_argument("--n-out", type=int, default=501, help="number of output times")
     s.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of the ODE solver")

@@ -32,7 +32,9 @@ def handle(args) -> int:
 
     out = out_dir(args, "simulate")
     spec = load_robot(args.robot)
-    compensate = getattr(args, "compensate", False)
+    compensate = getattr(args, "compensate", None)
+    if args.compensate_E is not None and compensate is None:
+        raise ValueError("--compensate-E: needs --compensate")
     kind, traj, runs = run_laws(
         spec,
         tuple(args.law),
@@ -46,6 +48,7 @@ def handle(args) -> int:
         rtol=args.rtol,
         atol=args.atol,
         compensate=compensate,
+        compensate_E=args.compensate_E,
     )
     path_lengths = None
     if compensate:

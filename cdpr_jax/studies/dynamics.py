@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,7 +27,7 @@ from ..cable import material
 from ..cable.tension import LAWS, make_law
 from ..compensated_motion import Compensated
 from ..dynamics import PathCheck, SimulationResult, check_path, simulate
-from ..robot import Robot
+from ..robot import Robot, check_positive
 from ..robot_file import RobotSpec, load_robot
 from ..trajectory import REST_FRACTION, SampledLengths, SampledPath, Trajectory, at_rest, from_spec
 
@@ -283,7 +282,8 @@ def run_laws(
     rtol: float = 1e-8,
     atol: float = 1e-10,
     trajectory_csv: str | Path | None = None,
-    compensate: bool = False,
+    compensate: str | bool | None = None,
+    compensate_E=None,
 ) -> tuple[str, Trajectory, list[Run]]:
     """Simulate each law on the robot; validation of every argument happens here, before jit.
 
@@ -291,9 +291,17 @@ def run_laws(
     instead (`read_trajectory_csv`; the kind is then `"csv"`). The whole desired path is checked at the
     output times before integrating (`path_report`, in every run's `path`); a path that is not defined
     is an error. Each run says where its modulus and damping came from (`E_source`, `c_source`, notes).
-    `compensate`: each law also runs with compensated inputs (`compensated_motion.Compensated`: the
-    same `p_d`, `l_ref` such that the law's static tensions at `p_d` balance the weight there), right
-    after its rigid run (`Run.inputs == "compensated"`); see `compare_inputs`."""
+    `compensate` (`"dynamic"` or True, `"static"`): each law also runs with compensated inputs
+    (`compensated_motion.Compensated`: the same `p_d`, `l_ref` such that the law's static tensions at
+    `p_d` give the desired acceleration, or with `"static"` balance the weight only), right after its
+    rigid run (`Run.inputs == "compensated"`); see `compare_inputs`. `compensate_E`: the modulus the
+    compensation assumes (default: the simulated robot's), to see what a modulus error leaves."""
+    if compensate is True:
+        compensate = "dynamic"
+    if compensate not in (None, False, *COMPENSATIONS):
+        raise ValueError(f"compensate: expected one of {COMPENSATIONS}, got {compensate!r}")
+    if compensate_E is not None:
+        check_positive("compensate_E", compensate_E)
     for name in laws:
         make_law(name)  # raises on an unknown name
     if len(set(laws)) != len(laws):
@@ -363,35 +371,43 @@ def run_laws(
                 )
         law = make_law(name, unilateral=unilateral)
         for inputs in ("rigid", "compensated") if compensate else ("rigid",):
-            res, wall = _simulate(r, traj, law, ts, rtol, atol, compensated=inputs == "compensated")
-            run_notes = list(notes) + ([COMPENSATED_NOTE] if inputs == "compensated" else [])
+            comp = None
+            if inputs == "compensated":
+                model = None if compensate_E is None else r.with_modulus(compensate_E)
+                comp = Compensated(traj, law, inertia=compensate == "dynamic", model=model)
+            res, wall = _simulate(r, traj, law, ts, rtol, atol, compensated=comp)
+            run_notes = list(notes) + ([compensated_note(compensate, compensate_E)] if comp else [])
             run_notes += _tension_notes(res, unilateral)
             runs.append(Run(name, np.asarray(r.E), np.asarray(r.damping), res, wall, run_notes,
                             E_source=e_src, c_source=d_src, unilateral=unilateral, path=path, inputs=inputs))
     return kind, traj, runs
 
 
-COMPENSATED_NOTE = (
-    "compensated inputs: l_ref(t) such that the law's static tension at |p_d(t) - b_i| is the static tension "
-    "distribution at p_d(t) (compensated_motion.Compensated); the same p_d and initial state as the rigid run"
-)
+COMPENSATIONS = ("dynamic", "static")
+"""`run_laws(compensate=...)`: the compensated inputs' target tensions: those of the desired acceleration
+(inverse dynamics feedforward) or of the weight only (quasi-static)."""
 
 
-def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensated: bool = False):
-    """One compiled simulation and its wall time. With `compensated`, the inputs are
-    `compensated_motion.Compensated(traj, law)` and `desired_residual` is their own
-    (`Trajectory.input_residual`: the inversion's residual, not the distance to the rigid lengths)."""
+def compensated_note(kind: str, E=None) -> str:
+    what = {
+        "dynamic": "the tension distribution that gives the platform the desired acceleration p_d''(t) at "
+        "p_d(t) (inverse dynamics feedforward)",
+        "static": "the static tension distribution at p_d(t) (quasi-static: the weight only)",
+    }[kind]
+    model = "" if E is None else f", computed for E = {np.ravel(E).tolist()} Pa, not the simulated modulus"
+    return (f"compensated inputs ({kind}): l_ref(t) such that the law's static tension at |p_d(t) - b_i| is "
+            f"{what} (compensated_motion.Compensated{model}); the same p_d and initial state as the rigid "
+            "run")
 
-    def run(rob):
-        if not compensated:
-            return simulate(rob, traj, law, ts, rtol=rtol, atol=atol)
-        comp = Compensated(traj, law)
-        res = simulate(rob, comp, law, ts, rtol=rtol, atol=atol)
-        residual = jax.vmap(lambda t: comp.input_residual(rob, t))(res.ts)
-        return eqx.tree_at(lambda x: x.desired_residual, res, residual)
+
+def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensated: Trajectory | None = None):
+    """One compiled simulation and its wall time; `compensated`: the inputs to use instead of `traj`'s
+    (`compensated_motion.Compensated`, whose `desired_residual` is the inversion's residual)."""
+    inputs = traj if compensated is None else compensated
 
     t0 = time.perf_counter()
-    res = jax.block_until_ready(jax.jit(run)(robot))
+    run = jax.jit(lambda rob: simulate(rob, inputs, law, ts, rtol=rtol, atol=atol))
+    res = jax.block_until_ready(run(robot))
     return res, time.perf_counter() - t0
 
 
@@ -613,7 +629,7 @@ def compensation_lines(summary: dict) -> list[str]:
     run's solver, and the full catenary model's compensated lengths along the path (`static_compensation`)."""
 
     def axes(e: dict) -> str:
-        return f"{e['norm']:.3f} (x {e['x']:.3f}, y {e['y']:.3f}, z {e['z']:.3f})"
+        return f"{e['norm']:.4g} (x {e['x']:.3g}, y {e['y']:.3g}, z {e['z']:.3g})"
 
     lines = []
     ok = {r["law"]: r["solver"]["ok"] for r in summary.get("compensated_runs", [])}
