@@ -29,9 +29,11 @@ Method: sequential linearised minimax with a proximal step control (Levenberg-Ma
 
 Why this method: each exact evaluation costs `2^k + 1` direct solves with their Jacobians, and over the
 millimetre steps involved the map `L -> p_v` is nearly affine, so the linearised minimax is almost the
-true problem: 2-5 exact evaluations, where a smooth max minimised on the exact objective (Adam, L-BFGS)
-takes tens. The max is not differentiable where several vertices are active (at the optimum, up to
-`m + 1`); `envelope_gradient` is the gradient of the active vertex where it is unique.
+true problem: 1-6 steps after the start (am15, `E_nom +- 30 %`: 1-2 at the Table 1 points, the optimum of
+Nelder-Mead on the exact vertex maximum to 1 micrometre), where Adam on the smoothed exact objective needs
+17-63 evaluations to come within 0.1 mm (docs/reproduction.md, "Robust compensation"). The max is not
+differentiable where several vertices are active (at the optimum, up to `m + 1`); `envelope_gradient` is
+the gradient of the active vertex where it is unique.
 """
 
 from __future__ import annotations
@@ -60,7 +62,7 @@ class RobustSettings(eqx.Module):
     inner_steps: int = eqx.field(static=True, default=64)  # BFGS steps per temperature
     window_weight: float = eqx.field(static=True, default=1e2)  # penalty on (violation / margin)^2
     window_margin: float = eqx.field(static=True, default=1e-4)  # relative tightening of the window
-    vertex_window: bool = eqx.field(static=True, default=False)  # the window at every vertex too
+    vertex_window: bool = eqx.field(static=True, default=False)  # at the vertices too (`_window`)
     active_rtol: float = eqx.field(static=True, default=1e-3)  # vertices within this of the max: active
     solver: Newton | Dogleg = eqx.field(static=True, default=Newton())  # the direct solves
 
@@ -69,8 +71,9 @@ class RobustSettings(eqx.Module):
             raise ValueError(f"robust settings: need iterations >= 1, inner_steps >= 1 and a temperature; "
                              f"got {self}")
         if not (self.rtol > 0 and self.mu > 0 and self.window_weight > 0 and self.active_rtol > 0
-                and self.window_margin >= 0 and all(t > 0 for t in self.temperatures)):
-            raise ValueError(f"robust settings: tolerances, weights and temperatures must be > 0; got {self}")
+                and self.window_margin > 0 and all(t > 0 for t in self.temperatures)):
+            raise ValueError(f"robust settings: tolerances, weights, margin and temperatures must be > 0; "
+                             f"got {self}")
 
 
 DEFAULT = RobustSettings()
