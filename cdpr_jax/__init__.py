@@ -26,11 +26,13 @@ _EXPORTS = {
     "cable.tension": (
         "CableState", "Hencky", "HenckyKelvinVoigt", "LinearCurrent", "LinearFrozen", "make_law",
     ),
+    "compensated_motion": ("Compensated", "compensated_inputs", "invert_static_tension"),
     "compensation": ("Compensation", "compensate"),
     "dynamics": ("SimulationResult", "simulate", "simulate_batch", "static_equilibrium"),
     "modal": ("natural_modes",),
     "robot": ("Pulley", "Robot"),
-    "robot_file": ("RobotFileError", "RobotSpec", "list_presets", "load_robot"),
+    "robot_file": ("RobotFileError", "RobotSpec", "list_presets", "load_robot", "write_robot"),
+    "robust": ("RobustCompensation", "RobustSettings", "robust_compensate"),
     "solvers": ("Dogleg", "Newton", "NewtonThenDogleg"),
     "statics": ("DirectGeometry", "InverseGeometry", "direct_geometry", "inverse_geometry"),
     "status": ("Status",),
@@ -39,9 +41,9 @@ _EXPORTS = {
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 _SUBMODULES = (
-    "cable", "compensation", "dynamics", "engine", "kinematics", "modal", "plotting", "pulley", "robot",
-    "robot_file", "search", "solvers", "statics", "status", "studies", "tension_distribution", "trajectory",
-    "uncertainty", "workspace",
+    "batch", "cable", "calibration", "compensated_motion", "compensation", "design", "dynamics", "engine",
+    "kinematics", "modal", "plotting", "pulley", "robot", "robot_file", "robust", "search", "solvers",
+    "statics", "status", "studies", "tension_distribution", "trajectory", "uncertainty", "workspace",
 )
 
 __all__ = sorted(_WHERE)
