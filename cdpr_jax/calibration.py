@@ -29,7 +29,7 @@ experiment design that says where to measure, and the smaller modulus box that t
 - `calibrated_box` / `accuracy_before_after`: the new box `estimate +- k_sigma std`, clipped to the old
   one, and the worst case / `delta p` at given poses (`search.pose_accuracy`) before and after.
 
-`solve` is pure (jittable, vmappable over stacked `Problem`s); `calibrate` validates, builds the problem
+`solve` is pure and jittable; `calibrate` validates, builds the problem
 and calls it compiled. Nothing here reads or writes files (the CSV edge is `cdpr_jax.cli.calibrate`).
 """
 
@@ -47,7 +47,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
-from .batch import direct_batch, inverse_batch
+from .batch import compensate_batch, direct_batch, inverse_batch
 from .engine import SMALL, map_rows, take_rows
 from .exported import Exported
 from .robot import Robot, concrete
@@ -77,6 +77,9 @@ PENALTY_M = 1.0
 
 AT_BOUND_RTOL = 1e-6
 
+RESIDUAL_SCALE = 1e3
+"""The least squares sees the residuals in mm (see `LeastSquares`); everything reported is in m."""
+
 _LEAVES = {
     "E": lambda r: r.E,
     "exits": lambda r: r.exits,
@@ -87,13 +90,20 @@ _LEAVES = {
 
 
 class LeastSquares(eqx.Module):
-    """The calibration's solver: optimistix `LevenbergMarquardt` (or `GaussNewton`), its tolerances
-    (on the scaled parameters and the residual, m) and step budget, and the direct model's solver."""
+    """The calibration's solver: optimistix `LevenbergMarquardt` (or `GaussNewton`), its tolerances, its
+    step budget, and the direct model's solver.
+
+    The least squares runs on the residuals in mm (`RESIDUAL_SCALE`: `J^T J` is then large against the
+    Levenberg-Marquardt start `lambda = 1`, which does not hold back the first steps) and stops at an
+    accepted step that changed every residual by less than `atol + rtol |r|` (mm) and every scaled
+    parameter by less than `atol + rtol |z|`. The default `atol = 1e-4` (0.1 um) sits above the round-off
+    of the cost (~1e-11 mm^2 with 0.5 mm residuals: below it every step would be rejected) and far below
+    any measurement noise; the steps converge quadratically, so the estimate is much closer than that."""
 
     method: str = eqx.field(static=True, default="levenberg-marquardt")
-    rtol: float = eqx.field(static=True, default=1e-10)
-    atol: float = eqx.field(static=True, default=1e-12)
-    max_steps: int = eqx.field(static=True, default=64)
+    rtol: float = eqx.field(static=True, default=1e-8)
+    atol: float = eqx.field(static=True, default=1e-4)
+    max_steps: int = eqx.field(static=True, default=128)
     direct: Newton = eqx.field(static=True, default=Newton())
 
     def __check_init__(self):
@@ -324,22 +334,26 @@ def _to_z(problem: Problem, x):
 
 
 def solve(problem: Problem, settings: LeastSquares = LEAST_SQUARES) -> Calibration:
-    """The least-squares estimate and what it is worth (pure: `jit`, `vmap` over stacked problems)."""
+    """The least-squares estimate and what it is worth (pure, jittable). Several problems: call it in a
+    loop (one compile) rather than under `vmap`, where a direct solve failing at one problem's trial
+    point would turn every problem's derivatives at that step into NaN (equinox's runtime checks of the
+    implicit adjoint's linear solve reduce over the batch)."""
 
     def fn(z, problem):
-        return _residuals_x(problem, _to_x(problem, z), settings.direct)
+        r, ok = _residuals_x(problem, _to_x(problem, z), settings.direct)
+        return RESIDUAL_SCALE * r, ok
 
     sol = optx.least_squares(fn, settings.optimistix(), _to_z(problem, problem.x0), args=problem,
                              has_aux=True, max_steps=settings.max_steps, throw=False)
     # the residual, its Jacobian (a linearisation: no new trace of the direct model) and the solves' flags
     # at the last accepted point, which is `sol.value`
     info = sol.state.f_info
-    r, ok = info.residual, sol.state.aux
+    r, ok = info.residual / RESIDUAL_SCALE, sol.state.aux
     x = _to_x(problem, sol.value)
     c, w = 0.5 * (problem.lo + problem.hi), 0.5 * (problem.hi - problem.lo)
     dxdz = 1.0 - jnp.tanh((sol.value - c) / w) ** 2
     k = x.shape[0]
-    J_z = info.jac.as_matrix()
+    J_z = info.jac.as_matrix() / RESIDUAL_SCALE
     J = jnp.where(dxdz > 0, J_z / jnp.where(dxdz > 0, dxdz, 1.0), 0.0)  # dr/dx
     _, s, Vt = jnp.linalg.svd(J, full_matrices=False)
     V = Vt.T
@@ -559,10 +573,10 @@ def sensitivities(robot: Robot, points, params: Sequence[str] = ("E",), *, solve
                   ) -> Sensitivities:
     """`dp/dx` (scaled parameters) of the direct model at the inverse model's lengths of each point, and
     whether the point is valid: accessible (inverse model), its direct solve converged with every check
-    passed (inside the frame, ...; Newton, no retry: `CANDIDATES`). Two passes: the batched direct model at the accessible points, then
-    the derivatives at the valid points only, from their equilibria (under `vmap`, one failed
-    implicit-adjoint solve would turn every row's derivative into NaN: equinox's runtime checks reduce over
-    the batch). One compile per robot structure and parameter set."""
+    passed (inside the frame, ...; Newton, no retry: `CANDIDATES`). Two passes: the batched direct model
+    at the accessible points, then the derivatives at the valid points only, from their equilibria
+    (under `vmap`, one failed implicit-adjoint solve would turn every row's derivative into NaN:
+    equinox's runtime checks reduce over the batch). One compile per robot structure and parameters."""
     par, x0 = parametrisation(robot, params)
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0 or not np.all(np.isfinite(points)):
@@ -660,14 +674,22 @@ def calibrated_box(cal: Calibration, box, *, k_sigma: float = 2.0):
 
 def accuracy_before_after(
     robot: Robot, cal: Calibration, box, points: Mapping[str, Sequence[float]], *, k_sigma: float = 2.0,
-    n_interior: int = 0,
+    n_interior: int = 0, compensated: bool = False,
 ) -> dict:
     """At each named pose (e.g. `studies.accuracy.PAPER`'s Table 1 points), `search.pose_accuracy`
     before (the initial robot over `box`) and after calibration (the calibrated robot over
     `calibrated_box`): `{tag: {"before": .., "after": ..}}` with `dp_max`, `delta_p` (|.|), `dp_n` (|.|)
-    in m and the statuses, plus the two boxes."""
+    in m and the statuses, plus the two boxes. The commanded lengths are the rigid inverse model's, or
+    with `compensated` each robot's compensated lengths (`batch.compensate_batch`: its own moduli, so
+    that only the uncertainty over its box is left, acc. Sec. 5)."""
     new_box = calibrated_box(cal, box, k_sigma=k_sigma)
     after_robot = calibrated_robot(robot, cal)
+    P = np.asarray([np.asarray(p, dtype=float).reshape(3) for p in points.values()])
+
+    def run(rob, b):
+        lengths = np.asarray(compensate_batch(rob, P).lengths) if compensated else [None] * len(P)
+        return [pose_accuracy(rob, b, p, n_interior=n_interior, certificate=False, lengths=L)
+                for p, L in zip(P, lengths, strict=True)]
 
     def summary(r):
         return {"dp_max": float(r["dp_max"]), "delta_p": float(np.linalg.norm(r["delta_p"])),
@@ -675,9 +697,9 @@ def accuracy_before_after(
                 "dgm_status_nominal": int(r["dgm_status_nominal"])}
 
     out = {"box_before": {k: (np.asarray(box.lo[k]), np.asarray(box.hi[k])) for k in box.names},
-           "box_after": {k: (np.asarray(new_box.lo[k]), np.asarray(new_box.hi[k])) for k in new_box.names}}
-    for tag, p in points.items():
-        before = pose_accuracy(robot, box, p, n_interior=n_interior, certificate=False)
-        after = pose_accuracy(after_robot, new_box, p, n_interior=n_interior, certificate=False)
-        out[tag] = {"p": np.asarray(p, dtype=float), "before": summary(before), "after": summary(after)}
+           "box_after": {k: (np.asarray(new_box.lo[k]), np.asarray(new_box.hi[k])) for k in new_box.names},
+           "compensated": compensated}
+    before, after = run(robot, box), run(after_robot, new_box)
+    for tag, p, b, a in zip(points, P, before, after, strict=True):
+        out[tag] = {"p": p, "before": summary(b), "after": summary(a)}
     return out
