@@ -1,8 +1,9 @@
 """Calibration benchmark: `cdpr_jax.calibration.calibrate` (optimistix Levenberg-Marquardt through the
 direct model, vmapped over the measurements, Jacobian by forward mode through the implicit adjoint)
 against what a user would write: `scipy.optimize.least_squares` with 2-point finite differences over the
-package's direct model called point by point (`jax.jit(direct_geometry)` on one pose, the robot an
-argument: one compile), on the same scaled parameters, bounds and warm starts.
+package's direct model called point by point (`jax.jit(direct_geometry)` on one pose with
+`NewtonThenDogleg`, the robot an argument: one compile), on the same scaled parameters, bounds and warm
+starts.
 
 Robot `am15` (4 cables, universal-joint pulleys, elastic dead lengths). Synthetic measurements: the true
 robot has moduli `E_nom * E_FACTOR` and (for the 16-parameter case) exits moved by up to a few cm; the
@@ -14,8 +15,9 @@ Gaussian noise (`--noise-mm`, default 0.5 mm per coordinate).
    process (with `--cold`, the default, against an empty temporary compilation cache: the compile of the
    calibration program; the batched inverse / direct programs it also calls are compiled beforehand by the
    data synthesis), `warm_s` the best of 3 later calls (each builds the problem: inverse and direct models
-   at the initial parameters, then the fit). scipy: one fit (its single-pose program compiled and called
-   once before timing). `ratio = scipy_s / warm_s`; `max_rel_diff_E` / `max_abs_diff_exits_m`: the two
+   at the initial parameters, then the fit), `solve_s` the fit alone (the compiled `calibration.solve`
+   on a built problem: what the scipy time covers). scipy: one fit (its single-pose program compiled and
+   called once before timing). `ratio = scipy_s / warm_s`; `max_rel_diff_E` / `max_abs_diff_exits_m`: the two
    estimates against each other; `z_E`: `(E_hat - E_true) / std`.
 2. Before / after (`calibration.accuracy_before_after`): E from 20 noisy measurements at the poses that
    `design_experiment` picks on a 5 x 5 x 5 candidate grid (and, for comparison, the std from 20 random
@@ -69,17 +71,19 @@ def scipy_fit(robot, L, P, params, noise=None):
     from scipy.optimize import least_squares
 
     from cdpr_jax import calibration as cb
+    from cdpr_jax.solvers import NewtonThenDogleg
     from cdpr_jax.statics import direct_geometry
 
     pb = cb.problem(robot, L, P, params)
     n = len(L)
     par = pb.par
     warm = [jax.tree_util.tree_map(lambda a, i=i: np.asarray(a)[i], pb.guess) for i in range(n)]
-    one = jax.jit(lambda rob, L, g: direct_geometry(rob, L, None, g).p)
+    one = jax.jit(lambda rob, L, g: direct_geometry(rob, L, None, g, solver=NewtonThenDogleg()).p)
 
     def fun(x):
         rob = par.robot_at(np.asarray(x))
-        return np.concatenate([np.asarray(one(rob, L[i], warm[i])) - P[i] for i in range(n)])
+        r = np.concatenate([np.asarray(one(rob, L[i], warm[i])) - P[i] for i in range(n)])
+        return np.where(np.isfinite(r), r, cb.PENALTY_M)  # a failed solve, as calibrate treats it
 
     x0, lo, hi = (np.asarray(a) for a in (pb.x0, pb.lo, pb.hi))
     fun(x0)  # compile outside the timing
@@ -105,17 +109,23 @@ def timing_case(robot, params, n, noise, rng) -> dict:
     t0 = time.perf_counter()
     cal = jax.block_until_ready(cb.calibrate(robot, L, Pm, params))
     first = time.perf_counter() - t0
-    warm = np.inf
+    warm = solve = np.inf
     for _ in range(3):
         t0 = time.perf_counter()
         cal = jax.block_until_ready(cb.calibrate(robot, L, Pm, params))
         warm = min(warm, time.perf_counter() - t0)
+    pb = cb.problem(robot, L, Pm, params)
+    fit = cb.solve_compiled(cb.LEAST_SQUARES)
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fit(pb))
+        solve = min(solve, time.perf_counter() - t0)
     sp = scipy_fit(robot, L, Pm, params)
     est = np.concatenate([np.asarray(cal.estimate[k]).ravel() for k in params])
     E_sp = sp["x"][: robot.n_cables]
     case = {
         "params": list(params), "k": int(est.size), "n": n, "noise_mm": 1e3 * noise,
-        "first_s": first, "warm_s": warm, "iterations": int(cal.iterations),
+        "first_s": first, "warm_s": warm, "solve_s": solve, "iterations": int(cal.iterations),
         "status": st.name(cal.status), "rms_residual_mm": 1e3 * float(cal.rms_residual),
         "sigma_mm": 1e3 * float(cal.sigma), "unidentifiable": cal.unidentifiable,
         "z_E": ((cal.estimate["E"] - truth["E"]) / cal.std["E"]).tolist(),

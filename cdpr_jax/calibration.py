@@ -52,7 +52,7 @@ from .engine import SMALL, map_rows, take_rows
 from .exported import Exported
 from .robot import Robot, concrete
 from .search import pose_accuracy
-from .solvers import ROBUST, Newton, Retry
+from .solvers import ROBUST, Dogleg, Newton, Retry
 from .statics import WarmStart, check_lengths, direct_geometry, warm_start
 from .status import Status
 from .uncertainty import Box
@@ -91,7 +91,12 @@ _LEAVES = {
 
 class LeastSquares(eqx.Module):
     """The calibration's solver: optimistix `LevenbergMarquardt` (or `GaussNewton`), its tolerances, its
-    step budget, and the direct model's solver.
+    step budget, the direct model's solver inside it (`direct`: Newton from each measurement's warm
+    start) and the most `rounds` of `calibrate`'s continuation: Newton from the initial equilibria can
+    fail where geometric parameters (exits) change the load sharing of a redundant robot, and a trial
+    point where a solve fails is rejected (its residual is the penalty), which can stop the fit short;
+    each round restarts the least squares from the last estimate with the warm starts solved there
+    (Newton, then Dogleg, on the host), until a round no longer lowers the cost.
 
     The least squares runs on the residuals in mm (`RESIDUAL_SCALE`: `J^T J` is then large against the
     Levenberg-Marquardt start `lambda = 1`, which does not hold back the first steps) and stops at an
@@ -105,6 +110,8 @@ class LeastSquares(eqx.Module):
     atol: float = eqx.field(static=True, default=1e-4)
     max_steps: int = eqx.field(static=True, default=128)
     direct: Newton = eqx.field(static=True, default=Newton())
+    robust: Dogleg | None = eqx.field(static=True, default=Dogleg())
+    rounds: int = eqx.field(static=True, default=8)
 
     def __check_init__(self):
         if self.method not in ("levenberg-marquardt", "gauss-newton"):
@@ -294,8 +301,9 @@ class Calibration(eqx.Module):
     residuals: Float[Array, "n 3"]  # p(estimate; L_k) - p_k (m)
     rms_residual: Float[Array, ""]  # sqrt(mean_k |r_k|^2) (m)
     n_failed: Int[Array, ""]  # direct solves that failed at the estimate
-    iterations: Int[Array, ""]
+    iterations: Int[Array, ""]  # of the last round's least squares
     status: Int[Array, ""]  # CONVERGED, or NOT_CONVERGED (least squares or a direct solve at the estimate)
+    rounds: Int[Array, ""]  # least-squares rounds of `calibrate`'s continuation (see `LeastSquares`)
     names: tuple[str, ...] = eqx.field(static=True)
     labels: tuple[str, ...] = eqx.field(static=True)
 
@@ -306,19 +314,38 @@ class Calibration(eqx.Module):
         return [lab for lab, good in zip(self.labels, ok, strict=True) if not good]
 
 
-def _positions(problem: Problem, x, solver: Newton):
-    """Direct-model positions `(n, 3)` and convergence `(n,)` at scaled parameters `x`."""
-    robot = problem.par.robot_at(x)
+def _positions(problem: Problem, x, settings: LeastSquares):
+    """Direct-model positions `(n, 3)` and convergence `(n,)` at scaled parameters `x` (the solvers:
+    see `LeastSquares`)."""
 
-    def one(L, guess):
-        d = direct_geometry(robot, L, None, guess, solver=solver)
-        return d.p, d.converged
+    def solve_rows(robot, solver, guess):
+        one = lambda L, g: direct_geometry(robot, L, None, g, solver=solver)  # noqa: E731
+        return jax.vmap(one)(problem.lengths, guess)
 
-    return jax.vmap(one)(problem.lengths, problem.guess)
+    guess = problem.guess
+    if settings.robust is not None:
+        # the equilibria themselves (no derivatives: the implicit adjoint of the final solve gives them)
+        fixed = problem.par.robot_at(jax.lax.stop_gradient(x))
+        d = solve_rows(fixed, settings.direct, guess)
+        need = jnp.any(~d.converged & (problem.weight > 0))
+
+        def retry():
+            d2 = solve_rows(fixed, settings.robust, guess)
+            return _where_rows(d.converged, warm_start(d), _where_rows(d2.converged, warm_start(d2), guess))
+
+        guess = jax.lax.stop_gradient(
+            jax.lax.cond(need, retry, lambda: _where_rows(d.converged, warm_start(d), guess)))
+    d = solve_rows(problem.par.robot_at(x), settings.direct, guess)
+    return d.p, d.converged
 
 
-def _residuals_x(problem: Problem, x, solver: Newton):
-    p, ok = _positions(problem, x, solver)
+def _where_rows(ok, a, b):
+    """Row-wise `where(ok, a, b)` over two pytrees with a leading row axis."""
+    return jax.tree_util.tree_map(lambda u, v: jnp.where(ok.reshape((-1,) + (1,) * (u.ndim - 1)), u, v), a, b)
+
+
+def _residuals_x(problem: Problem, x, settings: LeastSquares):
+    p, ok = _positions(problem, x, settings)
     r = jnp.where(ok[:, None], p - problem.positions, PENALTY_M)
     return r * problem.weight[:, None], ok
 
@@ -340,7 +367,7 @@ def solve(problem: Problem, settings: LeastSquares = LEAST_SQUARES) -> Calibrati
     implicit adjoint's linear solve reduce over the batch)."""
 
     def fn(z, problem):
-        r, ok = _residuals_x(problem, _to_x(problem, z), settings.direct)
+        r, ok = _residuals_x(problem, _to_x(problem, z), settings)
         return RESIDUAL_SCALE * r, ok
 
     sol = optx.least_squares(fn, settings.optimistix(), _to_z(problem, problem.x0), args=problem,
@@ -398,6 +425,7 @@ def solve(problem: Problem, settings: LeastSquares = LEAST_SQUARES) -> Calibrati
         n_failed=n_failed,
         iterations=sol.stats["num_steps"],
         status=jnp.where(solved, Status.CONVERGED, Status.NOT_CONVERGED).astype(jnp.int32),
+        rounds=jnp.asarray(1, dtype=jnp.int32),
         names=problem.par.names,
         labels=labels(problem.par.robot, problem.par.names),
     )
@@ -484,7 +512,9 @@ def problem(
 
 
 @lru_cache(maxsize=8)
-def _solve_fn(settings: LeastSquares):
+def solve_compiled(settings: LeastSquares = LEAST_SQUARES):
+    """`solve` jitted for `settings` (an `exported.Exported` program: a later process loads it without
+    tracing)."""
     return Exported("calibrate", jax.jit(lambda pb: solve(pb, settings)), static=settings)
 
 
@@ -505,11 +535,54 @@ def calibrate(
 ) -> Calibration:
     """Identify `params` (names in `PARAMS`) from commanded lengths `(N, m)` and measured positions
     `(N, 3)` by least squares through the direct model, starting from the robot's own values (see the
-    module docstring; `problem` for the arguments). Host numpy out; check `status` and `unidentifiable`."""
+    module docstring; `problem` for the arguments), in rounds (`LeastSquares`): each restarts from the
+    last estimate with warm starts solved there, until one no longer lowers the cost (the second round
+    usually confirms the first in a step or two). Host numpy out; check `status` and `unidentifiable`."""
     pb = problem(robot, lengths, positions, params, bounds=bounds, noise=noise)
-    cal = _solve_fn(settings)(pb)
-    cal = jax.tree_util.tree_map(np.asarray, cal)
-    return trim(cal, int(np.sum(np.asarray(pb.weight))))
+    n = int(np.sum(np.asarray(pb.weight)))
+    fit = solve_compiled(settings)
+
+    def run(pb):
+        cal = trim(jax.tree_util.tree_map(np.asarray, fit(pb)), n)
+        return cal, float(np.sum(cal.residuals**2))
+
+    cal, cost = run(pb)
+    rounds = 1
+    while rounds < settings.rounds and status_ok(cal):
+        pb = restart(pb, cal.x)
+        new, new_cost = run(pb)
+        rounds += 1
+        if not status_ok(new):
+            break
+        better = new_cost < cost * (1 - 1e-9)
+        cal, cost = new, new_cost
+        if not better:
+            break
+    return eqx.tree_at(lambda c: c.rounds, cal, np.asarray(rounds))
+
+
+def status_ok(cal: Calibration) -> bool:
+    return int(np.asarray(cal.status)) == Status.CONVERGED
+
+
+def restart(pb: Problem, x) -> Problem:
+    """`pb` started from scaled parameters `x` (kept strictly inside the bounds), every measurement's warm
+    start the equilibrium there (Newton, then Dogleg; a row where that fails keeps its warm start)."""
+    lo, hi = np.asarray(pb.lo), np.asarray(pb.hi)
+    x = np.clip(np.asarray(x, dtype=float), lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+    n = int(np.sum(np.asarray(pb.weight)))
+    robot = pb.par.robot_at(x)
+    Pm, L = np.asarray(pb.positions)[:n], np.asarray(pb.lengths)[:n]
+    guess, ok = _equilibria(robot, L, Pm)
+    take = np.concatenate([np.arange(n), np.zeros(len(pb.weight) - n, dtype=int)])
+    keep = ok[take]
+
+    def pick(a, b):
+        a = np.asarray(a)[take]
+        return jnp.asarray(np.where(keep.reshape((-1,) + (1,) * (a.ndim - 1)), a, np.asarray(b)))
+
+    guess = jax.tree_util.tree_map(pick, guess, pb.guess)
+    return eqx.tree_at(lambda p: (p.guess, p.x0), pb, (guess, jnp.asarray(x)))
 
 
 def calibrated_robot(robot: Robot, cal: Calibration) -> Robot:

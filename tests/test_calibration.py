@@ -189,6 +189,10 @@ def test_cli_json_and_write_robot_round_trip(tmp_path, capsys, truth, data):
     rep = json.loads(cap.out)
     assert len(rep["unidentifiable"]) == 12 and rep["E_std_pa"] == [None] * 3
     assert "warning: calibration" in cap.err
+    # ... and no robot file made of values the data do not determine (exit 1)
+    assert main(["calibrate", "--robot", "illustrative3", "--data", str(g), "--params", "E,exits",
+                 "--write-robot", str(tmp_path / "no.toml")]) == 1
+    assert "not written" in capsys.readouterr().err and not (tmp_path / "no.toml").exists()
     # too few rows for the parameters, an unknown parameter: one-line errors
     h = write_measurements(tmp_path / "few.csv", data[0][:3], data[1][:3])
     assert main(["calibrate", "--robot", "illustrative3", "--data", str(h), "--params", "E,exits"]) == 2

@@ -165,9 +165,28 @@ def _before_after(robot, cal, args) -> dict:
     return out
 
 
-def handle(args) -> int:
-    from ..calibration import calibrate, calibrated_robot, labels
+def _write(args, spec, robot, cal, rep: dict, n: int) -> dict | None:
+    """`--write-robot`: the calibrated robot file, only from a converged fit that determined every
+    parameter (else a failed check: an arbitrary value must not land in a robot file)."""
+    from ..calibration import calibrated_robot
     from ..robot_file import write_robot
+
+    why = None
+    if not status.is_ok(int(cal.status)):
+        why = "the calibration did not converge"
+    elif rep["unidentifiable"]:
+        why = f"the measurements do not determine {', '.join(rep['unidentifiable'])}"
+    if why is not None:
+        return {"model": "--write-robot", "status": "not written", "message": why, "severity": "error"}
+    prov = {"calibration": f"cdpr-jax calibrate: {', '.join(cal.names)} from {n} measurements in "
+            f"{args.data} (rms residual {rep['rms_residual_mm']:.3g} mm, sigma {rep['sigma_mm']:.3g} mm)"}
+    write_robot(args.write_robot, calibrated_robot(robot, cal), like=spec, provenance=prov)
+    rep["robot_file"] = str(args.write_robot)
+    return None
+
+
+def handle(args) -> int:
+    from ..calibration import calibrate, labels
 
     spec, robot, E = robot_from_args(args)
     if E is not None:
@@ -199,13 +218,8 @@ def handle(args) -> int:
         checks.append(check("calibration (least squares through the direct model)", cal.status))
         if args.accuracy_at:
             rep["accuracy"] = _before_after(robot, cal, args)
-        if args.write_robot is not None and status.is_ok(int(cal.status)):
-            prov = {"calibration": f"cdpr-jax calibrate: {', '.join(params)} from {len(lengths)} "
-                    f"measurements in {args.data} (rms residual {rep['rms_residual_mm']:.3g} mm)"}
-            write_robot(args.write_robot, calibrated_robot(robot, cal), like=spec, provenance=prov)
-            rep["robot_file"] = str(args.write_robot)
-        elif args.write_robot is not None:
-            print("cdpr-jax: --write-robot: not written, the calibration did not converge", file=sys.stderr)
+        if args.write_robot is not None:
+            checks.append(_write(args, spec, robot, cal, rep, len(lengths)))
     if args.json:
         print(json_text(rep))
     else:
