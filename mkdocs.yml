@@ -56,6 +56,7 @@ nav:
       - Statics: api/statics.md
       - Dynamics: api/dynamics.md
       - Uncertainty and search: api/uncertainty.md
+      - Compensation, calibration, design: api/beyond.md
       - Batches and maps: api/batch.md
       - Settings: api/settings.md
       - Studies and figures: api/studies.md
