@@ -43,6 +43,7 @@ from typing import NamedTuple
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import lineax as lx
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
@@ -120,9 +121,11 @@ class LeastSquares(eqx.Module):
             raise ValueError(f"max_steps: must be >= 1, got {self.max_steps}")
 
     def optimistix(self):
+        """The optimistix solver; its linear solves by SVD (rank-deficient steps are well defined, and
+        LAPACK's SVD, unlike the QR solve, is a call `jax.export` can store: `exported.Exported`)."""
         if self.method == "gauss-newton":
-            return optx.GaussNewton(rtol=self.rtol, atol=self.atol)
-        return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
+            return optx.GaussNewton(rtol=self.rtol, atol=self.atol, linear_solver=lx.SVD())
+        return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol, linear_solver=lx.SVD())
 
 
 LEAST_SQUARES = LeastSquares()
