@@ -315,6 +315,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _modulus_box_args(cb)
     cb.add_argument("--k-sigma", type=float, default=2.0, help="--accuracy-at: the calibrated box E +- k std")
+    cb.add_argument(
+        "--compensated",
+        action="store_true",
+        help="--accuracy-at: command each robot's compensated lengths (as compensate) instead of the rigid "
+        "inverse model's, so that only the uncertainty over its box is left",
+    )
     cb.add_argument("--json", action="store_true", help="print the result as JSON")
     cb.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the calibrated robot file")
     # --- end calibrate ---

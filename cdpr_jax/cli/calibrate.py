@@ -6,8 +6,12 @@ lines skipped), one measurement a row: `read_measurements` / `write_measurements
 keys: `E_pa`, `E_std_pa` (per cable; `null` where not identified or unidentifiable), the other
 parameters' `<name>_<unit>` / `<name>_std_<unit>`, `rms_residual_mm`, `sigma_mm`, `singular_values`,
 `unidentifiable` (labels), `at_bound`, `status`; `--write-robot OUT.toml` writes the calibrated robot
-file (`robot_file.write_robot`, which loads back to the estimate). A least squares that did not converge
-is a failed check (exit 1); unidentifiable parameters are a warning.
+file (`robot_file.write_robot`, which loads back to the estimate; refused, exit 1, when the fit did not
+converge or left a parameter unidentifiable). `--suggest N` picks where to measure among a grid of
+candidate poses and `--plan-csv` writes them as a measurement file (the nominal model's predicted
+positions in place of the measured ones); `--accuracy-at` shows the worst case and delta p before and
+after calibration (`calibration.accuracy_before_after`). A least squares that did not converge is a
+failed check (exit 1); unidentifiable parameters are a warning.
 """
 
 from __future__ import annotations
@@ -152,9 +156,11 @@ def _before_after(robot, cal, args) -> dict:
     points = {}
     for i, text in enumerate(args.accuracy_at, start=1):
         points[f"at{i}"] = parse_floats(text, "--accuracy-at", 3)
-    res = accuracy_before_after(robot, cal, box_from_args(robot, args), points, k_sigma=args.k_sigma)
+    res = accuracy_before_after(robot, cal, box_from_args(robot, args), points, k_sigma=args.k_sigma,
+                                compensated=args.compensated)
     mm = 1e3
-    out = {"E_box_before_pa": [np.asarray(v).tolist() for v in res["box_before"]["E"]],
+    out = {"compensated": bool(args.compensated),
+           "E_box_before_pa": [np.asarray(v).tolist() for v in res["box_before"]["E"]],
            "E_box_after_pa": [np.asarray(v).tolist() for v in res["box_after"]["E"]], "points": []}
     for tag in points:
         r = res[tag]
@@ -201,6 +207,10 @@ def handle(args) -> int:
         raise ValueError("--plan-csv: needs --suggest N")
     if args.noise_mm is not None and not (math.isfinite(args.noise_mm) and args.noise_mm > 0):
         raise ValueError(f"--noise-mm: must be > 0, got {args.noise_mm}")
+    if args.k_sigma <= 0 or not math.isfinite(args.k_sigma):
+        raise ValueError(f"--k-sigma: must be > 0, got {args.k_sigma}")
+    if (args.compensated or args.accuracy_at) and args.data is None:
+        raise ValueError("--accuracy-at / --compensated: need --data (a calibration to compare with)")
     if args.accuracy_at and "E" not in params:
         raise ValueError("--accuracy-at: the calibrated box is a modulus box; --params must include E")
     if args.data is not None and args.accuracy_at:
