@@ -14,10 +14,11 @@ experiment design that says where to measure, and the smaller modulus box that t
   Default bounds (`default_bounds`): `E` and `mass` in [0.2, 5] x initial, positions initial +- 0.5 m,
   `pulley_cog` initial +- 0.1 m.
 - Residual `r_k(x) = p(x; L_k) - p_k` for each measurement, the direct model (`statics.direct_geometry`,
-  Newton from the rigid solution at the measured position), vmapped over measurements; minimised with
-  optimistix (`LevenbergMarquardt`, or `GaussNewton`) whose Jacobian (forward mode) goes through the
-  direct model's implicit adjoint. A direct solve that fails at a trial point makes its residual 1 m (the
-  step is rejected).
+  Newton from the initial robot's equilibrium at `L_k`, Dogleg where Newton fails), vmapped over
+  measurements; minimised with optimistix (`LevenbergMarquardt`, or `GaussNewton`; `LeastSquares`)
+  whose Jacobian (forward mode) goes through the direct model's implicit adjoint. A direct solve that
+  fails at a trial point makes its residual 1 m (the step is rejected); `calibrate` restarts from its
+  estimate with fresh warm starts until the cost stops falling.
 - At the optimum: `sigma = sqrt(|r|^2 / (3 N - k))` (or the known noise level), `J = dr/dx` and its SVD
   `J = U S V^T`; a direction whose singular value is below `RANK_RTOL` times the largest is not
   determined by the data, and a parameter whose unit vector has a component larger than `NULL_TOL` in
@@ -29,8 +30,8 @@ experiment design that says where to measure, and the smaller modulus box that t
 - `calibrated_box` / `accuracy_before_after`: the new box `estimate +- k_sigma std`, clipped to the old
   one, and the worst case / `delta p` at given poses (`search.pose_accuracy`) before and after.
 
-`solve` is pure and jittable; `calibrate` validates, builds the problem
-and calls it compiled. Nothing here reads or writes files (the CSV edge is `cdpr_jax.cli.calibrate`).
+`solve` is pure and jittable; `calibrate` validates, builds the problem and calls it compiled. Nothing
+here reads or writes files (the CSV edge is `cdpr_jax.cli.calibrate`).
 """
 
 from __future__ import annotations
