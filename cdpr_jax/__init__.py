@@ -26,6 +26,7 @@ _EXPORTS = {
     "cable.tension": (
         "CableState", "Hencky", "HenckyKelvinVoigt", "LinearCurrent", "LinearFrozen", "make_law",
     ),
+    "calibration": ("Calibration", "calibrate", "design_experiment"),
     "compensated_motion": ("Compensated", "compensated_inputs", "invert_static_tension"),
     "compensation": ("Compensation", "compensate"),
     "dynamics": ("SimulationResult", "simulate", "simulate_batch", "static_equilibrium"),
