@@ -695,5 +695,6 @@ def write_robot(path: str | os.PathLike, robot: Robot, like: RobotSpec | None = 
 
     text = robot_toml(robot, like, provenance=provenance)
     load_robot_dict(tomllib.loads(text), origin=os.fspath(path))  # what is written must load
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, text.encode("utf-8"))
     return Path(path)

@@ -797,7 +797,8 @@ def test_write_robot_round_trip(name, tmp_path):
 
     spec = load_robot(name)
     changed = spec.robot.with_modulus(np.asarray(spec.robot.E) * (1 + 1e-3 * np.arange(spec.robot.n_cables)))
-    path = write_robot(tmp_path / f"{name}.toml", changed, spec, provenance={"calibrated": "by a test"})
+    new = tmp_path / "new" / f"{name}.toml"  # its directory does not exist yet
+    path = write_robot(new, changed, spec, provenance={"calibrated": "by a test"})
     back = load_robot(path)
     for a, b in zip(jax.tree_util.tree_leaves(changed), jax.tree_util.tree_leaves(back.robot), strict=True):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=2e-16, atol=0)
