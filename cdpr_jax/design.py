@@ -1,0 +1,679 @@
+"""Design optimisation through the equilibrium (issue 11, sec. 3; beyond both papers).
+
+The accuracy paper's worst-case error (acc. Eq. 25: `Delta p_max = max over the modulus box of
+|p(L_T, E) - p_d|`) over a region of poses, as a function of design parameters, and its gradient through
+the implicit adjoints of the models it is made of, so that the design can be optimised:
+
+- a small registry of named design parameters (`PARAMETERS`, one mechanism: a getter, a setter and a
+  default range each; `NAME_shared` is one value for every cable of a per-cable parameter):
+  `exits` (`m x 3`), `exits_z` (the heights of the universal-joint centres `A_i`), `winch_z` (the winch
+  exits' heights on the pillars: `winch_exits[:, 2]`, i.e. the dead length), `area` / `cable_diameter`
+  (one cable family: the area, linear mass, breaking load and tension window of every cable scale
+  together as `d^2`, the modulus stays), `mass` (the platform) and `pretension` (the lower end of the
+  tension window as a fraction of the breaking load);
+- `objective`: per pose `p_d` of the region, the worst case over the vertices of the uncertainty box
+  (the maximum of a near-linear map is at a vertex: `2^k`, vmapped) of `|p(L, E_v) - p_d|`, with `L` the
+  compensated lengths (`compensation.compensate`: the error left after compensation, about `delta p`)
+  or the rigid inverse model's (`Delta p_max`); over the poses the largest, or the smooth p-norm
+  `(mean w_i^p)^(1/p)`. Accessibility of every pose (the inverse model's tension distribution in the
+  window, the compensated equilibrium's tensions in the window, the pulley azimuths within
+  `alpha_max`) enters as a quadratic penalty on the relative violations; the largest violation is
+  reported. Gradients: the envelope theorem for the maxima (the active vertex, the active pose), the
+  implicit adjoints of `compensate`, `inverse_geometry` and `direct_geometry` (forward mode: one
+  tangent per design coordinate) for the rest;
+- `optimise`: projected Adam (optax) in the normalised coordinates `u in [0, 1]^k` of the ranges
+  (`optax.projections.projection_box`), the history per step, the best iterate and a `Status`.
+
+Per pose the terms are one batched program (`engine.map_rows`: buckets, sharding) exported like the
+package's other programs (`exported.Exported`); the aggregation over poses is on the host.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Mapping, Sequence
+from functools import lru_cache
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jaxtyping import Array, Float, Int
+
+from . import uncertainty as unc
+from .batch import compensate_batch, direct_batch, inverse_batch
+from .engine import SMALL, map_rows, put_rows, take_rows
+from .exported import Exported
+from .robot import Robot
+from .solvers import MAPS, Retry
+from .statics import WarmStart, cable_equations, initial_unknowns, inverse_geometry, warm_start
+from .status import Status, failed, first_failed
+
+log = logging.getLogger(__name__)
+
+CLEARANCE_M = 1.0
+"""The smallest height of a universal-joint centre `A_i` above its winch exit `C_i` that a design range
+allows (the dead segment must leave the sheave: lever arm plus radius are ~0.15 m on am15)."""
+
+EXITS_STEP_M = 0.5
+"""Default range of `exits`: each coordinate within this of the robot's, inside the frame."""
+
+WINDOW_TOL = 1e-2
+"""Relative tolerance of the compensated tensions' window (the direct model's `window_tol`)."""
+
+SHARED = "_shared"
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the registry of design parameters
+
+
+class Parameter(NamedTuple):
+    """One named design parameter: its value in a robot, the robot with another value, its default range.
+
+    `put(robot, value)` is applied to the base robot in `PARAMETERS` order (so `pretension`, a fraction of
+    the breaking load, sees the cable family's scaled breaking load); `group` names what it changes (two
+    parameters of one group cannot be varied together)."""
+
+    name: str
+    unit: str
+    group: str
+    get: Callable[[Robot], Array]
+    put: Callable[[Robot, Array], Robot]
+    default_range: Callable[[Robot], tuple[np.ndarray, np.ndarray]]
+    doc: str
+    per_cable: bool = False
+
+
+def _set(robot: Robot, **fields) -> Robot:
+    names = tuple(fields)
+    return eqx.tree_at(lambda r: tuple(getattr(r, k) for k in names), robot, tuple(fields[k] for k in names))
+
+
+def _put_exits(robot: Robot, value) -> Robot:
+    value = jnp.asarray(value, dtype=float).reshape(robot.exits.shape)
+    winch = robot.winch_exits
+    if robot.pulley.kind == "universal":  # the winch exits stay straight below A_i (acc. a_i along z_b)
+        winch = winch.at[:, :2].set(value[:, :2])
+    return _set(robot, exits=value, winch_exits=winch)
+
+
+def _exits_range(robot: Robot):
+    x = np.asarray(robot.exits, dtype=float)
+    lo = np.maximum(x - EXITS_STEP_M, np.asarray(robot.frame_min))
+    hi = np.minimum(x + EXITS_STEP_M, np.asarray(robot.frame_max))
+    lo[:, 2] = np.maximum(lo[:, 2], np.asarray(robot.winch_exits)[:, 2] + CLEARANCE_M)
+    return lo, hi
+
+
+def _exits_z_range(robot: Robot):
+    lo, hi = _exits_range(robot)
+    z = np.asarray(robot.exits)[:, 2]
+    return np.maximum(z - 3.0, lo[:, 2]), hi[:, 2]
+
+
+def _winch_z_range(robot: Robot):
+    z_min = float(np.asarray(robot.frame_min)[2])
+    return np.full(robot.n_cables, z_min), np.asarray(robot.exits)[:, 2] - CLEARANCE_M
+
+
+def _family_scale(robot: Robot, s) -> Robot:
+    """Every cable of the family `s` times thicker in area (`d^2`): area, linear mass, breaking load and
+    the tension window scale, the modulus does not."""
+    return _set(robot, **{k: getattr(robot, k) * s for k in
+                          ("area", "linear_mass", "breaking_load", "tension_min", "tension_max")})
+
+
+def _mean_area(robot: Robot):
+    return jnp.mean(robot.area)
+
+
+def _diameter_mm(area):
+    return 1e3 * jnp.sqrt(4.0 * area / jnp.pi)
+
+
+def _ratio_range(lo: float, hi: float, get):
+    return lambda robot: (lo * np.asarray(get(robot)), hi * np.asarray(get(robot)))
+
+
+def _pretension_range(robot: Robot):
+    f = np.asarray(robot.tension_min) / np.asarray(robot.breaking_load)
+    cap = 0.9 * np.asarray(robot.tension_max) / np.asarray(robot.breaking_load)
+    return np.minimum(0.5 * f, cap), np.minimum(2.0 * f, cap)
+
+
+_BASE = (
+    Parameter(
+        "exits", "m", "exits", lambda r: r.exits, _put_exits, _exits_range,
+        "universal-joint centres A_i (m x 3); universal pulleys keep their winch exits straight below",
+    ),
+    Parameter(
+        "exits_z", "m", "exits", lambda r: r.exits[:, 2],
+        lambda r, v: _set(r, exits=r.exits.at[:, 2].set(v)), _exits_z_range,
+        "heights of the universal-joint centres A_i on the pillars", per_cable=True,
+    ),
+    Parameter(
+        "winch_z", "m", "winch", lambda r: r.winch_exits[:, 2],
+        lambda r, v: _set(r, winch_exits=r.winch_exits.at[:, 2].set(v)), _winch_z_range,
+        "heights of the winch exits C_i on the pillars (the dead length is the height below A_i)",
+        per_cable=True,
+    ),
+    Parameter(
+        "area", "m^2", "cable", _mean_area, lambda r, v: _family_scale(r, v / _mean_area(r)),
+        _ratio_range(0.5, 2.0, _mean_area),
+        "cable area (one family: area, linear mass, breaking load and tension window scale with it)",
+    ),
+    Parameter(
+        "cable_diameter", "mm", "cable", lambda r: _diameter_mm(_mean_area(r)),
+        lambda r, v: _family_scale(r, (v / _diameter_mm(_mean_area(r))) ** 2),
+        _ratio_range(0.5**0.5, 2.0**0.5, lambda r: _diameter_mm(_mean_area(r))),
+        "diameter of the circle of the cable's area, d = sqrt(4 S / pi) (the metallic-equivalent "
+        "diameter for a metallic area); one family, everything scales with d^2",
+    ),
+    Parameter(
+        "mass", "kg", "mass", lambda r: r.mass, lambda r, v: _set(r, mass=jnp.asarray(v, dtype=float)),
+        _ratio_range(0.5, 2.0, lambda r: r.mass), "platform mass",
+    ),
+    Parameter(
+        "pretension", "1", "pretension", lambda r: r.tension_min / r.breaking_load,
+        lambda r, v: _set(r, tension_min=v * r.breaking_load), _pretension_range,
+        "lower end of the tension window as a fraction of the breaking load (am15: 5 %)", per_cable=True,
+    ),
+)
+
+
+def _shared(p: Parameter) -> Parameter:
+    """One value for every cable of the per-cable parameter `p`."""
+
+    def put(robot, v):
+        return p.put(robot, jnp.broadcast_to(jnp.asarray(v, dtype=float), (robot.n_cables,)))
+
+    def default_range(robot):
+        lo, hi = p.default_range(robot)
+        return np.asarray(np.max(lo)), np.asarray(np.min(hi))
+
+    return Parameter(p.name + SHARED, p.unit, p.group, lambda r: jnp.mean(p.get(r)), put, default_range,
+                     p.doc + " (one value for every cable)")
+
+
+PARAMETERS: dict[str, Parameter] = {}
+for _p in _BASE:
+    PARAMETERS[_p.name] = _p
+    if _p.per_cable:
+        PARAMETERS[_p.name + SHARED] = _shared(_p)
+del _p
+
+
+class DesignSpace(eqx.Module):
+    """The varied parameters (`names`, in `PARAMETERS` order) and their ranges (an `uncertainty.Box` over
+    design names: physical `lo`/`hi`, normalised coordinates `u in [0, 1]^k`)."""
+
+    ranges: unc.Box
+    names: tuple[str, ...] = eqx.field(static=True)
+
+    @property
+    def size(self) -> int:
+        return self.ranges.size
+
+    def values(self, robot: Robot) -> dict:
+        """The design parameters of `robot` (physical units)."""
+        return {k: PARAMETERS[k].get(robot) for k in self.names}
+
+    def unit(self, robot: Robot) -> Float[Array, " k"]:
+        """`robot`'s design in normalised coordinates."""
+        return self.ranges.to_unit(self.values(robot))
+
+    def apply(self, robot: Robot, u: Float[Array, " k"]) -> Robot:
+        """`robot` with the design at normalised coordinates `u` (jittable)."""
+        theta = self.ranges.from_unit(jnp.asarray(u, dtype=float))
+        for k in self.names:
+            robot = PARAMETERS[k].put(robot, theta[k])
+        return robot
+
+
+def make_space(robot: Robot, names: Sequence[str], ranges: Mapping[str, tuple] | None = None) -> DesignSpace:
+    """The `DesignSpace` of `names` (each a key of `PARAMETERS`) with their default ranges, or `ranges`
+    (`{name: (lo, hi)}`, broadcast to the parameter's shape). Validated before anything is jitted: unknown
+    or conflicting names (two of one group), empty or inverted ranges, the robot's own value outside its
+    range, winch exits allowed within `CLEARANCE_M` of the exits. Raises `ValueError`."""
+    names = list(dict.fromkeys(names))
+    if not names:
+        raise ValueError("design: give at least one parameter to vary")
+    for k in names:
+        if k not in PARAMETERS:
+            raise ValueError(f"design: unknown parameter {k!r}; expected one of {', '.join(PARAMETERS)}")
+    groups: dict[str, str] = {}
+    for k in names:
+        g = PARAMETERS[k].group
+        if g in groups:
+            raise ValueError(f"design: {groups[g]!r} and {k!r} set the same robot fields; vary one of them")
+        groups[g] = k
+    ranges = dict(ranges or {})
+    for k in ranges:
+        if k not in names:
+            raise ValueError(f"design: a range for {k!r}, which is not varied")
+    names = [k for k in PARAMETERS if k in names]  # the registry's order: setters compose
+    lo, hi = {}, {}
+    for k in names:
+        p = PARAMETERS[k]
+        value = np.asarray(p.get(robot), dtype=float)
+        a, b = ranges[k] if k in ranges else p.default_range(robot)
+        try:
+            a = np.broadcast_to(np.asarray(a, dtype=float), value.shape).copy()
+            b = np.broadcast_to(np.asarray(b, dtype=float), value.shape).copy()
+        except ValueError:
+            raise ValueError(f"design range of {k!r}: cannot broadcast to its shape {value.shape}") from None
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))) or np.any(a > b):
+            raise ValueError(f"design range of {k!r}: need finite lo <= hi, got {a.tolist()} .. {b.tolist()}")
+        if np.any(value < a - 1e-12 * np.abs(a)) or np.any(value > b + 1e-12 * np.abs(b)):
+            raise ValueError(f"design range of {k!r}: the robot's value {value.tolist()} {p.unit} is outside "
+                             f"{a.tolist()} .. {b.tolist()}")
+        if k.startswith(("area", "cable_diameter", "mass")) and np.any(a <= 0):
+            raise ValueError(f"design range of {k!r}: must be > 0, got {a.tolist()}")
+        lo[k], hi[k] = a, b
+    _check_clearance(robot, names, lo, hi)
+    as_jax = lambda d: {k: jnp.asarray(v) for k, v in d.items()}  # noqa: E731
+    box = unc.Box(lo=as_jax(lo), hi=as_jax(hi), names=tuple(names))
+    return DesignSpace(ranges=box, names=tuple(names))
+
+
+def _check_clearance(robot: Robot, names, lo, hi) -> None:
+    """Every design of the ranges keeps each winch exit `CLEARANCE_M` below its universal joint."""
+    exits_lo = np.asarray(robot.exits)[:, 2]
+    winch_hi = np.asarray(robot.winch_exits)[:, 2]
+    for k in names:
+        base = k.removesuffix(SHARED)
+        if base == "exits":
+            exits_lo = np.broadcast_to(lo[k][:, 2], exits_lo.shape)
+        elif base == "exits_z":
+            exits_lo = np.broadcast_to(lo[k], exits_lo.shape)
+        elif base == "winch_z":
+            winch_hi = np.broadcast_to(hi[k], winch_hi.shape)
+    if np.any(winch_hi > exits_lo - CLEARANCE_M + 1e-12):
+        raise ValueError(
+            f"design ranges: a winch exit could come within {CLEARANCE_M:g} m of its universal joint "
+            f"(winch z up to {winch_hi.tolist()}, exits z down to {exits_lo.tolist()}); narrow the ranges"
+        )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the objective at one pose
+
+
+class Settings(eqx.Module):
+    """What the objective computes: the aggregation over poses, the lengths, the penalty weight, the solver
+    of the solves without derivatives (hashable; the compiled terms do not depend on it)."""
+
+    kind: str = eqx.field(static=True, default="max")  # "max" | "pnorm" over the poses
+    p: float = eqx.field(static=True, default=8.0)  # the p-norm's exponent
+    compensated: bool = eqx.field(static=True, default=True)  # lengths: compensated, else rigid IGM
+    penalty: float = eqx.field(static=True, default=100.0)  # m per squared relative violation, per pose
+    strategy: Retry = eqx.field(static=True, default=MAPS)  # the solves without derivatives
+
+    def __check_init__(self):
+        if self.kind not in ("max", "pnorm"):
+            raise ValueError(f"objective: kind must be 'max' or 'pnorm', got {self.kind!r}")
+        if not self.p >= 1:
+            raise ValueError(f"objective: the p-norm's exponent must be >= 1, got {self.p}")
+        if not self.penalty >= 0:
+            raise ValueError(f"objective: the penalty weight must be >= 0, got {self.penalty}")
+
+
+DEFAULT = Settings()
+
+
+class PoseTerms(eqx.Module):
+    """Per pose: the worst case over the box's vertices, the accessibility penalty, their gradients in the
+    normalised design coordinates, the violations, and which vertex is active."""
+
+    worst: Float[Array, ""]  # max over the converged vertices of |p - p_d| (m); NaN where it failed
+    d_worst: Float[Array, " k"]
+    penalty: Float[Array, ""]  # sum of squared relative violations
+    d_penalty: Float[Array, " k"]
+    window: Float[Array, ""]  # largest relative violation of the tension window (inverse model, compensation)
+    pulley: Float[Array, ""]  # largest relative excess of |alpha_i| over alpha_max
+    vertex: Int[Array, ""]  # the active vertex (row of `uncertainty.vertices`)
+    n_failed: Int[Array, ""]  # solves that did not converge (the vertices', the compensation's)
+    lengths: Float[Array, " m"]  # the commanded lengths (compensated or rigid)
+
+
+def _relu(x):
+    return jnp.maximum(x, 0.0)
+
+
+def _violations(robot: Robot, p, inv, tensions, counted=True):
+    """Relative violations (>= 0 where violated) of the pose's accessibility: the inverse model's tension
+    distribution (its force balance residual over `m g`: nonzero when no tensions in the window balance
+    the weight), the compensated tensions at both ends of the useful segments (with `WINDOW_TOL`, over
+    `tension_max`; `counted` 0 leaves them out), the pulley azimuths (over `alpha_max`)."""
+    U = _unit_rows(inv.exit - p)
+    balance = unc.safe_norm(inv.tension @ U + robot.weight) / (robot.mass * robot.g)
+    window = [balance[None]]
+    lo, hi = robot.tension_min * (1 - WINDOW_TOL), robot.tension_max * (1 + WINDOW_TOL)
+    for T in tensions:
+        window += [jnp.where(counted, _relu(lo - T), 0.0) / robot.tension_max,
+                   jnp.where(counted, _relu(T - hi), 0.0) / robot.tension_max]
+    pulley = _relu(jnp.abs(inv.alpha) - robot.pulley.alpha_max) / robot.pulley.alpha_max
+    return jnp.concatenate(window), pulley
+
+
+def _unit_rows(x):
+    return x / jnp.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def _level_basis(p, inv):
+    """A basis of the null space of the inverse model's structure matrix at `p` (unit vectors `U` to the
+    sheave exits `D_i`), differentiable: the projection `(I - U (U^T U)^-1 U^T) R` of a fixed generic
+    `(m, m - 3)` matrix `R`, columns normalised. The tension-level condition `N^T (T_P - tau) = 0` of
+    `compensation.compensate` depends on the subspace only, so its derivatives are the subspace's. (A full
+    SVD, as `compensate` uses, has no derivative in JAX; and the XLA CPU runtime of jax 0.10 was seen to
+    hang on a batched SVD or QR inside this program.)"""
+    U = _unit_rows(inv.exit - p)
+    m = U.shape[0]
+    R = jnp.asarray(np.random.default_rng(0).standard_normal((m, m - 3)))
+    N = R - U @ gauss_solve(U.T @ U, U.T @ R)
+    return N / jnp.linalg.norm(N, axis=0, keepdims=True)
+
+
+def gauss_solve(A: Float[Array, "n n"], B: Float[Array, "n ..."]) -> Float[Array, "n ..."]:
+    """`A^-1 B` by Gaussian elimination with partial pivoting in a `lax.fori_loop` (no LAPACK call:
+    jaxlib 0.10's batched LAPACK kernels (`ParallelBatchMap`) were seen to deadlock the XLA CPU runtime
+    on 2 cores when several run at once, as the many independent solves of the design terms do)."""
+    n = A.shape[0]
+    vector = B.ndim == 1
+    M = jnp.concatenate([A, B[:, None] if vector else B], axis=1)
+    rows = jnp.arange(n)
+
+    def eliminate(k, M):
+        piv = jnp.argmax(jnp.where(rows >= k, jnp.abs(M[:, k]), -1.0))
+        rk, rp = M[k], M[piv]
+        M = M.at[k].set(rp).at[piv].set(rk)
+        f = jnp.where(rows > k, M[:, k] / M[k, k], 0.0)
+        return M - f[:, None] * M[k][None, :]
+
+    M = jax.lax.fori_loop(0, n, eliminate, M)
+    U, Y = M[:, :n], M[:, n:]
+
+    def substitute(i, X):
+        k = n - 1 - i
+        return X.at[k].set((Y[k] - U[k] @ X) / U[k, k])
+
+    X = jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(Y))
+    return X[:, 0] if vector else X
+
+
+def _from_root(equations, robot: Robot, y0):
+    """`y0 - J^-1 equations(robot, y0)`, `J = d equations / dy` at the root `y0` held fixed: one Newton
+    step from a root, whose value is `y0` (to the solve's tolerance) and whose first derivatives in the
+    robot's leaves are the implicit function theorem's, `-J^-1 d equations / d robot`."""
+    y0 = jax.lax.stop_gradient(y0)
+    J = jax.jacfwd(lambda y: equations(jax.lax.stop_gradient(robot), y))(y0)
+    return y0 - gauss_solve(jax.lax.stop_gradient(J), equations(robot, y0))
+
+
+def _direct_equations(lengths):
+    """The direct model's `7 m + 3` equations (acc. Eq. 20) in `y = (p, rest)` at `lengths`."""
+
+    def equations(robot, y):
+        m = robot.n_cables
+        balance, per_cable, q = cable_equations(robot, y[:3], y[3:].reshape(7, m))
+        return jnp.concatenate([balance, per_cable.reshape(-1), q["L_T"] - lengths])
+
+    return equations
+
+
+def _compensation_equations(p_d, inv, N):
+    """The compensation's `7 m` equations (`compensation.compensate`) in the per-cable unknowns `z`."""
+
+    def equations(robot, z):
+        m = robot.n_cables
+        balance, per_cable, q = cable_equations(robot, p_d, z.reshape(7, m))
+        level = N.T @ (q["T_P"] - inv.tension) / (robot.mass * robot.g)
+        return jnp.concatenate([balance, per_cable.reshape(-1), level])
+
+    return equations
+
+
+def pose_terms(robot: Robot, space: DesignSpace, u: Float[Array, " k"], row: dict) -> PoseTerms:
+    """The objective's terms at one pose for the design `u` of `space` on `robot`, from the solves made
+    without derivatives (`row`: the pose `p_d`; `compensated` (bool); the compensated equilibrium
+    `nominal` (a `WarmStart`; with rigid lengths any finite one, unused); the active vertex's moduli `E`
+    and equilibrium `vertex` (a `WarmStart`); `ok`, `vertex_index`, `n_failed`). Derivatives in `u`
+    (forward mode, one tangent per coordinate): the inverse model's (implicit), the compensated lengths'
+    (`_from_root` on the compensation's equations at the compensated equilibrium), the active vertex's
+    (`_from_root` on the direct model's equations at its equilibrium, with those lengths): the envelope
+    theorem, the gradient of a max is the active vertex's. Jittable, vmappable over rows; one program
+    for both kinds of lengths."""
+    p_d, compensated = row["p_d"], row["compensated"]
+
+    def terms(u):
+        r = space.apply(robot, u)
+        inv = inverse_geometry(r, p_d)
+        z0 = initial_unknowns(r, row["nominal"])[3:]
+        z = _from_root(_compensation_equations(p_d, inv, _level_basis(p_d, inv)), r, z0)
+        q = cable_equations(r, p_d, z.reshape(7, r.n_cables))[2]
+        L = jnp.where(compensated, q["L_T"], inv.lengths)
+        window, pulley = _violations(r, p_d, inv, (q["T_P"], q["T_D"]), compensated)
+        pen = jnp.sum(window**2) + jnp.sum(pulley**2)
+        r_v = r.with_modulus(row["E"])
+        y = _from_root(_direct_equations(L), r_v, initial_unknowns(r_v, row["vertex"]))
+        worst = unc.safe_norm(y[:3] - p_d)
+        return jnp.stack([worst, pen]), (worst, pen, jnp.max(window), jnp.max(pulley), L)
+
+    jac, (worst, pen, window, pulley, L) = jax.jacfwd(terms, has_aux=True)(u)
+    ok = row["ok"] & jnp.all(jnp.isfinite(jac))
+    return PoseTerms(jnp.where(ok, worst, jnp.nan), jnp.where(ok, jac[0], 0.0), pen,
+                     jnp.where(jnp.isfinite(jac[1]), jac[1], 0.0), window, pulley, row["vertex_index"],
+                     row["n_failed"], jax.lax.stop_gradient(L))
+
+
+@lru_cache(maxsize=1)
+def _terms_fn():
+    def one(shared, row):
+        robot, space, u = shared
+        return pose_terms(robot, space, u, row)
+
+    return Exported("design_terms", jax.jit(jax.vmap(one, in_axes=(None, 0))))
+
+
+def check_box(box: unc.Box) -> unc.Box:
+    """The uncertainty box of the objective: a modulus box (`uncertainty.modulus_box` or `make_box` with
+    `E` only), whose vertices are rows of moduli; else `ValueError`."""
+    if tuple(box.names) != ("E",):
+        raise ValueError(f"design: the uncertainty box must bound the moduli E only, got {list(box.names)}")
+    return box
+
+
+def terms_batch(robot: Robot, space: DesignSpace, box: unc.Box, u, points, settings: Settings = DEFAULT,
+                *, sharding="auto") -> PoseTerms:
+    """`pose_terms` at every row of `points` (host arrays out). The solves without derivatives go through
+    the package's batched programs (`batch.inverse_batch`, `compensate_batch`, `direct_batch`: the
+    compensated equilibrium, then every vertex of the box at every pose from the inverse model's rigid
+    start), the terms through one more (`engine.map_rows`, calls of `engine.SMALL` poses)."""
+    points = np.asarray(points, dtype=float)
+    n, m = len(points), robot.n_cables
+    u = jnp.asarray(u, dtype=float)
+    r = space.apply(robot, u)
+    inv = inverse_batch(r, points)
+    if settings.compensated:
+        c = compensate_batch(r, points)
+        L, solved = np.asarray(c.lengths), ~failed(c.status)
+        nominal = direct_batch(r, L, None, inv, strategy=settings.strategy)  # NaN lengths: not converged
+        solved &= ~failed(nominal.status)
+    else:
+        L, solved = np.asarray(inv.lengths), np.asarray(inv.converged)
+        nominal = None
+    lo, hi = np.asarray(box.lo["E"], dtype=float), np.asarray(box.hi["E"], dtype=float)
+    E = lo + unc.vertices(box.size) * (hi - lo)  # (2^m, m): the box's vertices
+    nv = len(E)
+    err = np.full((n, nv), -np.inf)  # |p - p_d| at each converged vertex
+    n_failed = np.ones(n, dtype=np.int32)
+    warm = WarmStart(np.full((n, 3), np.nan), *[np.full((n, m), np.nan) for _ in range(7)])
+    idx = np.flatnonzero(solved)  # the poses whose lengths exist: every vertex of the box at each
+    if len(idx):
+        pose = np.repeat(idx, nv)
+        d = direct_batch(r, L[pose], np.tile(E, (len(idx), 1)), take_rows(inv, pose),
+                         strategy=settings.strategy)
+        ok = ~failed(d.status)
+        dist = np.linalg.norm(np.asarray(d.p) - points[pose], axis=-1)
+        err[idx] = np.where(ok, dist, -np.inf).reshape(-1, nv)
+        n_failed[idx] = (~ok).reshape(-1, nv).sum(axis=1)
+        j = np.argmax(err[idx], axis=1)
+        warm = put_rows(warm, idx, take_rows(warm_start(d), j + nv * np.arange(len(idx))))
+    j = np.argmax(err, axis=1)
+    row = {
+        "p_d": points,
+        "E": E[j],
+        "vertex": warm,
+        "compensated": np.full(n, settings.compensated),
+        "nominal": warm_start(nominal) if nominal is not None else warm,
+        "ok": solved & np.isfinite(err).any(axis=1),
+        "vertex_index": j.astype(np.int32),
+        "n_failed": n_failed,
+    }
+    row = jax.tree_util.tree_map(lambda x: np.nan_to_num(np.asarray(x)), row)  # failed rows: finite inputs
+    structure = dataclasses.replace(robot, name="")  # the name changes nothing computed: one program
+    return map_rows(_terms_fn(), (structure, space, u), row, cap=SMALL, sharding=sharding)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the objective over a region
+
+
+class ObjectiveValue(NamedTuple):
+    """The objective at one design (host values; lengths in m)."""
+
+    value: float  # error + penalty: what is minimised
+    grad: np.ndarray  # d value / d u (normalised coordinates)
+    error: float  # the largest (or p-norm of the) per-pose worst case, m
+    penalty: float
+    violation: float  # the largest relative violation of accessibility over the poses
+    window: float  # ... of the tension window
+    pulley: float  # ... of the pulley limits
+    n_failed: int  # solves that did not converge (their poses are left out of the error)
+    worst: np.ndarray  # per pose (m)
+    status: int  # a `Status`: NOT_CONVERGED, TENSION_WINDOW, PULLEY_LIMIT (a violation > tol) or CONVERGED
+
+
+def aggregate(t: PoseTerms, settings: Settings, *, tol: float = 1e-6) -> ObjectiveValue:
+    """The objective over the poses from their terms: the largest worst case (its gradient: the active
+    pose's) or `(mean w_i^p)^(1/p)` (gradient `mean((w_i / J)^(p-1) dw_i)`), plus `penalty` times the sum of
+    the poses' penalties. Poses whose worst case failed are left out (`n_failed`)."""
+    w = np.asarray(t.worst, dtype=float)
+    dw = np.asarray(t.d_worst, dtype=float)
+    ok = np.isfinite(w)
+    if not ok.any():
+        error, g = float("nan"), np.zeros(dw.shape[1])
+    elif settings.kind == "max":
+        i = int(np.argmax(np.where(ok, w, -np.inf)))
+        error, g = float(w[i]), dw[i]
+    else:
+        wk, dk = w[ok], dw[ok]
+        error = float(np.mean(wk**settings.p) ** (1.0 / settings.p))
+        g = np.mean((wk / error)[:, None] ** (settings.p - 1) * dk, axis=0) if error > 0 else 0.0 * dk[0]
+    pen = float(settings.penalty * np.sum(t.penalty))
+    g_pen = settings.penalty * np.sum(np.asarray(t.d_penalty), axis=0)
+    window, pulley = float(np.max(t.window)), float(np.max(t.pulley))
+    n_failed = int(np.sum(t.n_failed))
+    status = int(first_failed({Status.NOT_CONVERGED: n_failed > 0, Status.TENSION_WINDOW: window > tol,
+                               Status.PULLEY_LIMIT: pulley > tol}))
+    return ObjectiveValue(error + pen, g + g_pen, error, pen, max(window, pulley), window, pulley, n_failed,
+                          w, status)
+
+
+def check_points(robot: Robot, points) -> np.ndarray:
+    """`points` as `(n, 3)` finite poses inside the frame, or `ValueError`."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise ValueError(f"region: expected poses of shape (n, 3), n >= 1, got {points.shape}")
+    lo, hi = np.asarray(robot.frame_min), np.asarray(robot.frame_max)
+    bad = ~np.all(np.isfinite(points) & (points >= lo - 1e-9) & (points <= hi + 1e-9), axis=1)
+    if bad.any():
+        raise ValueError(f"region: {int(bad.sum())} pose(s) outside the frame {lo.tolist()}..{hi.tolist()}, "
+                         f"e.g. {points[bad][0].tolist()}")
+    return points
+
+
+def objective(robot: Robot, space: DesignSpace, points, box: unc.Box, u=None,
+              settings: Settings = DEFAULT) -> ObjectiveValue:
+    """The objective over the region `points` at the design `u` of `space` (default: `robot`'s own), its
+    gradient in `u`, the accessibility violation and a status (see `aggregate`)."""
+    points = check_points(robot, points)
+    check_box(box)
+    u = space.unit(robot) if u is None else jnp.asarray(u, dtype=float)
+    return aggregate(terms_batch(robot, space, box, u, points, settings), settings)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the optimisation
+
+
+class DesignResult(NamedTuple):
+    """`optimise`'s result: the designs before and after (normalised and physical), the robot after, the
+    objective at both, the history per step and a status (`Status`: the final objective's)."""
+
+    names: tuple[str, ...]
+    u_before: np.ndarray
+    u_after: np.ndarray
+    parameters_before: dict
+    parameters_after: dict
+    robot: Robot  # the robot with the design after
+    before: ObjectiveValue
+    after: ObjectiveValue
+    history: dict  # per step: "value", "error", "violation" (m, m, 1) and "u" (steps, k)
+    best_step: int
+    status: int
+
+
+def _physical(space: DesignSpace, u) -> dict:
+    return {k: np.asarray(v) for k, v in space.ranges.from_unit(jnp.asarray(u)).items()}
+
+
+def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.Box, *, steps: int = 20,
+             learning_rate: float = 0.05, settings: Settings = DEFAULT, ranges: Mapping | None = None,
+             tol: float = 1e-6) -> DesignResult:
+    """Minimise the objective over `points` in the design `names` (or a `DesignSpace`) by projected Adam
+    in normalised coordinates (`learning_rate`: a fraction of each range per step), `steps` gradient
+    steps. The result is the best iterate (the lowest objective among those whose violation is at most
+    `tol` and whose solves converged, else the lowest), evaluated again."""
+    if steps < 0 or not learning_rate > 0:
+        raise ValueError(f"optimise: need steps >= 0 and learning_rate > 0, got {steps}, {learning_rate}")
+    space = names if isinstance(names, DesignSpace) else make_space(robot, names, ranges)
+    points = check_points(robot, points)
+    check_box(box)
+    opt = optax.adam(learning_rate)
+    u = jnp.clip(space.unit(robot), 0.0, 1.0)
+    state = opt.init(u)
+    hist = {"value": [], "error": [], "violation": [], "u": []}
+    evals = []
+    for t in range(steps + 1):
+        ev = aggregate(terms_batch(robot, space, box, u, points, settings), settings, tol=tol)
+        evals.append(ev)
+        for k, v in zip(hist, (ev.value, ev.error, ev.violation, np.asarray(u)), strict=True):
+            hist[k].append(v)
+        log.info("design step %d: objective %.4f mm (error %.4f mm, violation %.2e)", t, 1e3 * ev.value,
+                 1e3 * ev.error, ev.violation)
+        if t == steps:
+            break
+        upd, state = opt.update(jnp.asarray(ev.grad), state, u)
+        u = optax.projections.projection_box(optax.apply_updates(u, upd), 0.0, 1.0)
+    ok = np.array([e.status == Status.CONVERGED and np.isfinite(e.value) for e in evals])
+    vals = np.array([e.value if np.isfinite(e.value) else np.inf for e in evals])
+    best = int(np.argmin(np.where(ok, vals, np.inf))) if ok.any() else int(np.argmin(vals))
+    u_best = hist["u"][best]
+    return DesignResult(
+        names=space.names,
+        u_before=hist["u"][0],
+        u_after=u_best,
+        parameters_before=_physical(space, hist["u"][0]),
+        parameters_after=_physical(space, u_best),
+        robot=space.apply(robot, jnp.asarray(u_best)),
+        before=evals[0],
+        after=evals[best],
+        history={k: np.asarray(v) for k, v in hist.items()},
+        best_step=best,
+        status=evals[best].status,
+    )
