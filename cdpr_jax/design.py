@@ -1,31 +1,36 @@
 """Design optimisation through the equilibrium (issue 11, sec. 3; beyond both papers).
 
 The accuracy paper's worst-case error (acc. Eq. 25: `Delta p_max = max over the modulus box of
-|p(L_T, E) - p_d|`) over a region of poses, as a function of design parameters, and its gradient through
-the implicit adjoints of the models it is made of, so that the design can be optimised:
+|p(L_T, E) - p_d|`) over a region of poses, as a function of design parameters, and its gradient, so that
+the design can be optimised:
 
 - a small registry of named design parameters (`PARAMETERS`, one mechanism: a getter, a setter and a
   default range each; `NAME_shared` is one value for every cable of a per-cable parameter):
   `exits` (`m x 3`), `exits_z` (the heights of the universal-joint centres `A_i`), `winch_z` (the winch
-  exits' heights on the pillars: `winch_exits[:, 2]`, i.e. the dead length), `area` / `cable_diameter`
-  (one cable family: the area, linear mass, breaking load and tension window of every cable scale
-  together as `d^2`, the modulus stays), `mass` (the platform) and `pretension` (the lower end of the
-  tension window as a fraction of the breaking load);
-- `objective`: per pose `p_d` of the region, the worst case over the vertices of the uncertainty box
-  (the maximum of a near-linear map is at a vertex: `2^k`, vmapped) of `|p(L, E_v) - p_d|`, with `L` the
+  exits' heights on the pillars, `winch_exits[:, 2]`: the dead length), `area` / `cable_diameter` (one
+  cable family: the area, linear mass, breaking load and tension window of every cable scale together as
+  `d^2`, the modulus stays), `mass` (the platform) and `pretension` (the lower end of the tension window
+  as a fraction of the breaking load);
+- `objective`: per pose `p_d` of the region, the worst case over the vertices of the modulus box (the
+  maximum of a near-linear map is at a vertex: `2^m` solves) of `|p(L, E_v) - p_d|`, with `L` the
   compensated lengths (`compensation.compensate`: the error left after compensation, about `delta p`)
   or the rigid inverse model's (`Delta p_max`); over the poses the largest, or the smooth p-norm
   `(mean w_i^p)^(1/p)`. Accessibility of every pose (the inverse model's tension distribution in the
   window, the compensated equilibrium's tensions in the window, the pulley azimuths within
-  `alpha_max`) enters as a quadratic penalty on the relative violations; the largest violation is
-  reported. Gradients: the envelope theorem for the maxima (the active vertex, the active pose), the
-  implicit adjoints of `compensate`, `inverse_geometry` and `direct_geometry` (forward mode: one
-  tangent per design coordinate) for the rest;
-- `optimise`: projected Adam (optax) in the normalised coordinates `u in [0, 1]^k` of the ranges
-  (`optax.projections.projection_box`), the history per step, the best iterate and a `Status`.
+  `alpha_max`) enters as an exact penalty on the most violating pose's relative violations (with a
+  weight above the constraints' multipliers the penalised minimum is the constrained one); the largest
+  violation is reported;
+- gradients: the envelope theorem for the maxima (the active vertex, the active pose); the inverse
+  model's implicit adjoint; for the compensated lengths and the active vertex's equilibrium, one Newton
+  step from the converged root of their equations (`statics.cable_equations`), whose first derivatives
+  are the implicit function theorem's (`_from_root`), in forward mode (one tangent per design
+  coordinate). The roots come from the package's batched solves (`batch.compensate_batch`,
+  `direct_batch`), without derivatives;
+- `optimise`: projected Adam (optax, `optax.projections.projection_box`) in the normalised
+  coordinates `u in [0, 1]^k` of the ranges, the history per step, the best iterate and a `Status`.
 
-Per pose the terms are one batched program (`engine.map_rows`: buckets, sharding) exported like the
-package's other programs (`exported.Exported`); the aggregation over poses is on the host.
+The per-pose terms are one batched program (`engine.map_rows`) exported like the package's others
+(`exported.Exported`); the aggregation over the poses is on the host.
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ from .batch import compensate_batch, direct_batch, inverse_batch
 from .engine import SMALL, map_rows, put_rows, take_rows
 from .exported import Exported
 from .robot import Robot
+from .search import DEFAULT as SEARCH
+from .search import SearchSettings, worst_case_batch
 from .solvers import MAPS, Retry
 from .statics import WarmStart, cable_equations, initial_unknowns, inverse_geometry, warm_start
 from .status import Status, failed, first_failed
@@ -63,6 +70,12 @@ EXITS_STEP_M = 0.5
 
 WINDOW_TOL = 1e-2
 """Relative tolerance of the compensated tensions' window (the direct model's `window_tol`)."""
+
+BALANCE_TOL = 1e-9
+"""The inverse model's force balance residual (over `m g`) below which its tensions balance the weight."""
+
+VIOLATION_TOL = 1e-4
+"""A design whose largest relative violation is at most this keeps every pose accessible (`Status`)."""
 
 SHARED = "_shared"
 
@@ -310,7 +323,7 @@ class Settings(eqx.Module):
     kind: str = eqx.field(static=True, default="max")  # "max" | "pnorm" over the poses
     p: float = eqx.field(static=True, default=8.0)  # the p-norm's exponent
     compensated: bool = eqx.field(static=True, default=True)  # lengths: compensated, else rigid IGM
-    penalty: float = eqx.field(static=True, default=100.0)  # m per squared relative violation, per pose
+    penalty: float = eqx.field(static=True, default=0.5)  # m per unit of the largest relative violation
     strategy: Retry = eqx.field(static=True, default=MAPS)  # the solves without derivatives
 
     def __check_init__(self):
@@ -331,7 +344,7 @@ class PoseTerms(eqx.Module):
 
     worst: Float[Array, ""]  # max over the converged vertices of |p - p_d| (m); NaN where it failed
     d_worst: Float[Array, " k"]
-    penalty: Float[Array, ""]  # sum of squared relative violations
+    penalty: Float[Array, ""]  # sum of the relative violations
     d_penalty: Float[Array, " k"]
     window: Float[Array, ""]  # largest relative violation of the tension window (inverse model, compensation)
     pulley: Float[Array, ""]  # largest relative excess of |alpha_i| over alpha_max
@@ -351,7 +364,7 @@ def _violations(robot: Robot, p, inv, tensions, counted=True):
     `tension_max`; `counted` 0 leaves them out), the pulley azimuths (over `alpha_max`)."""
     U = _unit_rows(inv.exit - p)
     balance = unc.safe_norm(inv.tension @ U + robot.weight) / (robot.mass * robot.g)
-    window = [balance[None]]
+    window = [_relu(balance - BALANCE_TOL)[None]]
     lo, hi = robot.tension_min * (1 - WINDOW_TOL), robot.tension_max * (1 + WINDOW_TOL)
     for T in tensions:
         window += [jnp.where(counted, _relu(lo - T), 0.0) / robot.tension_max,
@@ -457,7 +470,7 @@ def pose_terms(robot: Robot, space: DesignSpace, u: Float[Array, " k"], row: dic
         q = cable_equations(r, p_d, z.reshape(7, r.n_cables))[2]
         L = jnp.where(compensated, q["L_T"], inv.lengths)
         window, pulley = _violations(r, p_d, inv, (q["T_P"], q["T_D"]), compensated)
-        pen = jnp.sum(window**2) + jnp.sum(pulley**2)
+        pen = jnp.sum(window) + jnp.sum(pulley)
         r_v = r.with_modulus(row["E"])
         y = _from_root(_direct_equations(L), r_v, initial_unknowns(r_v, row["vertex"]))
         worst = unc.safe_norm(y[:3] - p_d)
@@ -558,10 +571,12 @@ class ObjectiveValue(NamedTuple):
     status: int  # a `Status`: NOT_CONVERGED, TENSION_WINDOW, PULLEY_LIMIT (a violation > tol) or CONVERGED
 
 
-def aggregate(t: PoseTerms, settings: Settings, *, tol: float = 1e-6) -> ObjectiveValue:
+def aggregate(t: PoseTerms, settings: Settings, *, tol: float = VIOLATION_TOL) -> ObjectiveValue:
     """The objective over the poses from their terms: the largest worst case (its gradient: the active
-    pose's) or `(mean w_i^p)^(1/p)` (gradient `mean((w_i / J)^(p-1) dw_i)`), plus `penalty` times the sum of
-    the poses' penalties. Poses whose worst case failed are left out (`n_failed`)."""
+    pose's) or `(mean w_i^p)^(1/p)` (gradient `mean((w_i / J)^(p-1) dw_i)`), plus `penalty` times the largest
+    of the poses' penalties (an exact L-infinity penalty: its gradient is the most violating pose's, of the
+    size of the error's, so that Adam's moments are not swamped when a step leaves the accessible set).
+    Poses whose worst case failed are left out (`n_failed`)."""
     w = np.asarray(t.worst, dtype=float)
     dw = np.asarray(t.d_worst, dtype=float)
     ok = np.isfinite(w)
@@ -574,8 +589,9 @@ def aggregate(t: PoseTerms, settings: Settings, *, tol: float = 1e-6) -> Objecti
         wk, dk = w[ok], dw[ok]
         error = float(np.mean(wk**settings.p) ** (1.0 / settings.p))
         g = np.mean((wk / error)[:, None] ** (settings.p - 1) * dk, axis=0) if error > 0 else 0.0 * dk[0]
-    pen = float(settings.penalty * np.sum(t.penalty))
-    g_pen = settings.penalty * np.sum(np.asarray(t.d_penalty), axis=0)
+    v = np.asarray(t.penalty, dtype=float)
+    i = int(np.argmax(v))
+    pen, g_pen = float(settings.penalty * v[i]), settings.penalty * np.asarray(t.d_penalty)[i]
     window, pulley = float(np.max(t.window)), float(np.max(t.pulley))
     n_failed = int(np.sum(t.n_failed))
     status = int(first_failed({Status.NOT_CONVERGED: n_failed > 0, Status.TENSION_WINDOW: window > tol,
@@ -633,18 +649,21 @@ def _physical(space: DesignSpace, u) -> dict:
 
 
 def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.Box, *, steps: int = 20,
-             learning_rate: float = 0.05, settings: Settings = DEFAULT, ranges: Mapping | None = None,
-             tol: float = 1e-6) -> DesignResult:
+             learning_rate: float = 0.1, b1: float = 0.5, settings: Settings = DEFAULT,
+             ranges: Mapping | None = None, tol: float = VIOLATION_TOL) -> DesignResult:
     """Minimise the objective over `points` in the design `names` (or a `DesignSpace`) by projected Adam
-    in normalised coordinates (`learning_rate`: a fraction of each range per step), `steps` gradient
-    steps. The result is the best iterate (the lowest objective among those whose violation is at most
-    `tol` and whose solves converged, else the lowest), evaluated again."""
-    if steps < 0 or not learning_rate > 0:
-        raise ValueError(f"optimise: need steps >= 0 and learning_rate > 0, got {steps}, {learning_rate}")
+    in normalised coordinates, `steps` gradient steps (`learning_rate`: a fraction of each range per step,
+    cosine-decayed to a tenth; `b1` Adam's first-moment decay: a short memory, so that the penalty's push
+    back from a step that left the accessible set does not last for many steps). The result is the best
+    iterate: the lowest objective among those whose solves converged and whose violation is at most `tol`,
+    else the lowest."""
+    if steps < 0 or not learning_rate > 0 or not 0 <= b1 < 1:
+        raise ValueError(f"optimise: need steps >= 0, learning_rate > 0 and 0 <= b1 < 1, got {steps}, "
+                         f"{learning_rate}, {b1}")
     space = names if isinstance(names, DesignSpace) else make_space(robot, names, ranges)
     points = check_points(robot, points)
     check_box(box)
-    opt = optax.adam(learning_rate)
+    opt = optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1), b1=b1)
     u = jnp.clip(space.unit(robot), 0.0, 1.0)
     state = opt.init(u)
     hist = {"value": [], "error": [], "violation": [], "u": []}
@@ -677,3 +696,40 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
         best_step=best,
         status=evals[best].status,
     )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# verification
+
+
+class Verification(NamedTuple):
+    """The worst case at every pose of a region, by the independent worst-case search (host arrays, m)."""
+
+    worst: np.ndarray  # per pose; NaN where the pose is not accessible or the search failed there
+    accessible: np.ndarray  # the inverse model's accessibility (and the lengths exist)
+    n_failed: int  # the search's solves that did not converge, over every pose
+
+    @property
+    def max(self) -> float:
+        return float(np.nanmax(self.worst)) if np.isfinite(self.worst).any() else float("nan")
+
+
+def verify(robot: Robot, box: unc.Box, points, *, compensated: bool = True,
+           settings: SearchSettings = SEARCH) -> Verification:
+    """The worst case over `box` at every pose of `points` for `robot` (e.g. an optimised design), by
+    `search.worst_case_batch` (the staged search over the whole box, not only its vertices), the platform
+    commanded with the compensated lengths (`compensated`) or the rigid inverse model's, errors from the
+    pose: what `objective` computes, by another method, on any grid (a denser one, a full map)."""
+    points = check_points(robot, points)
+    inv = inverse_batch(robot, points)
+    L = np.asarray(compensate_batch(robot, points).lengths) if compensated else np.asarray(inv.lengths)
+    ok = np.asarray(inv.accessible) & np.all(np.isfinite(L), axis=1)
+    worst = np.full(len(points), np.nan)
+    idx = np.flatnonzero(ok)
+    n_failed = 0
+    if len(idx):
+        rows = eqx.tree_at(lambda i: i.lengths, take_rows(inv, idx), L[idx])
+        wc = worst_case_batch(robot, box, rows, points[idx], settings=settings)
+        worst[idx] = np.where(failed(wc.status), np.nan, wc.value)
+        n_failed = int(np.sum(wc.n_failed))
+    return Verification(worst, ok, n_failed)

@@ -337,6 +337,38 @@ def build_parser() -> argparse.ArgumentParser:
         "--region", required=True, metavar="X0,X1,Y0,Y1,Z0,Z1", help="box of poses (m) the objective covers"
     )
     _modulus_box_args(dg)
+    dg.add_argument("--grid", default="3,3,3", metavar="NX,NY,NZ", help="poses of the region per axis")
+    dg.add_argument(
+        "--verify-grid",
+        default=None,
+        metavar="NX,NY,NZ",
+        help="the denser grid of the region on which the worst-case search checks the design before and "
+        "after (default: 2 n - 1 per axis of --grid)",
+    )
+    dg.add_argument(
+        "--objective",
+        choices=["max", "pnorm"],
+        default="max",
+        help="over the poses: the largest worst case, or the smooth p-norm (mean w^p)^(1/p)",
+    )
+    dg.add_argument("--p", type=float, default=8.0, help="the p-norm's exponent (with --objective pnorm)")
+    dg.add_argument(
+        "--uncompensated",
+        action="store_true",
+        help="command the rigid inverse model's lengths (the objective is Delta p_max) instead of the "
+        "compensated ones (the error left after compensation)",
+    )
+    dg.add_argument("--steps", type=int, default=30, help="projected Adam steps")
+    dg.add_argument(
+        "--learning-rate", type=float, default=0.1, help="Adam's step, a fraction of each parameter's range"
+    )
+    dg.add_argument(
+        "--range",
+        action="append",
+        default=None,
+        metavar="NAME=LO,HI",
+        help="the allowed range of a varied parameter (repeat for several; default: the registry's)",
+    )
     dg.add_argument("--json", action="store_true", help="print the result as JSON")
     dg.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the optimised robot file")
     # --- end design ---

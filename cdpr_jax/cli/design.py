@@ -1,0 +1,157 @@
+"""`cdpr-jax design`: optimise design parameters for the worst-case error over a region of poses
+(`design.optimise`), and check the result with the worst-case search on a denser grid (`design.verify`).
+
+The region is a box gridded by `--grid`; the objective is the worst case over the modulus box's vertices
+at each pose, after compensation (or with the rigid lengths, `--uncompensated`), aggregated by its
+maximum or a p-norm, every pose kept accessible by a penalty. JSON: `objective_before_mm`,
+`objective_after_mm`, `parameters_before`, `parameters_after` (physical units, `units`), `status`,
+`constraint_violation` (the largest relative violation after), `history_mm`, and `verification`: the
+worst case by `search.worst_case_batch` (the whole box, not only its vertices) at every pose of
+`--verify-grid`, before and after. A design whose region is not accessible, a solve that failed or a
+verification pose that is not accessible after is printed on stderr and the exit status is 1.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+
+from .. import status
+from .common import box_from_args, json_text, parse_floats, robot_from_args
+
+
+def _counts(text: str, option: str) -> tuple[int, int, int]:
+    vals = parse_floats(text, option, 3)
+    if not all(v == int(v) and v >= 1 for v in vals):
+        raise ValueError(f"{option}: expected 3 integer counts >= 1, got {text!r}")
+    return tuple(int(v) for v in vals)
+
+
+def _region(robot, text: str) -> np.ndarray:
+    x0, x1, y0, y1, z0, z1 = parse_floats(text, "--region", 6)
+    bounds = np.array([[x0, x1], [y0, y1], [z0, z1]])
+    if np.any(bounds[:, 0] > bounds[:, 1]):
+        raise ValueError(f"--region: expected X0 <= X1, Y0 <= Y1, Z0 <= Z1, got {text!r}")
+    lo, hi = np.asarray(robot.frame_min), np.asarray(robot.frame_max)
+    if np.any(bounds[:, 0] < lo - 1e-9) or np.any(bounds[:, 1] > hi + 1e-9):
+        raise ValueError(f"--region: {text} leaves the frame {lo.tolist()}..{hi.tolist()} of robot "
+                         f"{robot.name!r}")
+    return bounds
+
+
+def _ranges(items) -> dict:
+    out = {}
+    for item in items or ():
+        name, sep, rest = item.partition("=")
+        if not sep:
+            raise ValueError(f"--range: expected NAME=LO,HI, got {item!r}")
+        out[name.strip()] = tuple(parse_floats(rest, f"--range {name}", 2))
+    return out
+
+
+def _plain(params: dict) -> dict:
+    return {k: np.asarray(v).tolist() for k, v in params.items()}
+
+
+def handle(args) -> int:
+    from .. import design
+    from ..workspace import box_grid
+
+    spec, robot, E = robot_from_args(args)
+    if E is not None:
+        robot = robot.with_modulus(E)
+    box = box_from_args(robot, args)
+    bounds = _region(robot, args.region)
+    grid = _counts(args.grid, "--grid")
+    dense = _counts(args.verify_grid, "--verify-grid") if args.verify_grid else tuple(2 * n - 1 for n in grid)
+    if args.steps < 0:
+        raise ValueError(f"--steps: must be >= 0, got {args.steps}")
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        raise ValueError(f"--learning-rate: must be > 0, got {args.learning_rate}")
+    if not (math.isfinite(args.p) and args.p >= 1):
+        raise ValueError(f"--p: must be >= 1, got {args.p}")
+    names = [n.strip() for n in args.vary.split(",") if n.strip()]
+    space = design.make_space(robot, names, _ranges(args.range))
+    settings = design.Settings(kind=args.objective, p=args.p, compensated=not args.uncompensated)
+    points = box_grid(bounds, grid)
+    res = design.optimise(robot, space, points, box, steps=args.steps, learning_rate=args.learning_rate,
+                          settings=settings)
+    vpoints = box_grid(bounds, dense)
+    before = design.verify(robot, box, vpoints, compensated=settings.compensated)
+    after = design.verify(res.robot, box, vpoints, compensated=settings.compensated)
+    mm = lambda x: 1e3 * float(x)  # noqa: E731
+    rep = {
+        "robot": robot.name,
+        "dead_length": robot.dead_length,
+        "vary": list(space.names),
+        "units": {k: design.PARAMETERS[k].unit for k in space.names},
+        "objective": args.objective if args.objective == "max" else f"pnorm (p = {args.p:g})",
+        "compensated": settings.compensated,
+        "region_m": bounds.tolist(),
+        "grid": list(grid),
+        "E_min_pa": np.asarray(box.lo["E"]).tolist(),
+        "E_max_pa": np.asarray(box.hi["E"]).tolist(),
+        "objective_before_mm": mm(res.before.error),
+        "objective_after_mm": mm(res.after.error),
+        "parameters_before": _plain(res.parameters_before),
+        "parameters_after": _plain(res.parameters_after),
+        "ranges": {k: [np.asarray(space.ranges.lo[k]).tolist(), np.asarray(space.ranges.hi[k]).tolist()]
+                   for k in space.names},
+        "constraint_violation": res.after.violation,
+        "constraint_violation_before": res.before.violation,
+        "best_step": res.best_step,
+        "steps": args.steps,
+        "history_mm": (1e3 * res.history["error"]).tolist(),
+        "history_violation": res.history["violation"].tolist(),
+        "failed_solves": res.after.n_failed,
+        "status": status.name(res.status),
+        "verification": {
+            "method": "search.worst_case_batch over the modulus box at every pose of the denser grid",
+            "grid": list(dense),
+            "poses_m": vpoints.tolist(),
+            "before_mm": mm(before.max),
+            "after_mm": mm(after.max),
+            "inaccessible_before": int(np.sum(~before.accessible)),
+            "inaccessible_after": int(np.sum(~after.accessible)),
+            "failed_solves_after": after.n_failed,
+        },
+    }
+    failures = []
+    if res.status != status.Status.CONVERGED:
+        failures.append(f"the design: {status.name(res.status)}: {status.message(res.status)} "
+                        f"(largest relative violation {res.after.violation:.2e})")
+    if np.any(~after.accessible):
+        failures.append(f"verification: {int(np.sum(~after.accessible))} pose(s) of the denser grid are not "
+                        "accessible with the design after")
+    if after.n_failed:
+        failures.append(f"verification: {after.n_failed} solve(s) of the search did not converge")
+    rep["failed_checks"] = failures
+    if args.write_robot:
+        from ..robot_file import write_robot
+
+        how = (f"cdpr-jax design --vary {','.join(space.names)} --region {args.region} --objective "
+               f"{rep['objective']}{' --uncompensated' if args.uncompensated else ''}: worst case "
+               f"{rep['objective_before_mm']:.3f} -> {rep['objective_after_mm']:.3f} mm")
+        rep["wrote"] = str(write_robot(args.write_robot, res.robot, like=spec, provenance={"design": how}))
+    if args.json:
+        print(json_text(rep))
+    else:
+        f = lambda d: ", ".join(f"{k} {np.round(np.asarray(v), 4).tolist()} {rep['units'][k]}"  # noqa: E731
+                                for k, v in d.items())
+        lengths = "compensated" if rep["compensated"] else "rigid"
+        print(f"robot {rep['robot']} (dead length {rep['dead_length']}), region {rep['region_m']} m, grid "
+              f"{rep['grid']}, objective {rep['objective']}, {lengths} lengths")
+        print(f"before: {f(rep['parameters_before'])}: {rep['objective_before_mm']:.3f} mm")
+        print(f"after:  {f(rep['parameters_after'])}: {rep['objective_after_mm']:.3f} mm (step "
+              f"{rep['best_step']} of {rep['steps']}, violation {rep['constraint_violation']:.1e}, status "
+              f"{rep['status']})")
+        v = rep["verification"]
+        print(f"verified by the worst-case search on {v['grid']} poses: {v['before_mm']:.3f} -> "
+              f"{v['after_mm']:.3f} mm")
+        if "wrote" in rep:
+            print(f"wrote {rep['wrote']}")
+    for line in failures:
+        print(f"cdpr-jax: {line}", file=sys.stderr)
+    return 1 if failures else 0
