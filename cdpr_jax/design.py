@@ -500,16 +500,16 @@ def check_box(box: unc.Box) -> unc.Box:
     return box
 
 
-def terms_batch(robot: Robot, space: DesignSpace, box: unc.Box, u, points, settings: Settings = DEFAULT,
-                *, sharding="auto") -> PoseTerms:
-    """`pose_terms` at every row of `points` (host arrays out). The solves without derivatives go through
-    the package's batched programs (`batch.inverse_batch`, `compensate_batch`, `direct_batch`: the
-    compensated equilibrium, then every vertex of the box at every pose from the inverse model's rigid
-    start), the terms through one more (`engine.map_rows`, calls of `engine.SMALL` poses)."""
+def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, settings: Settings = DEFAULT
+                ) -> tuple[dict, np.ndarray]:
+    """The solves without derivatives at the design `u`, through the package's batched programs
+    (`batch.inverse_batch`, `compensate_batch`, `direct_batch`: the compensated equilibrium, then every
+    vertex of the box at every pose from the inverse model's rigid start): `(rows, worst)`, the rows of
+    `pose_terms` and the per-pose worst case over the converged vertices (m; NaN where none converged or
+    the lengths failed): the objective's value alone, what finite differences would evaluate."""
     points = np.asarray(points, dtype=float)
     n, m = len(points), robot.n_cables
-    u = jnp.asarray(u, dtype=float)
-    r = space.apply(robot, u)
+    r = space.apply(robot, jnp.asarray(u, dtype=float))
     inv = inverse_batch(r, points)
     if settings.compensated:
         c = compensate_batch(r, points)
@@ -537,19 +537,34 @@ def terms_batch(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
         j = np.argmax(err[idx], axis=1)
         warm = put_rows(warm, idx, take_rows(warm_start(d), j + nv * np.arange(len(idx))))
     j = np.argmax(err, axis=1)
-    row = {
+    good = solved & np.isfinite(err).any(axis=1)
+    rows = {
         "p_d": points,
-        "E": E[j],
-        "vertex": warm,
         "compensated": np.full(n, settings.compensated),
         "nominal": warm_start(nominal) if nominal is not None else warm,
-        "ok": solved & np.isfinite(err).any(axis=1),
+        "E": E[j],
+        "vertex": warm,
+        "ok": good,
         "vertex_index": j.astype(np.int32),
         "n_failed": n_failed,
     }
-    row = jax.tree_util.tree_map(lambda x: np.nan_to_num(np.asarray(x)), row)  # failed rows: finite inputs
+    rows = jax.tree_util.tree_map(lambda x: np.nan_to_num(np.asarray(x)), rows)  # failed rows: finite inputs
+    return rows, np.where(good, err.max(axis=1), np.nan)
+
+
+def terms_from_roots(robot: Robot, space: DesignSpace, u, rows: dict, *, sharding="auto") -> PoseTerms:
+    """`pose_terms` at every row of `rows` (`solve_roots`), through one batched program (`engine.map_rows`,
+    calls of `engine.SMALL` rows; host arrays out)."""
     structure = dataclasses.replace(robot, name="")  # the name changes nothing computed: one program
-    return map_rows(_terms_fn(), (structure, space, u), row, cap=SMALL, sharding=sharding)
+    shared = (structure, space, jnp.asarray(u, dtype=float))
+    return map_rows(_terms_fn(), shared, rows, cap=SMALL, sharding=sharding)
+
+
+def terms_batch(robot: Robot, space: DesignSpace, box: unc.Box, u, points, settings: Settings = DEFAULT,
+                *, sharding="auto") -> PoseTerms:
+    """`pose_terms` at every pose of `points` (host arrays out): `solve_roots`, then `terms_from_roots`."""
+    rows, _ = solve_roots(robot, space, box, u, points, settings)
+    return terms_from_roots(robot, space, u, rows, sharding=sharding)
 
 
 # ----------------------------------------------------------------------------------------------------------
