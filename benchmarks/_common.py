@@ -11,12 +11,29 @@ import os
 import platform
 import resource
 import sys
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def first_and_best(fn, repeat: int = 3) -> tuple[float, float, object]:
+    """`(first_s, best_s, result)` of `fn()` (blocked until ready) over `1 + repeat` calls: the first call
+    (compile, or load from the cache) and the best steady one."""
+    import jax
+
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t0)
+    return first, best, out
 
 
 def load_average() -> float | None:

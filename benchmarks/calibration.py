@@ -45,7 +45,14 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import add_json_argument, load_average, machine_info, rss_mb, write_results  # noqa: E402
+from _common import (  # noqa: E402
+    add_json_argument,
+    first_and_best,
+    load_average,
+    machine_info,
+    rss_mb,
+    write_results,
+)
 
 SEED = 0
 E_FACTOR = np.array([1.15, 0.9, 1.2, 0.85])
@@ -95,7 +102,6 @@ def scipy_fit(robot, L, P, params, noise=None):
 
 
 def timing_case(robot, params, n, noise, rng) -> dict:
-    import jax
     from statics import _accessible_poses
 
     from cdpr_jax import calibration as cb
@@ -106,20 +112,10 @@ def timing_case(robot, params, n, noise, rng) -> dict:
     truth = {k: truth[k] for k in params}
     P, _ = _accessible_poses(robot, n, rng)
     L, Pm = _synthetic(robot, cb.set_params(robot, truth), np.asarray(P), noise, rng)
-    t0 = time.perf_counter()
-    cal = jax.block_until_ready(cb.calibrate(robot, L, Pm, params))
-    first = time.perf_counter() - t0
-    warm = solve = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        cal = jax.block_until_ready(cb.calibrate(robot, L, Pm, params))
-        warm = min(warm, time.perf_counter() - t0)
+    first, warm, cal = first_and_best(lambda: cb.calibrate(robot, L, Pm, params))
     pb = cb.problem(robot, L, Pm, params)
     fit = cb.solve_compiled(cb.LEAST_SQUARES)
-    for _ in range(3):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fit(pb))
-        solve = min(solve, time.perf_counter() - t0)
+    _, solve, _ = first_and_best(lambda: fit(pb), repeat=2)
     sp = scipy_fit(robot, L, Pm, params)
     est = np.concatenate([np.asarray(cal.estimate[k]).ravel() for k in params])
     E_sp = sp["x"][: robot.n_cables]

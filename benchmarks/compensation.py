@@ -32,7 +32,14 @@ import numpy as np
 from scipy.optimize import root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import add_json_argument, load_average, machine_info, rss_mb, write_results  # noqa: E402
+from _common import (  # noqa: E402
+    add_json_argument,
+    first_and_best,
+    load_average,
+    machine_info,
+    rss_mb,
+    write_results,
+)
 from scipy_statics import (  # noqa: E402
     NV,
     _to_base,
@@ -77,7 +84,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     load = load_average()
 
-    import jax
 
     import cdpr_jax as cj
     from cdpr_jax import status as st
@@ -92,14 +98,7 @@ def main(argv=None) -> int:
     for n in sizes:
         P, _ = _accessible_poses(robot, n, rng)
         P = np.asarray(P)
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(compensate_batch(robot, P, cap=n))
-        first = time.perf_counter() - t0
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            out = jax.block_until_ready(compensate_batch(robot, P, cap=n))
-            best = min(best, time.perf_counter() - t0)
+        first, best, out = first_and_best(lambda P=P, n=n: compensate_batch(robot, P, cap=n))
         status, L = np.asarray(out.status), np.asarray(out.lengths)
         idx = rng.choice(n, size=min(n_scipy, n), replace=False)
         t0 = time.perf_counter()

@@ -34,25 +34,19 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import add_json_argument, load_average, machine_info, rss_mb, write_results  # noqa: E402
+from _common import (  # noqa: E402
+    add_json_argument,
+    first_and_best,
+    load_average,
+    machine_info,
+    rss_mb,
+    write_results,
+)
 
 REGION = np.array([[-2.0, 2.0], [-2.0, 2.0], [3.0, 11.0]])
 DESIGNS = (("winch_z_shared", "cable_diameter"), ("winch_z", "cable_diameter"))
 FD_STEP = 1e-5
 PNORM = 8.0
-
-
-def _best(fn, repeat: int) -> tuple[float, float, object]:
-    """`(first_s, best_s, result)` of `fn()` over `1 + repeat` calls."""
-    t0 = time.perf_counter()
-    out = fn()
-    first = time.perf_counter() - t0
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return first, best, out
 
 
 def main(argv=None) -> int:
@@ -80,11 +74,11 @@ def main(argv=None) -> int:
         space = design.make_space(robot, names)
         u = np.asarray(space.unit(robot))
         k = space.size
-        first, it_s, ev = _best(lambda: design.objective(robot, space, points, box, u), repeat)  # noqa: B023
-        _, roots_s, (rows, worst) = _best(
+        first, it_s, ev = first_and_best(lambda: design.objective(robot, space, points, box, u), repeat)  # noqa: B023
+        _, roots_s, (rows, worst) = first_and_best(
             lambda: design.solve_roots(robot, space, box, u, points, settings), repeat  # noqa: B023
         )
-        _, terms_s, terms = _best(lambda: design.terms_from_roots(robot, space, u, rows), repeat)  # noqa: B023
+        _, terms_s, terms = first_and_best(lambda: design.terms_from_roots(robot, space, u, rows), repeat)  # noqa: B023
         # the check on the smooth p-norm (the max has kinks where symmetric poses tie: there central
         # differences average the one-sided derivatives, the gradient is one of them)
         smooth = design.Settings(kind="pnorm", p=PNORM)
