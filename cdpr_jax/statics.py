@@ -24,7 +24,9 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from . import block_arrow
 from . import pulley as pl
+from .block_arrow import BlockArrow
 from .cable.catenary import span
 from .kinematics import forward_kinematics
 from .robot import Robot, concrete
@@ -394,12 +396,16 @@ def _residual(y, args):
 _NX = 7  # per-cable unknowns (beta, h_u, v_u, L_u, h_d, v_d, L_d)
 
 
-def _block_jacobian(robot: Robot, y, lengths):
-    """Residual and block-arrow Jacobian of `_residual` at `y` (one pose), 10 forward-mode directions.
+def block_jacobian_forward(
+    robot: Robot, y, lengths
+) -> tuple[Float[Array, "3"], Float[Array, "m 7"], BlockArrow]:
+    """`(r_b, r, J)`: residual (platform balance `r_b`, per-cable `r`) and block-arrow Jacobian
+    (`cdpr_jax.block_arrow.BlockArrow`) of the direct model's equations at `y` (one pose), by forward mode
+    in 10 directions.
 
     Cable i's 7 equations and its pull on P depend only on P and its own 7 unknowns, so the directions
-    e_P0..2 and "unknown j of every cable at once" give all blocks:
-    r_b (3,), r (m,7), A (m,7,7) = dr_i/dx_i, C (m,7,3) = dr_i/dP, B (m,3,7) = dr_b/dx_i, D (3,3) = dr_b/dP.
+    e_P0..2 and "unknown j of every cable at once" give all blocks: A (m,7,7) = dr_i/dx_i,
+    C (m,7,3) = dr_i/dP, B (m,3,7) = dr_b/dx_i, D (3,3) = dr_b/dP.
     """
     m = robot.n_cables
     F = _force_scale(robot)
@@ -414,20 +420,19 @@ def _block_jacobian(robot: Robot, y, lengths):
     tR = jnp.concatenate([jnp.zeros((3, _NX, m)), jnp.broadcast_to(jnp.eye(_NX)[:, :, None], (_NX, _NX, m))])
     dres, dpull = jax.vmap(lin)(tP, tR)  # (10, m, 7), (10, m, 3)
     r_b = (jnp.sum(pull, 0) + robot.weight) / F
-    A = jnp.transpose(dres[3:], (1, 2, 0))
-    C = jnp.transpose(dres[:3], (1, 2, 0))
-    B = jnp.transpose(dpull[3:], (1, 2, 0)) / F
-    D = jnp.sum(dpull[:3], 1).T / F
-    return r_b, res, A, C, B, D
+    J = BlockArrow(
+        A=jnp.transpose(dres[3:], (1, 2, 0)),
+        C=jnp.transpose(dres[:3], (1, 2, 0)),
+        B=jnp.transpose(dpull[3:], (1, 2, 0)) / F,
+        D=jnp.sum(dpull[:3], 1).T / F,
+    )
+    return r_b, res, J
 
 
-def _block_arrow_solve(r_b, r, A, C, B, D):
-    """`(d, f)` with `J d = f` in the layout of `y`: per-cable 7x7 LU, 3x3 Schur complement on P."""
-    X = jnp.linalg.solve(A, jnp.concatenate([r[..., None], C], -1))  # (m, 7, 4)
-    u, U = X[..., 0], X[..., 1:]
-    S = D - jnp.einsum("mij,mjk->ik", B, U)
-    dP = jnp.linalg.solve(S, r_b - jnp.einsum("mij,mj->i", B, u))
-    dx = u - jnp.einsum("mij,j->mi", U, dP)
+def _newton_direction(robot: Robot, y, lengths):
+    """`(d, f)`: the Newton step `J d = f` and the residual `f`, both in the layout of `y`."""
+    r_b, r, J = block_jacobian_forward(robot, y, lengths)
+    dP, dx = block_arrow.solve(J, r_b, r)
     return jnp.concatenate([dP, dx.T.reshape(-1)]), jnp.concatenate([r_b, r.T.reshape(-1)])
 
 
@@ -439,7 +444,7 @@ class _BlockArrowNewton(optx.Newton):
     def step(self, fn, y, args, options, state, tags):
         del options, tags
         robot, lengths = args
-        diff, fx = _block_arrow_solve(*_block_jacobian(robot, y, lengths))
+        diff, fx = _newton_direction(robot, y, lengths)
         _, aux = fn(y, args)  # aux only; the unused residual is eliminated by XLA
         # a non-finite step (a diverging iterate) is not taken: the iterate stays finite, so the implicit
         # adjoint's linear solve never sees NaN (lineax raises on it), and `diffsize = inf` keeps the solve
