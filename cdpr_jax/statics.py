@@ -24,7 +24,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from . import block_arrow
+from . import block_arrow, statics_jacobian
 from . import pulley as pl
 from .block_arrow import BlockArrow
 from .cable.catenary import span
@@ -427,6 +427,23 @@ def block_jacobian_forward(
         D=jnp.sum(dpull[:3], 1).T / F,
     )
     return r_b, res, J
+
+
+def block_jacobian(robot: Robot, y, lengths) -> tuple[Float[Array, "3"], Float[Array, "m 7"], BlockArrow]:
+    """`(r_b, r, J)` of `block_jacobian_forward` (same scaling and layouts) in closed form
+    (`cdpr_jax.statics_jacobian`: hand-derived derivatives, elementwise over the cables), equal to it to
+    round-off and several times faster."""
+    P, rest = _unpack(y, robot.n_cables)
+    EA_d, w_d, counted = _dead_terms(robot)
+    return statics_jacobian.block_jacobian(
+        robot, P, rest, lengths, _force_scale(robot), EA_d, w_d, counted, _point_dead_chord(robot)
+    )
+
+
+def residual(robot: Robot, y, lengths) -> Float[Array, " n"]:
+    """The direct model's scaled residual at the unknowns `y` (`3 + 7 m`: platform balance over `m g`, then
+    cable by cable the rows of `block_jacobian`), the function whose root `solve_unknowns` finds."""
+    return _residual(y, (robot, lengths))
 
 
 def _newton_direction(robot: Robot, y, lengths):

@@ -117,6 +117,60 @@ def span(
     return _span_parts(H, V_A, L, EA, w)
 
 
+def span_jacobian(H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: ArrayLike) -> tuple:
+    """`(X, Z, (X_H, X_V, X_L), (Z_H, Z_V, Z_L))`: `span` and its partial derivatives in `(H, V_A, L)`
+    (`V_B = V_A + w L` follows `L`), in closed form, elementwise over arrays of any shape.
+
+    Differentiating Irvine's span (module docstring) with `S = (V_B / T_B - V_A / T_A) / w` and `g / H`
+    (`g` as in `span`: `(1 / (w L)) [asinh(V_B / H) - asinh(V_A / H)] H`):
+
+        X_H = L / EA + L g / H - S     X_V = Z_H = -H L (V_A + V_B) / (T_A T_B (T_A + T_B))
+        Z_V = L / EA + S               X_L = H (1 / EA + 1 / T_B),   Z_L = V_B (1 / EA + 1 / T_B)
+
+    written without `1 / w` or cancellation as `span` is: same sign, `S = H^2 L q / (T_A T_B)` and
+    `g / H = asinhc(w L q) q` with `q = (V_A + V_B) / (V_B T_A + V_A T_B)`; straddling (`V_A < 0 < V_B`),
+    `S = L (V_B T_A - V_A T_B) / (w L T_A T_B)` (both terms positive) and `g / H = asinh(...) / (w L)`;
+    `V_A = V_B = 0` (`span`'s constant `g = 1`), `g / H = S / L = 1 / H`. `w = 0` and `EA = inf` are
+    exact. Equal to `jax.jacfwd(span)` to round-off (tests/test_statics_jacobian.py).
+    """
+    H, V_A, L, EA, w = (jnp.asarray(a, dtype=float) for a in (H, V_A, L, EA, w))
+    X, Z = _span_parts(H, V_A, L, EA, w)
+    wL = w * L
+    V_B = V_A + wL
+    T_A = jnp.hypot(H, V_A)
+    T_B = jnp.hypot(H, V_B)
+    sumV = V_A + V_B
+    sumT = T_A + T_B
+    prodT = T_A * T_B
+    prodT_s = jnp.where(prodT > 0, prodT, 1.0)
+    sumT_s = jnp.where(sumT > 0, sumT, 1.0)
+    pos = H > 0
+    straddle = (V_A < 0) & (V_B > 0)
+    den = V_B * T_A + V_A * T_B
+    degenerate = den == 0
+    ok_s = jnp.invert(straddle | degenerate)
+    q = sumV / jnp.where(ok_s, den, 1.0)
+    gH_same = _asinhc(wL * q) * q
+    S_same = H * H * L * q / prodT_s
+    ok_o = straddle & pos
+    H_o = jnp.where(ok_o, H, 1.0)
+    wL_o = jnp.where(ok_o, wL, 1.0)
+    T_Ao = jnp.where(ok_o, T_A, 1.0)
+    T_Bo = jnp.where(ok_o, T_B, 1.0)
+    num_o = V_B * T_Ao - V_A * T_Bo
+    gH_o = jnp.where(ok_o, jnp.arcsinh(num_o / (H_o * H_o)) / wL_o, 0.0)
+    S_o = jnp.where(ok_o, L * num_o / (wL_o * T_Ao * T_Bo), 0.0)
+    inv_H = jnp.where(pos, 1.0 / jnp.where(pos, H, 1.0), 0.0)
+    gH = jnp.where(straddle, gH_o, jnp.where(degenerate, inv_H, gH_same))
+    S = jnp.where(straddle, S_o, jnp.where(degenerate, L * inv_H, S_same))
+    inv_EA = 1.0 / EA
+    inv_TB = 1.0 / jnp.where(T_B > 0, T_B, 1.0)
+    X_V = -H * L * sumV / (prodT_s * sumT_s)
+    dX = (L * inv_EA + L * gH - S, X_V, H * (inv_EA + inv_TB))
+    dZ = (X_V, L * inv_EA + S, V_B * (inv_EA + inv_TB))
+    return X, Z, dX, dZ
+
+
 def profile(
     H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: ArrayLike, n: int
 ) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
