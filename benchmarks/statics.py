@@ -1,5 +1,6 @@
 """Direct geometrico-catenary model benchmark: `cdpr_jax.statics.direct_geometry` (jit + vmap) against
-scipy `root("hybr")` (fsolve) pose by pose on the same equations written in numpy.
+scipy `root("hybr")` (fsolve) pose by pose on the same equations written in numpy, from 1e3 to 1e6 poses
+(and more) in chunks of a fixed size, so that time and memory per pose can be seen to stay flat.
 
 Robot `am15` (accuracy paper: 4 cables, universal-joint pulleys, elastic dead lengths, E = E_nom). Poses are
 drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m and kept where the inverse model says they are accessible
@@ -7,148 +8,291 @@ drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m and kept where the inverse model 
 from the same warm start (the inverse model at p_ini: straight-cable tensions, unstrained lengths
 l / (1 + T / EA)):
 
-- cdpr_jax: `cdpr_jax.batch.direct_batch` with the maps' strategy `cdpr_jax.solvers.MAPS`, i.e.
-  `jax.jit(jax.vmap(direct_geometry))` over the whole batch of n poses in one call (`cap = n`; optimistix
-  Newton, block-arrow step, at most 6 steps), then Dogleg (128 steps) on the poses that did not converge
-  (a small batch), sharded by the batch engine over every device; `compile_s` is the first call minus
-  the steady time, the steady time the best of 3 calls.
+- cdpr_jax: `cdpr_jax.batch.direct_batch` with the maps' strategy `cdpr_jax.solvers.MAPS` (the fast solver
+  on every row, then the robust one on the rows that did not converge), sharded by the batch engine over
+  every device, called on chunks of `w = min(cap, n)` poses (`--cap`; default 1e4 on a CPU, 1e5 on an
+  accelerator). A case of n poses is a sweep of `ceil(n / w)` chunks, each drawn (with its inverse models,
+  `batch.inverse_batch`, not timed) just before it is solved and dropped after it: only one chunk's inputs
+  and outputs live at a time, so the memory does not grow with n. Each chunk is solved `--repeat` times
+  (default 3) and its best time counts; a chunk of a size not met before is solved once more first, and
+  that call's excess over the best is `compile_s`. `steady_s` is the sum over the chunks.
 - scipy: `benchmarks/scipy_statics.py` (independent numpy implementation), `root(method="hybr")` per pose,
-  on a subset of each batch (its rate is per pose). Its inverse model (the warm start) is not timed, and
-  neither is cdpr_jax's.
+  on `--scipy-poses` poses picked at random over the whole sweep (its rate is per pose). Its inverse model
+  (the warm start) is not timed, and neither is cdpr_jax's.
 
 `max_abs_diff_m`: the largest |p_cdpr_jax - p_scipy| over the compared poses where both converged (the
-poses where only one converged are counted in the JSON). `peak_rss_mb`: the process's
-peak resident memory after the case (monotonic over the run). Results go to benchmarks/results/.
+poses where only one converged are counted in the JSON). Memory per case: `rss_start_mb` (resident size
+before the sweep's steady part), `rss_peak_mb` (the peak during it: the peak is reset after the first
+chunk's compile, `/proc/self/clear_refs`) and `rss_growth_mb` (their difference); `peak_rss_mb` is the
+process's peak so far (monotonic). `chunk_us_per_pose`: the spread of the chunks' times within a case.
+`--resident`: also the fast solver alone (`jax.jit(jax.vmap(direct_geometry))`, no retry) on one chunk
+already on the device, its result left there: the rate without the engine's host copies (padding, transfer,
+gather). Results go to benchmarks/results/.
 
-Usage: python benchmarks/statics.py [--quick] [--json PATH] [--sizes 1000,10000,100000]
+Usage: python benchmarks/statics.py [--quick] [--scaling] [--sizes 1000,10000,100000] [--cap N]
+       [--repeat 3] [--resident] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
+from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import add_json_argument, load_average, machine_info, rss_mb, write_results  # noqa: E402
+from _common import (  # noqa: E402
+    add_json_argument,
+    first_and_best,
+    load_average,
+    machine_info,
+    memory_mb,
+    reset_peak_memory,
+    rss_mb,
+    write_results,
+)
 from scipy_statics import direct_geometry_np, inverse_geometry_np, params_from_robot  # noqa: E402
 
 SEED = 0
+SIZES = "1000,10000,100000"
+SCALING = "1000,10000,100000,1000000"
+CAP = {"cpu": 10_000}
+"""Poses per `direct_batch` call by JAX backend; any other backend (an accelerator): `CAP_ACCELERATOR`."""
+CAP_ACCELERATOR = 100_000
 
 
-def _accessible_poses(robot, n: int, rng, chunk: int = 32768) -> tuple[np.ndarray, object]:
+def _accessible_poses(robot, n: int, rng, *, cap: int):
     """`n` accessible poses drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m (where most of the accessible
-    workspace is), with their inverse models (host arrays; `batch.inverse_batch`, one compile)."""
+    workspace is): their inverse models (host arrays; `batch.inverse_batch` in calls of `cap` rows), drawn
+    in batches sized by the fraction accepted so far (about half of the box is accessible for am15)."""
     import jax
 
     from cdpr_jax.batch import inverse_batch
 
-    keep, total = [], 0
+    keep, total, frac = [], 0, 0.5
+    drawn = accepted = 0
     while total < n:
-        P = rng.uniform([-6.5, -6.5, 3.0], [6.5, 6.5, 14.0], size=(chunk, 3))
-        inv = inverse_batch(robot, P)
+        k = max(256, math.ceil(1.1 * (n - total) / frac))
+        P = rng.uniform([-6.5, -6.5, 3.0], [6.5, 6.5, 14.0], size=(k, 3))
+        inv = inverse_batch(robot, P, cap=cap)
         acc = np.asarray(inv.accessible)
         keep.append(jax.tree_util.tree_map(lambda x, acc=acc: x[acc], inv))
         total += int(acc.sum())
-    inv = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *keep)
-    return inv.p, inv
+        drawn, accepted = drawn + k, accepted + int(acc.sum())
+        frac = max(accepted / drawn, 0.02)
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *keep)
+
+
+def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pick: int, seen: set) -> dict:
+    """Solve `n` fresh accessible poses by `direct_batch` in chunks of `width` (see the module docstring).
+    `seen`: the padded call sizes (`engine.bucket_size`) solved before in this process (compiled). Returns the
+    case's figures and, under `"pick"`, `n_pick` poses picked at random with cdpr_jax's answers there."""
+    from cdpr_jax import status as st
+    from cdpr_jax.batch import direct_batch
+    from cdpr_jax.engine import bucket_size
+    from cdpr_jax.solvers import MAPS
+
+    pick = np.sort(rng.choice(n, size=min(n_pick, n), replace=False))
+    counts, chunk_us, picked = Counter(), [], []
+    steady = compile_s = 0.0
+    steps_sum, steps_max, mem0 = 0, 0, None
+    for j, s in enumerate(range(0, n, width)):
+        k = min(width, n - s)
+        inv = _accessible_poses(robot, k, rng, cap=inverse_cap)
+
+        def solve(inv=inv):
+            return direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=width)
+
+        if bucket_size(k, width) not in seen:
+            first, best, out = first_and_best(solve, repeat)
+            compile_s += max(first - best, 0.0)
+            seen.add(bucket_size(k, width))
+        else:  # compiled: every call counts
+            first, best, out = first_and_best(solve, repeat - 1)
+            best = min(first, best)
+        if j == 0:  # the steady part of the sweep starts after the first chunk's compile
+            reset = reset_peak_memory()
+            mem0 = memory_mb()
+        steady += best
+        chunk_us.append(1e6 * best / k)
+        status = np.asarray(out.status)
+        counts.update(st.counts(status))
+        steps = np.asarray(out.iterations)
+        steps_sum, steps_max = steps_sum + int(steps.sum()), max(steps_max, int(steps.max()))
+        local = pick[(pick >= s) & (pick < s + k)] - s
+        picked.append((np.asarray(inv.p)[local], np.asarray(out.p)[local], status[local]))
+        del out, inv
+    mem1 = memory_mb()
+    return {
+        "n": n,
+        "cap": width,
+        "chunks": len(chunk_us),
+        "repeat": repeat,
+        "steady_s": steady,
+        "compile_s": compile_s,
+        "us_per_pose": 1e6 * steady / n,
+        "cdpr_jax_per_s": n / steady,
+        "chunk_us_per_pose": {"min": min(chunk_us), "median": float(np.median(chunk_us)),
+                              "max": max(chunk_us)},
+        "rss_start_mb": mem0["rss"],
+        "rss_peak_mb": mem1["peak"],
+        "rss_growth_mb": mem1["peak"] - mem0["rss"],
+        "rss_peak_reset": reset,
+        "peak_rss_mb": rss_mb(),
+        "cdpr_jax_status_counts": dict(counts),
+        "cdpr_jax_newton_steps_max": steps_max,
+        "cdpr_jax_newton_steps_mean": steps_sum / n,
+        "pick": tuple(np.concatenate(x) for x in zip(*picked, strict=True)),
+    }
+
+
+def compare_scipy(par, P, p_jax, status) -> dict:
+    """scipy `root("hybr")` pose by pose at `P` (inverse model as the warm start, untimed) against
+    cdpr_jax's `p_jax` (`status` its statuses)."""
+    from cdpr_jax import status as st
+
+    guesses = [inverse_geometry_np(par, p) for p in P]
+    t0 = time.perf_counter()
+    sols = [direct_geometry_np(par, g["L_T"], par["E"], g) for g in guesses]
+    t_scipy = time.perf_counter() - t0
+    ok = np.array([s["success"] for s in sols])
+    both = [i for i, s in enumerate(sols) if s["success"] and not st.failed(status[i])]
+    diff = max((float(np.max(np.abs(sols[i]["p"] - p_jax[i]))) for i in both), default=float("nan"))
+    return {
+        "scipy_per_s": len(P) / t_scipy,
+        "max_abs_diff_m": diff,
+        "scipy_poses": len(P),
+        "scipy_converged": int(ok.sum()),
+        "compared_poses": len(both),
+        "cdpr_jax_not_converged_in_subset": int(np.sum(st.failed(status))),
+        "scipy_nfev_mean": float(np.mean([s["nfev"] for s in sols])),
+    }
+
+
+def resident(robot, n: int, rng, *, repeat: int, inverse_cap: int) -> dict:
+    """The fast solver of `MAPS` alone, `jax.jit(jax.vmap(direct_geometry))` on `n` poses whose inputs are
+    already on the device, the result left there: the kernel's rate without the engine's host copies."""
+    import jax
+
+    from cdpr_jax import status as st
+    from cdpr_jax.solvers import MAPS
+    from cdpr_jax.statics import direct_geometry
+
+    inv = _accessible_poses(robot, n, rng, cap=inverse_cap)
+    fn = jax.jit(jax.vmap(lambda L, g: direct_geometry(robot, L, robot.E, g, solver=MAPS.fast)))
+    args = jax.device_put((inv.lengths, inv))
+    first, best, out = first_and_best(lambda: fn(*args), repeat)
+    status = np.asarray(out.status)
+    return {
+        "n": n,
+        "per_s": n / best,
+        "us_per_pose": 1e6 * best / n,
+        "compile_s": max(first - best, 0.0),
+        "solver": repr(MAPS.fast),
+        "failed": int(np.sum(st.failed(status))),
+        "newton_steps_mean": float(np.mean(np.asarray(out.iterations))),
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="n = 1000 only, 20 scipy poses")
-    ap.add_argument("--sizes", default=None, help="comma-separated batch sizes (default 1000,10000,100000)")
+    ap.add_argument("--sizes", default=None, help=f"comma-separated pose counts (default {SIZES})")
+    ap.add_argument("--scaling", action="store_true", help=f"the scaling row: sizes {SCALING}")
+    ap.add_argument("--cap", type=int, default=None,
+                    help=f"poses per direct_batch call (default {CAP['cpu']} on a CPU, {CAP_ACCELERATOR} "
+                    "on an accelerator)")
+    ap.add_argument("--inverse-cap", type=int, default=None,
+                    help="rows per inverse_batch call drawing the poses (default 256 on a CPU, --cap else)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed calls per chunk, best kept (default 3)")
     ap.add_argument("--scipy-poses", type=int, default=200, help="scipy poses per case (default 200)")
+    ap.add_argument("--resident", action="store_true",
+                    help="also time the fast solver alone on one chunk held on the device")
     add_json_argument(ap, "statics")
     args = ap.parse_args(argv)
+    if args.quick and (args.sizes or args.scaling):
+        ap.error("--quick runs n = 1000 only: not with --sizes or --scaling")
+    if args.sizes and args.scaling:
+        ap.error("--scaling is --sizes " + SCALING + ": give one of them")
+    try:
+        sizes = [1000] if args.quick else [int(s) for s in (SCALING if args.scaling else args.sizes or SIZES)
+                                            .split(",")]
+    except ValueError:
+        ap.error(f"--sizes: expected comma-separated integers, got {args.sizes!r}")
+    for name, value in (("sizes", min(sizes)), ("cap", args.cap), ("inverse-cap", args.inverse_cap),
+                        ("repeat", args.repeat), ("scipy-poses", args.scipy_poses)):
+        if value is not None and value < 1:
+            ap.error(f"--{name}: expected positive integers, got {value}")
     load = load_average()
 
     import jax
 
     import cdpr_jax as cj
-    from cdpr_jax import status as st
-    from cdpr_jax.batch import direct_batch
+    from cdpr_jax.engine import SMALL
     from cdpr_jax.solvers import MAPS
 
-    sizes = [1000] if args.quick else [int(s) for s in (args.sizes or "1000,10000,100000").split(",")]
+    backend = jax.default_backend()
+    cap = args.cap or CAP.get(backend, CAP_ACCELERATOR)
+    inverse_cap = args.inverse_cap or (SMALL if backend == "cpu" else cap)
     n_scipy = 20 if args.quick else args.scipy_poses
     robot = cj.load_robot("am15").robot
     par = params_from_robot(robot)
     rng = np.random.default_rng(SEED)
-    cases = []
+    print(f"am15 direct model on {jax.devices()[0]} ({jax.device_count()} device(s), backend {backend}); "
+          f"chunks of min(n, {cap}) poses, best of {args.repeat} calls each; load {load}", flush=True)
+    cases, seen = [], set()
     for n in sizes:
-        P, inv = _accessible_poses(robot, n, rng)
-        E = np.broadcast_to(np.asarray(robot.E), inv.lengths.shape).copy()
-
-        def dgm(L, inv, E=E, n=n):
-            return direct_batch(robot, L, E, inv, strategy=MAPS, cap=n)
-        t0 = time.perf_counter()
-        out = dgm(inv.lengths, inv)
-        jax.block_until_ready(out)
-        first = time.perf_counter() - t0
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            out = dgm(inv.lengths, inv)
-            jax.block_until_ready(out)
-            best = min(best, time.perf_counter() - t0)
-        status = np.asarray(out.status)
-        p_jax = np.asarray(out.p)
-        # scipy, pose by pose, on a subset
-        idx = rng.choice(n, size=min(n_scipy, n), replace=False)
-        guesses = [inverse_geometry_np(par, P[i]) for i in idx]
-        t0 = time.perf_counter()
-        sols = [direct_geometry_np(par, g["L_T"], par["E"], g) for g in guesses]
-        t_scipy = time.perf_counter() - t0
-        ok_sc = np.array([s["success"] for s in sols])
-        both = [(s, i) for s, i in zip(sols, idx, strict=True) if s["success"] and not st.failed(status[i])]
-        diff = max(float(np.max(np.abs(s["p"] - p_jax[i]))) for s, i in both)
-        case = {
-            "n": n,
-            "cdpr_jax_per_s": n / best,
-            "scipy_per_s": len(idx) / t_scipy,
-            "ratio": (n / best) / (len(idx) / t_scipy),
-            "max_abs_diff_m": diff,
-            "compile_s": first - best,
-            "steady_s": best,
-            "us_per_pose": 1e6 * best / n,
-            "peak_rss_mb": rss_mb(),
-            "cdpr_jax_status_counts": st.counts(status),
-            "cdpr_jax_newton_steps_max": int(np.max(np.asarray(out.iterations))),
-            "cdpr_jax_newton_steps_mean": float(np.mean(np.asarray(out.iterations))),
-            "scipy_poses": int(len(idx)),
-            "scipy_converged": int(ok_sc.sum()),
-            "compared_poses": len(both),
-            "cdpr_jax_not_converged_in_subset": int(np.sum(st.failed(status[idx]))),
-            "scipy_nfev_mean": float(np.mean([s["nfev"] for s in sols])),
-        }
+        case = sweep(robot, n, min(cap, n), rng, repeat=args.repeat, inverse_cap=inverse_cap, n_pick=n_scipy,
+                     seen=seen)
+        case.update(compare_scipy(par, *case.pop("pick")))
+        case["ratio"] = case["cdpr_jax_per_s"] / case["scipy_per_s"]
         cases.append(case)
+        cu = case["chunk_us_per_pose"]
         print(
-            f"n={n:>7d}  cdpr_jax {case['cdpr_jax_per_s']:10.0f}/s ({case['us_per_pose']:.2f} us/pose, "
+            f"n={n:>8d}  cdpr_jax {case['cdpr_jax_per_s']:10.0f}/s ({case['us_per_pose']:.2f} us/pose, "
+            f"chunks {case['chunks']} of {case['cap']}: {cu['min']:.2f}-{cu['max']:.2f} us/pose, "
             f"compile {case['compile_s']:.1f} s)  scipy {case['scipy_per_s']:7.1f}/s  "
-            f"ratio {case['ratio']:8.1f}  "
-            f"max|dp| {diff:.1e} m  rss {case['peak_rss_mb']:.0f} MB",
+            f"ratio {case['ratio']:7.1f}  "
+            f"max|dp| {case['max_abs_diff_m']:.1e} m  rss {case['rss_start_mb']:.0f} -> peak "
+            f"{case['rss_peak_mb']:.0f} MB (+{case['rss_growth_mb']:.0f})",
             flush=True,
         )
     us = [c["us_per_pose"] for c in cases]
+    peaks = [c["rss_peak_mb"] for c in cases]
     out = {
         "benchmark": "statics",
         "robot": "am15",
         "dead_length": robot.dead_length,
         "timestamp": datetime.now(UTC).isoformat(),
         "machine": machine_info(load),
-        "targets": {"cdpr_jax_per_s": 1e5, "ratio": 100, "flat_within": 0.2, "compile_s": 10},
+        "load_average_1min_at_end": load_average(),
+        "backend": backend,
+        "targets": {"cdpr_jax_per_s": 1e5, "ratio": 100, "flat_within": 0.2, "compile_s": 10,
+                    "accelerator_per_s": 1e7},
         "quick": args.quick,
         "strategy": repr(MAPS),
+        "cap": cap,
+        "inverse_cap": inverse_cap,
+        "repeat": args.repeat,
         "time_per_pose_spread": (max(us) - min(us)) / min(us),
+        "rss_peak_spread_mb": max(peaks) - min(peaks),
         "cases": cases,
     }
+    if args.resident:
+        out["resident"] = resident(robot, min(cap, max(sizes)), rng, repeat=args.repeat,
+                                   inverse_cap=inverse_cap)
+        r = out["resident"]
+        print(f"resident: fast solver alone on {r['n']} poses on the device: {r['per_s']:.0f}/s "
+              f"({r['us_per_pose']:.2f} us/pose; {r['failed']} not converged), "
+              f"compile {r['compile_s']:.1f} s")
     path = write_results("statics", out, args.json, quick=args.quick)
-    print(f"time per pose spread {100 * out['time_per_pose_spread']:.1f} %; wrote {path}")
+    print(f"time per pose spread {100 * out['time_per_pose_spread']:.1f} %, peak RSS spread "
+          f"{out['rss_peak_spread_mb']:.0f} MB; wrote {path}")
     return 0
 
 
