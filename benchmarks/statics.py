@@ -13,9 +13,11 @@ l / (1 + T / EA)):
   every device, called on chunks of `w = min(cap, n)` poses (`--cap`; default 1e4 on a CPU, 1e5 on an
   accelerator). A case of n poses is a sweep of `ceil(n / w)` chunks, each drawn (with its inverse models,
   `batch.inverse_batch`, not timed) just before it is solved and dropped after it: only one chunk's inputs
-  and outputs live at a time, so the memory does not grow with n. Each chunk is solved `--repeat` times
-  (default 3) and its best time counts; a chunk of a size not met before is solved once more first, and
-  that call's excess over the best is `compile_s`. `steady_s` is the sum over the chunks.
+  and outputs live at a time, so the memory does not grow with n (`--distinct D`: only the first
+  `ceil(D / w)` chunks are drawn, before the sweep, held, and solved again in turn: for machines where
+  drawing 1e6 poses takes longer than solving them). Each chunk is solved `--repeat` times (default 3) and
+  its best time counts; a chunk of a size not met before is solved once more first, and that call's
+  excess over the best is `compile_s`. `steady_s` is the sum over the chunks.
 - scipy: `benchmarks/scipy_statics.py` (independent numpy implementation), `root(method="hybr")` per pose,
   on `--scipy-poses` poses picked at random over the whole sweep (its rate is per pose). Its inverse model
   (the warm start) is not timed, and neither is cdpr_jax's.
@@ -30,7 +32,7 @@ already on the device, its result left there: the rate without the engine's host
 gather). Results go to benchmarks/results/.
 
 Usage: python benchmarks/statics.py [--quick] [--scaling] [--sizes 1000,10000,100000] [--cap N]
-       [--repeat 3] [--resident] [--json PATH]
+       [--repeat 3] [--distinct D] [--resident] [--json PATH]
 """
 
 from __future__ import annotations
@@ -88,22 +90,31 @@ def _accessible_poses(robot, n: int, rng, *, cap: int):
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *keep)
 
 
-def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pick: int, seen: set) -> dict:
+def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pick: int, seen: set,
+          distinct: int = 0) -> dict:
     """Solve `n` fresh accessible poses by `direct_batch` in chunks of `width` (see the module docstring).
-    `seen`: the padded call sizes (`engine.bucket_size`) solved before in this process (compiled). Returns the
-    case's figures and, under `"pick"`, `n_pick` poses picked at random with cdpr_jax's answers there."""
+    `seen`: the padded call sizes (`engine.bucket_size`) solved before in this process (compiled).
+    `distinct` (> 0, < n): only the first `ceil(distinct / width)` chunks are drawn (before the sweep, and
+    held), the later ones solve them again in turn (the inverse models cost more than the solves). Returns
+    the case's figures and, under `"pick"`, `n_pick` poses picked at random with cdpr_jax's answers there."""
     from cdpr_jax import status as st
     from cdpr_jax.batch import direct_batch
-    from cdpr_jax.engine import bucket_size
+    from cdpr_jax.engine import bucket_size, take_rows
     from cdpr_jax.solvers import MAPS
 
     pick = np.sort(rng.choice(n, size=min(n_pick, n), replace=False))
+    pool = []
+    if 0 < distinct < n:
+        pool = [_accessible_poses(robot, width, rng, cap=inverse_cap) for _ in range(-(-distinct // width))]
     counts, chunk_us, picked = Counter(), [], []
     steady = compile_s = 0.0
     steps_sum, steps_max, mem0 = 0, 0, None
     for j, s in enumerate(range(0, n, width)):
         k = min(width, n - s)
-        inv = _accessible_poses(robot, k, rng, cap=inverse_cap)
+        if pool:
+            inv = take_rows(pool[j % len(pool)], slice(0, k))
+        else:
+            inv = _accessible_poses(robot, k, rng, cap=inverse_cap)
 
         def solve(inv=inv):
             return direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=width)
@@ -132,6 +143,7 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
         "n": n,
         "cap": width,
         "chunks": len(chunk_us),
+        "distinct_poses": len(pool) * width if pool else n,
         "repeat": repeat,
         "steady_s": steady,
         "compile_s": compile_s,
@@ -210,6 +222,9 @@ def main(argv=None) -> int:
     ap.add_argument("--inverse-cap", type=int, default=None,
                     help="rows per inverse_batch call drawing the poses (default 256 on a CPU, --cap else)")
     ap.add_argument("--repeat", type=int, default=3, help="timed calls per chunk, best kept (default 3)")
+    ap.add_argument("--distinct", type=int, default=0,
+                    help="at most this many distinct poses per case, solved again in turn beyond (default: "
+                    "all distinct; drawing them costs ~0.4 ms a pose on 2 loaded cores)")
     ap.add_argument("--scipy-poses", type=int, default=200, help="scipy poses per case (default 200)")
     ap.add_argument("--resident", action="store_true",
                     help="also time the fast solver alone on one chunk held on the device")
@@ -228,6 +243,8 @@ def main(argv=None) -> int:
                         ("repeat", args.repeat), ("scipy-poses", args.scipy_poses)):
         if value is not None and value < 1:
             ap.error(f"--{name}: expected positive integers, got {value}")
+    if args.distinct < 0:
+        ap.error(f"--distinct: expected 0 (all distinct) or a positive integer, got {args.distinct}")
     load = load_average()
 
     import jax
@@ -248,7 +265,7 @@ def main(argv=None) -> int:
     cases, seen = [], set()
     for n in sizes:
         case = sweep(robot, n, min(cap, n), rng, repeat=args.repeat, inverse_cap=inverse_cap, n_pick=n_scipy,
-                     seen=seen)
+                     seen=seen, distinct=args.distinct)
         case.update(compare_scipy(par, *case.pop("pick")))
         case["ratio"] = case["cdpr_jax_per_s"] / case["scipy_per_s"]
         cases.append(case)

@@ -58,6 +58,17 @@ def test_sweep_chunks_keep_every_pose_and_match_scipy(am15):
     assert cmp["max_abs_diff_m"] < 1e-9
 
 
+def test_sweep_distinct_pool_solves_its_chunks_again(am15):
+    """`distinct`: 512 poses from one drawn chunk of 256, solved twice: the same answers, row for row."""
+    case = statics.sweep(am15, 2 * SMALL, SMALL, np.random.default_rng(4), repeat=1, inverse_cap=SMALL,
+                         n_pick=2 * SMALL, seen=set(), distinct=SMALL)
+    P, p, _ = case.pop("pick")
+    assert case["chunks"] == 2 and case["distinct_poses"] == SMALL
+    np.testing.assert_array_equal(P[:SMALL], P[SMALL:])
+    np.testing.assert_array_equal(p[:SMALL], p[SMALL:])
+    assert len(np.unique(P[:, 0])) == SMALL
+
+
 def test_peak_memory_resets():
     """The peak resident size sees a 200 MB array, and forgets it once reset after the array is freed."""
     if not common.reset_peak_memory():
@@ -94,7 +105,7 @@ def test_statics_main_end_to_end(tmp_path):
 
 
 @pytest.mark.parametrize("argv", [["--quick", "--sizes", "10"], ["--sizes", "10,x"], ["--cap", "0"],
-                                  ["--scaling", "--sizes", "10"]])
+                                  ["--scaling", "--sizes", "10"], ["--distinct", "-1"]])
 def test_statics_rejects_bad_options(argv):
     with pytest.raises(SystemExit) as e:
         statics.main(argv)
