@@ -28,7 +28,7 @@ mkdir -p "$OUTDIR"
 backend=$("$PY" - <<'EOF' 2>"$OUTDIR/preflight.log"
 import importlib, sys
 missing = []
-for name in ("jax", "numpy", "scipy", "equinox", "optimistix", "lineax", "diffrax", "optax", "jaxtyping"):
+for name in ("jax", "numpy", "scipy", "equinox", "optimistix", "lineax", "diffrax", "optax", "jaxtyping", "tqdm"):
     try:
         importlib.import_module(name)
     except Exception as e:  # noqa: BLE001
@@ -40,6 +40,7 @@ import cdpr_jax  # noqa: F401  (float64)
 print(jax.default_backend())
 EOF
 )
+backend=$(printf '%s\n' "$backend" | tail -n 1)  # the last line: a plugin may print before
 if [ -z "$backend" ]; then
     echo "gpu.sh: preflight failed (nothing is installed by this script):" >&2
     tail -n 5 "$OUTDIR/preflight.log" >&2

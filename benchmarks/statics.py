@@ -119,16 +119,17 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
         def solve(inv=inv):
             return direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=width)
 
-        if bucket_size(k, width) not in seen:
-            first, best, out = first_and_best(solve, repeat)
-            compile_s += max(first - best, 0.0)
+        warm = None
+        if bucket_size(k, width) not in seen:  # compile (or load) and run once, untimed
+            warm, _, _ = first_and_best(solve, 0)
             seen.add(bucket_size(k, width))
-        else:  # compiled: every call counts
-            first, best, out = first_and_best(solve, repeat - 1)
-            best = min(first, best)
         if j == 0:  # the steady part of the sweep starts after the first chunk's compile
             reset = reset_peak_memory()
             mem0 = memory_mb()
+        first, best, out = first_and_best(solve, repeat - 1)
+        best = min(first, best)
+        if warm is not None:
+            compile_s += max(warm - best, 0.0)
         steady += best
         chunk_us.append(1e6 * best / k)
         status = np.asarray(out.status)
