@@ -21,7 +21,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .cable.tension import CableState, TensionLaw
-from .kinematics import cable_components, cable_lengths, cable_vectors, wrench_matrix
+from .kinematics import cable_lengths, cable_vectors, wrench_matrix
 from .modal import axial_stiffness, natural_modes
 from .robot import Robot, check_positive
 from .status import Status
@@ -101,22 +101,63 @@ def check_path(robot: Robot, traj: Trajectory, ts: Float[Array, " n"]) -> PathCh
     return PathCheck(jnp.asarray(ts, dtype=float), *out)
 
 
-def cable_state(robot: Robot, traj: Trajectory, eq: Equilibrium, t, p, v) -> CableState:
-    dx, dy, dz = cable_components(robot, p)
-    l = cable_lengths(robot, p)
+class PointMass(eqx.Module):
+    """What the right-hand side of dyn. Eq. 5 needs of a robot and of its initial equilibrium.
+
+    Every array may carry trailing batch axes `B` (shape `(..., *B)`, size 1 where a field is shared by
+    the batch): `simulate_batch` lays its samples on the LAST axis, so that the cable arrays of its
+    right-hand side are `(m, n)` and the state `(3, n)`, contiguous along the batch, which XLA vectorises
+    (a vmapped right-hand side on an `(n, 3)` state works on rows of three)."""
+
+    exits: Float[Array, "m 3 ..."]
+    EA: Float[Array, "m ..."]
+    cA: Float[Array, "m ..."]
+    mass: Float[Array, " ..."]
+    g: Float[Array, " ..."]
+    T0: Float[Array, "m ..."]
+    l0: Float[Array, "m ..."]
+
+
+def point_mass(robot: Robot, eq: Equilibrium) -> PointMass:
+    """The `PointMass` of one robot (or of a robot whose fields carry trailing batch axes)."""
+    return PointMass(exits=robot.exits, EA=robot.EA, cA=robot.damping * robot.area, mass=robot.mass,
+                     g=robot.g, T0=eq.T0, l0=eq.l0)
+
+
+def _components(pm: PointMass, p):
+    """`b_i - p` by axis, each `(m, *B)` (`kinematics.cable_components` with trailing batch axes)."""
+    return tuple(pm.exits[:, k] - p[k] for k in range(3))
+
+
+def point_cable_state(pm: PointMass, l_ref, l_ref_dot, p, v) -> CableState:
+    """The `CableState` at the platform position `p` and velocity `v` (`(3, *B)`) under the commanded
+    lengths `l_ref` and their rates (`(m, *B)`)."""
+    dx, dy, dz = _components(pm, p)
+    l = jnp.sqrt(dx * dx + dy * dy + dz * dz)
     l_dot = -(dx * v[0] + dy * v[1] + dz * v[2]) / l
+    return CableState(l=l, l_dot=l_dot, l_ref=l_ref, l_ref_dot=l_ref_dot, l0=pm.l0, T0=pm.T0, EA=pm.EA,
+                      cA=pm.cA)
+
+
+def point_acceleration(pm: PointMass, law: TensionLaw, l_ref, l_ref_dot, p, v) -> Float[Array, "3 ..."]:
+    """Right-hand side of dyn. Eq. 5 divided by `m`, `sum_i T_i u_i / m + g` (gravity along -z), for
+    arrays with trailing batch axes (`PointMass`); the tension law must be elementwise (every law of
+    `cable.tension` is)."""
+    s = point_cable_state(pm, l_ref, l_ref_dot, p, v)
+    f = law(s) / s.l
+    ax, ay, az = (jnp.sum(f * d, axis=0) / pm.mass for d in _components(pm, p))
+    return jnp.stack([ax + 0.0, ay + 0.0, az - pm.g])
+
+
+def cable_state(robot: Robot, traj: Trajectory, eq: Equilibrium, t, p, v) -> CableState:
     l_ref, l_ref_dot = traj.lengths_and_rates(robot, t)
-    return CableState(
-        l=l, l_dot=l_dot, l_ref=l_ref, l_ref_dot=l_ref_dot, l0=eq.l0, T0=eq.T0, EA=robot.EA,
-        cA=robot.damping * robot.area,
-    )
+    return point_cable_state(point_mass(robot, eq), l_ref, l_ref_dot, p, v)
 
 
 def acceleration(robot: Robot, traj: Trajectory, law: TensionLaw, eq: Equilibrium, t, p, v):
-    """Right-hand side of dyn. Eq. 5 divided by `m`: `sum_i T_i u_i / m + g`."""
-    s = cable_state(robot, traj, eq, t, p, v)
-    f = law(s) / s.l
-    return jnp.stack([jnp.sum(f * d) for d in cable_components(robot, p)]) / robot.mass + robot.gravity
+    """Right-hand side of dyn. Eq. 5 divided by `m`: `sum_i T_i u_i / m + g` (`point_acceleration`)."""
+    l_ref, l_ref_dot = traj.lengths_and_rates(robot, t)
+    return point_acceleration(point_mass(robot, eq), law, l_ref, l_ref_dot, p, v)
 
 
 class SimulationResult(eqx.Module):
@@ -156,14 +197,21 @@ class SimulationResult(eqx.Module):
         return (self.status == Status.CONVERGED) & self.equilibrium_feasible & self.reachable & finite
 
 
-def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm):
+DOPRI5 = diffrax.Dopri5()
+"""Dormand-Prince 5(4), MATLAB ode45's method and the paper's; `simulate(..., solver=DOPRI5)`."""
+TSIT5 = diffrax.Tsit5()
+"""Tsitouras 5(4): the same order and stage count as Dopri5 with smaller error constants."""
+DEFAULT_SOLVER = DOPRI5
+
+
+def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solver):
     controller = diffrax.PIDController(rtol=rtol, atol=atol, norm=norm)
     jumps = traj.jump_times
     if jumps:
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jumps, dtype=float))
     return diffrax.diffeqsolve(
         diffrax.ODETerm(rhs),
-        diffrax.Dopri5(),
+        solver,
         0.0,
         t1,
         None,
@@ -195,9 +243,11 @@ def simulate(
     v0: Float[Array, "3"] | None = None,
     t1: float | None = None,
     modal: bool = True,
+    solver: diffrax.AbstractAdaptiveSolver = DEFAULT_SOLVER,
 ) -> SimulationResult:
-    """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with Dopri5 (ode45's
-    method), adaptive steps with the given tolerances.
+    """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with `solver` (an
+    explicit adaptive diffrax solver; default Dopri5, ode45's method), adaptive steps with the given
+    tolerances.
 
     `dp0`, `v0` perturb the initial state (free oscillations); `ts` are the output times, `t1` the end
     of the integration (default `ts[-1]`). The integrator steps exactly onto the trajectory's
@@ -212,11 +262,18 @@ def simulate(
         return v, acceleration(robot, traj, law, eq, t, p, v)
 
     t1 = ts[-1] if t1 is None else t1
-    sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm)
-    return _outputs(robot, traj, law, eq, ts, *sol.ys, sol.stats, sol.result, modal)
+    sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver)
+    return _outputs(robot, traj, law, eq, ts, *sol.ys, _stats(sol), modal)
 
 
-def _outputs(robot, traj, law, eq, ts, p, v, stats, result, modal=True) -> SimulationResult:
+def _stats(sol) -> tuple:
+    """`(num_steps, num_accepted, num_rejected, status)` of a diffrax solution."""
+    status = jnp.where(diffrax.is_successful(sol.result), Status.CONVERGED, Status.NOT_CONVERGED).astype(int)
+    st = sol.stats
+    return st["num_steps"], st["num_accepted_steps"], st["num_rejected_steps"], status
+
+
+def _outputs(robot, traj, law, eq, ts, p, v, stats, modal=True) -> SimulationResult:
     def at(t, p_t, v_t):
         s = cable_state(robot, traj, eq, t, p_t, v_t)
         T = law(s)
@@ -250,10 +307,10 @@ def _outputs(robot, traj, law, eq, ts, p, v, stats, result, modal=True) -> Simul
         T0=eq.T0,
         l0=eq.l0,
         equilibrium_feasible=eq.feasible,
-        num_steps=stats["num_steps"],
-        num_accepted=stats["num_accepted_steps"],
-        num_rejected=stats["num_rejected_steps"],
-        status=jnp.where(diffrax.is_successful(result), Status.CONVERGED, Status.NOT_CONVERGED).astype(int),
+        num_steps=stats[0],
+        num_accepted=stats[1],
+        num_rejected=stats[2],
+        status=stats[3],
     )
 
 
@@ -278,6 +335,8 @@ def simulate_batch(
     max_steps: int = 200_000,
     t1: float | None = None,
     modal: bool = True,
+    solver: diffrax.AbstractAdaptiveSolver = DEFAULT_SOLVER,
+    devices: int | None = None,
 ) -> SimulationResult:
     """`simulate` over a batch of robot parameters in one compiled call.
 
@@ -285,36 +344,93 @@ def simulate_batch(
     of shape `(b,)` (one modulus per sample) or `(b, m)` (one per cable), or `{"mass": masses}`.
     Every output gains the leading batch axis.
 
-    The batch is integrated as one ODE whose right-hand side is vmapped over the samples, with a step
-    size shared by the batch and the error measured in the max norm over it, so every sample meets the
-    tolerances (its steps are a refinement of the ones it would take alone). This is about twice as
-    fast on a CPU as vmapping `simulate` (which runs a masked, per-sample adaptive loop). The solver
-    statistics are then those of the shared integration, and so is a failure: one sample that exhausts
-    `max_steps` (e.g. an absurdly stiff modulus) fails the whole batch (`Status.NOT_CONVERGED` for every
-    sample); every sample pays for the stiffest one's steps. Use `jax.vmap(simulate)` for very heterogeneous
-    batches.
+    The batch is integrated as one ODE on a state laid out `(3, b)` (`PointMass`: batch on the last
+    axis), with a step size shared by the batch and the error measured in the max norm over it, so every
+    sample meets the tolerances (its steps are a refinement of the ones it would take alone). This is
+    several times faster on a CPU than vmapping `simulate` (which runs a masked, per-sample adaptive
+    loop). The solver statistics are then those of the shared integration, and so is a failure: one
+    sample that exhausts `max_steps` (e.g. an absurdly stiff modulus) fails its whole group
+    (`Status.NOT_CONVERGED` for every sample of it); every sample pays for the stiffest one's steps. Use
+    `jax.vmap(simulate)` for very heterogeneous batches.
+
+    With several devices (`devices`, default every one of `jax.devices()`) the batch is padded to a
+    multiple of their count and split into one group per device (`shard_map`), each integrated with its
+    own shared step; the static equilibria and the outputs (with the modal `eigh`) stay outside the
+    sharded region.
     """
     for name in ("E", "area", "mass", "g"):
         if name in params:
             check_positive(f"params[{name!r}]", params[name])
     ts = jnp.asarray(ts, dtype=float)
+    params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
+    n = _batch_size(params)
+    all_devices = jax.devices()
+    n_dev = len(all_devices) if devices is None else devices
+    if not 1 <= n_dev <= len(all_devices):
+        raise ValueError(f"simulate_batch: devices must be in 1..{len(all_devices)}, got {devices}")
+    n_pad = -(-n // n_dev) * n_dev
+    if n_pad > n:  # repeat the last sample: it changes no group's step (its twin is in the group)
+        params = {k: jnp.concatenate([v, jnp.repeat(v[-1:], n_pad - n, axis=0)]) for k, v in params.items()}
     batch_axes = _batch_axes(robot, params)
     robots = jax.vmap(lambda vals: with_params(robot, **vals), out_axes=batch_axes)(params)
-    eqs, y0 = jax.vmap(lambda r: _initial_state(r, traj, None, None), (batch_axes,))(robots)
-
-    def rhs(t, y, args):
-        p, v = y
-        acc = jax.vmap(lambda r, eq, p_, v_: acceleration(r, traj, law, eq, t, p_, v_), (batch_axes, 0, 0, 0))
-        return v, acc(robots, eqs, p, v)
-
+    eqs, (p0, v0) = jax.vmap(lambda r: _initial_state(r, traj, None, None), (batch_axes,))(robots)
+    pm = point_mass(_batch_last(robots, batch_axes), jax.tree_util.tree_map(jnp.transpose, eqs))
     t1 = ts[-1] if t1 is None else t1
-    sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm)
-    p, v = (jnp.moveaxis(x, 1, 0) for x in sol.ys)
+
+    def integrate(params, pm, y0):
+        robots = jax.vmap(lambda vals: with_params(robot, **vals), out_axes=batch_axes)(params)
+        lengths = jax.vmap(traj.lengths_and_rates, (batch_axes, None), out_axes=-1)
+
+        def rhs(t, y, args):
+            p, v = y
+            l_ref, l_ref_dot = lengths(robots, t)
+            return v, point_acceleration(pm, law, l_ref, l_ref_dot, p, v)
+
+        sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm, solver)
+        stats = tuple(jnp.broadcast_to(x, y0[0].shape[-1:]) for x in _stats(sol))
+        return sol.ys, stats
+
+    y0 = (p0.T, v0.T)
+    if n_dev > 1:
+        mesh = jax.sharding.Mesh(np.array(all_devices[:n_dev]), ("batch",))
+        last = lambda x: jax.sharding.PartitionSpec(*([None] * (x.ndim - 1)), "batch")  # noqa: E731
+        split = lambda x: last(x) if x.shape[-1] == n_pad else jax.sharding.PartitionSpec()  # noqa: E731
+        specs = (
+            {k: jax.sharding.PartitionSpec("batch") for k in params},
+            jax.tree_util.tree_map(split, pm),
+            jax.tree_util.tree_map(last, y0),
+        )
+        ys_spec = jax.sharding.PartitionSpec(None, None, "batch")  # (ts, 3, b)
+        out_specs = ((ys_spec, ys_spec), (jax.sharding.PartitionSpec("batch"),) * 4)
+        integrate = jax.shard_map(integrate, mesh=mesh, in_specs=specs, out_specs=out_specs, check_vma=False)
+    (p, v), stats = integrate(params, pm, y0)
+    p, v = (jnp.moveaxis(x, -1, 0) for x in (p, v))  # (ts, 3, b) -> (b, ts, 3)
     out = jax.vmap(
-        lambda r, eq, p_, v_: _outputs(r, traj, law, eq, ts, p_, v_, sol.stats, sol.result, modal),
-        (batch_axes, 0, 0, 0),
+        lambda r, eq, p_, v_, st: _outputs(r, traj, law, eq, ts, p_, v_, st, modal),
+        (batch_axes, 0, 0, 0, 0),
     )
-    return out(robots, eqs, p, v)
+    res = out(robots, eqs, p, v, stats)
+    return jax.tree_util.tree_map(lambda x: x[:n], res) if n_pad > n else res
+
+
+def _batch_size(params: dict) -> int:
+    sizes = {int(jnp.shape(v)[0]) if jnp.ndim(v) else -1 for v in params.values()}
+    if len(sizes) != 1 or -1 in sizes or 0 in sizes:
+        raise ValueError(f"simulate_batch: params need one common, non-empty leading batch axis, got "
+                         f"{ {k: jnp.shape(v) for k, v in params.items()} }")
+    return sizes.pop()
+
+
+def _batch_last(robots: Robot, batch_axes: Robot) -> Robot:
+    """The batched robot with the batch moved to the last axis of its batched fields and a trailing axis
+    of size 1 on the others (so that elementwise formulas such as `E * area` broadcast)."""
+
+    def move(ax, x):
+        if not isinstance(x, jax.Array | np.ndarray):
+            return x
+        return jnp.moveaxis(x, 0, -1) if ax == 0 else jnp.asarray(x)[..., None]
+
+    return jax.tree_util.tree_map(move, batch_axes, robots, is_leaf=lambda x: x is None)
 
 
 def _batch_axes(robot: Robot, params: dict) -> Robot:

@@ -36,7 +36,8 @@ def state(l=L, l_dot=L_DOT, l_ref=L_REF, l_ref_dot=L_REF_DOT, l0=L0, T0=T0, EA=E
 
 
 def hand(law):
-    """The same laws written out with `math`, cable by cable."""
+    """The same laws written out with `math`, cable by cable (`ln(l / l_ref)` as `log1p((l - l_ref) / l_ref)`:
+    `math.log(l / l_ref)` rounds `l / l_ref` first, 1e-14 off in the strain)."""
     out = []
     for l, ld, lr, lrd, l0, t0, ea, ca in zip(L, L_DOT, L_REF, L_REF_DOT, L0, T0, EA, CA, strict=True):
         if law == "linear-frozen":
@@ -44,9 +45,9 @@ def hand(law):
         elif law == "linear-current":
             out.append(t0 + ea / l * (l - lr))
         elif law == "log":
-            out.append(t0 + ea * math.log(l / lr))
+            out.append(t0 + ea * math.log1p((l - lr) / lr))
         elif law == "log-damped":
-            out.append(t0 + ea * math.log(l / lr) + ca * (ld / l - lrd / lr))
+            out.append(t0 + ea * math.log1p((l - lr) / lr) + ca * (ld / l - lrd / lr))
     return np.array(out)
 
 
@@ -65,7 +66,8 @@ def test_laws_match_hand_values(cls, name):
 def test_state_derived_quantities():
     s = state()
     np.testing.assert_allclose(np.asarray(s.elongation), np.subtract(L, L_REF), rtol=1e-14)
-    np.testing.assert_allclose(np.asarray(s.hencky_strain), np.log(np.divide(L, L_REF)), rtol=1e-14)
+    exact = np.log1p(np.subtract(L, L_REF) / L_REF)  # l - l_ref is exact here
+    np.testing.assert_allclose(np.asarray(s.hencky_strain), exact, rtol=1e-14)
     # the Hencky strain rate is d/dt ln(l/l_ref) along l(t) = l + t l_dot, l_ref(t) = l_ref + t l_ref_dot
     def path(t):
         a = jnp.asarray

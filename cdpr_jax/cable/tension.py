@@ -13,13 +13,43 @@ Every law is a small `equinox.Module` called as `law(state) -> T` on a `CableSta
 
 Here `r = l - l_ref` is the elongation (dyn. Eq. 4 with `l_ref = l0 - integral(V)`). `unilateral=True`
 applies `T = max(T, 0)` (a cable cannot push); slackness is reported by the dynamics outputs.
+
+The Hencky strain `ln(l / l_ref)` is `log_ratio`: near `l = l_ref` (every strain a cable survives) the
+odd series `2 atanh(u)`, `u = (l - l_ref) / (l + l_ref)`, which is one division and a short polynomial
+instead of the library `log` (a scalar libm call on a CPU, most of the dynamics' right-hand side), and
+more accurate too (`l - l_ref` is exact, where `l / l_ref` rounds before the log); outside the series'
+range the library log.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
+
+LOG_SERIES_MAX = 0.02
+"""`|u| = |l - l_ref| / (l + l_ref)` up to which `log_ratio` uses its series (strains up to ~4 %): the first
+omitted term, `2 u^11 / 11`, is below `2e-18 |2 u|` there."""
+
+
+def log_series(u: Float[Array, "..."]) -> Float[Array, "..."]:
+    """`2 atanh(u) = 2 (u + u^3/3 + u^5/5 + u^7/7 + u^9/9)`, to 1e-17 relative for `|u| <= LOG_SERIES_MAX`."""
+    u2 = u * u
+    return 2.0 * u * (1.0 + u2 * (1.0 / 3.0 + u2 * (1.0 / 5.0 + u2 * (1.0 / 7.0 + u2 * (1.0 / 9.0)))))
+
+
+def log_ratio(a: Float[Array, "..."], b: Float[Array, "..."]) -> Float[Array, "..."]:
+    """`ln(a / b)` for positive `a`, `b`: `log_series((a - b) / (a + b))` when every element lies in the
+    series' range (a `lax.cond` on the whole array, so the library log is not evaluated then), else
+    elementwise the series where it is valid and `jnp.log(a / b)` elsewhere."""
+    u = (a - b) / (a + b)
+    near = jnp.abs(u) <= LOG_SERIES_MAX
+
+    def mixed(u):
+        return jnp.where(near, log_series(u), jnp.log(a / b))
+
+    return jax.lax.cond(jnp.all(near), log_series, mixed, u)
 
 
 class CableState(eqx.Module):
@@ -40,7 +70,7 @@ class CableState(eqx.Module):
 
     @property
     def hencky_strain(self) -> Float[Array, " m"]:
-        return jnp.log(self.l / self.l_ref)
+        return log_ratio(self.l, self.l_ref)
 
     @property
     def hencky_strain_rate(self) -> Float[Array, " m"]:
