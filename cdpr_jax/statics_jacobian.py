@@ -36,13 +36,18 @@ _M = Float[Array, " m"]
 
 def _tangent(Hc: _M, Vc: _M, r) -> tuple:
     """`(T, o, do)` for a force `(Hc, Vc)` along the travel direction: its magnitude `T`, the contact offset
-    `o = r (-Vc, Hc) / T` from the sheave centre and `do[k][j] = d o_k / d(Hc, Vc)_j`."""
+    `o = r (-Vc, Hc) / T` from the sheave centre and `do[k][j] = d o_k / d(Hc, Vc)_j`. NaN at `T = 0`, as
+    the tangent `(Hc, Vc) / T` of `statics._cable_state` (a Newton step from there is not taken)."""
     T = jnp.hypot(Hc, Vc)
-    T_s = jnp.where(T > 0, T, 1.0)
-    c = r / (T_s * T_s * T_s)
-    o = (-r * Vc / T_s, r * Hc / T_s)
+    c = r / (T * T * T)
+    o = (-r * Vc / T, r * Hc / T)
     do = ((c * Hc * Vc, -c * Hc * Hc), (c * Vc * Vc, -c * Hc * Vc))
-    return T, T_s, o, do
+    return T, o, do
+
+
+def _stack_rows(rows) -> Float[Array, "m r c"]:
+    """`(m, r, c)` block from `r` rows of `c` per-cable entries (arrays of shape `(m,)`)."""
+    return jnp.stack([jnp.stack(row, -1) for row in rows], -2)
 
 
 def block_jacobian(
@@ -87,7 +92,7 @@ def block_jacobian(
 
     # useful segment D -> P (forces scaled by F: d/dh_u = F d/dH_u)
     Hu, VuD = F * hu, F * vu
-    TuD, TuD_s, (oD0, oD1), dD = _tangent(Hu, VuD, r)
+    TuD, (oD0, oD1), dD = _tangent(Hu, VuD, r)
     Xu, Zu, dXu, dZu = span_jacobian(Hu, VuD, Lu, robot.EA, w)
     ru = (Xu - rho + H0 + oD0, Zu - zP + H1 + oD1)
     ru_rows = (
@@ -95,7 +100,7 @@ def block_jacobian(
         (dH1, F * (dZu[0] + dD[1][0]), F * (dZu[1] + dD[1][1]), dZu[2], zero, zero, zero),
     )
     # tension continuity T_dK = T_uD and the wrap angle: their useful-segment parts
-    dTu = (-Hu / TuD_s, -VuD / TuD_s)  # d(-T_uD / F) / d(h_u, v_u)
+    dTu = (-Hu / TuD, -VuD / TuD)  # d(-T_uD / F) / d(h_u, v_u)
 
     if point and no_dead:
         rd = (hd, vd, Ld)
@@ -109,8 +114,8 @@ def block_jacobian(
         # (d/dH_d, d/dV_dC, d/dL_d) of the signed span
         dXd = (dXd[0], sign * dXd[1], sign * dXd[2])
         dZd = (sign * dZd[0], dZd[1], dZd[2])
-        TdK, TdK_s, (oK0, oK1), dK = _tangent(Hd, VdK, r)
-        dTd = (Hd / TdK_s, VdK / TdK_s)  # d(T_dK) / d(H_d, V_dK)
+        TdK, (oK0, oK1), dK = _tangent(Hd, VdK, r)
+        dTd = (Hd / TdK, VdK / TdK)  # d(T_dK) / d(H_d, V_dK)
         rt = (TdK - TuD) / F
         rt_row = (zero, dTu[0], dTu[1], zero, dTd[0], dTd[1], w_d * dTd[1] / F)
         if point:
@@ -142,8 +147,8 @@ def block_jacobian(
         # r phi = r (pi/2 - atan2(V_uD, H_u) + atan2(-H_d, V_dK))
         phi = 0.5 * jnp.pi - jnp.arctan2(VuD, Hu) + jnp.arctan2(-Hd, VdK)
         wrap = r * phi
-        cu = r / (TuD_s * TuD_s)
-        cd = r / (TdK_s * TdK_s)
+        cu = r / (TuD * TuD)
+        cd = r / (TdK * TdK)
         dwrap = (F * cu * VuD, -F * cu * Hu, -F * cd * VdK, F * cd * Hd, w_d * cd * Hd)
         # the moment over F |h| (module docstring), derivatives in the scaled unknowns
         f0, f1 = Hu - Hd, VuD - VdK
@@ -152,13 +157,13 @@ def block_jacobian(
         s = 1.0 / (F * la)
         r_moment = M * s
         dM_dbeta = dH0 * f1 - dH1 * f0 + wp * ((la + cog[0]) * sb + cog[2] * cb)
-        dM_dVdK = -H0 + r * VdK / TdK_s
+        dM_dVdK = -H0 + r * VdK / TdK
         moment_row = (
             dM_dbeta * s,
-            (-H1 - r * Hu / TuD_s) / la,
-            (H0 - r * VuD / TuD_s) / la,
+            (-H1 - r * Hu / TuD) / la,
+            (H0 - r * VuD / TuD) / la,
             zero,
-            (H1 + r * Hd / TdK_s) / la,
+            (H1 + r * Hd / TdK) / la,
             dM_dVdK / la,
             w_d * dM_dVdK * s,
         )
@@ -168,11 +173,11 @@ def block_jacobian(
 
     res = jnp.stack([*ru, *rd, r_moment, r_len], -1)
     rows = (*ru_rows, *rd_rows, moment_row, len_row)
-    Ablk = jnp.stack([jnp.stack(row, -1) for row in rows], -2)  # (m, 7, 7)
+    Ablk = _stack_rows(rows)  # (m, 7, 7)
 
     # dr / dP: only the useful span sees P, through rho and z_P
     C_rows = [(-ex, -ey, zero), (zero, zero, -one)] + [(zero, zero, zero)] * 5
-    Cblk = jnp.stack([jnp.stack(row, -1) for row in C_rows], -2)  # (m, 7, 3)
+    Cblk = _stack_rows(C_rows)  # (m, 7, 3)
 
     # the pull on P, -H_u e_rho - (V_uD + w L_u) e_z, over F
     VuP = VuD + w * Lu
@@ -182,7 +187,7 @@ def block_jacobian(
         (zero, -ey, zero, zero, zero, zero, zero),
         (zero, zero, -one, -w / F, zero, zero, zero),
     ]
-    Bblk = jnp.stack([jnp.stack(row, -1) for row in B_rows], -2)  # (m, 3, 7)
+    Bblk = _stack_rows(B_rows)  # (m, 3, 7)
     # d e_rho / d P_xy = (I - e e^T) / rho, times -H_u / F
     k = -hu / rho_s
     Dxy = jnp.stack([
