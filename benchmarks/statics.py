@@ -27,9 +27,10 @@ poses where only one converged are counted in the JSON). Memory per case: `rss_s
 before the sweep's steady part), `rss_peak_mb` (the peak during it: the peak is reset after the first
 chunk's compile, `/proc/self/clear_refs`) and `rss_growth_mb` (their difference); `peak_rss_mb` is the
 process's peak so far (monotonic). `chunk_us_per_pose`: the spread of the chunks' times within a case.
-`--resident`: also the fast solver alone (`jax.jit(jax.vmap(direct_geometry))`, no retry) on one chunk
-already on the device, its result left there: the rate without the engine's host copies (padding, transfer,
-gather). Results go to benchmarks/results/.
+`--resident`: on one more chunk, `direct_batch` (MAPS, and its fast solver alone) side by side with that
+solver alone (`jax.jit(jax.vmap(direct_geometry))`) on inputs already on the device, its result left there:
+the rate without the engine's host work (padding, transfer, gather), and that work's share. Results go
+to benchmarks/results/.
 
 Usage: python benchmarks/statics.py [--quick] [--scaling] [--sizes 1000,10000,100000] [--cap N]
        [--repeat 3] [--distinct D] [--resident] [--json PATH]
@@ -71,7 +72,8 @@ CAP_ACCELERATOR = 100_000
 def _accessible_poses(robot, n: int, rng, *, cap: int):
     """`n` accessible poses drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m (where most of the accessible
     workspace is): their inverse models (host arrays; `batch.inverse_batch` in calls of `cap` rows), drawn
-    in batches sized by the fraction accepted so far (about half of the box is accessible for am15)."""
+    in batches sized by the fraction accepted so far (about half of the box is accessible for am15) and
+    rounded up to whole calls."""
     import jax
 
     from cdpr_jax.batch import inverse_batch
@@ -80,6 +82,7 @@ def _accessible_poses(robot, n: int, rng, *, cap: int):
     drawn = accepted = 0
     while total < n:
         k = max(256, math.ceil(1.1 * (n - total) / frac))
+        k = -(-k // cap) * cap if k > cap else k  # whole calls: no other bucket to compile
         P = rng.uniform([-6.5, -6.5, 3.0], [6.5, 6.5, 14.0], size=(k, 3))
         inv = inverse_batch(robot, P, cap=cap)
         acc = np.asarray(inv.accessible)
@@ -188,24 +191,41 @@ def compare_scipy(par, P, p_jax, status) -> dict:
 
 
 def resident(robot, n: int, rng, *, repeat: int, inverse_cap: int) -> dict:
-    """The fast solver of `MAPS` alone, `jax.jit(jax.vmap(direct_geometry))` on `n` poses whose inputs are
-    already on the device, the result left there: the kernel's rate without the engine's host copies."""
+    """Where a chunk's time goes, on one chunk of `n` poses, the three calls alternated `repeat` times
+    (best of each): `direct_batch` with `MAPS` (the benchmark's path), `direct_batch` with `MAPS`'s fast
+    solver alone (no retry pass: the engine's host work, padding, transfer, gather, plus the solve), and
+    that solver alone, `jax.jit(jax.vmap(direct_geometry))`, on inputs already on the device with the
+    result left there (the kernel's rate)."""
     import jax
 
     from cdpr_jax import status as st
-    from cdpr_jax.solvers import MAPS
+    from cdpr_jax.batch import direct_batch
+    from cdpr_jax.solvers import MAPS, Retry
     from cdpr_jax.statics import direct_geometry
 
     inv = _accessible_poses(robot, n, rng, cap=inverse_cap)
     fn = jax.jit(jax.vmap(lambda L, g: direct_geometry(robot, L, robot.E, g, solver=MAPS.fast)))
     args = jax.device_put((inv.lengths, inv))
-    first, best, out = first_and_best(lambda: fn(*args), repeat)
+    calls = {
+        "maps": lambda: direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=n),
+        "fast": lambda: direct_batch(robot, inv.lengths, None, inv, strategy=Retry(MAPS.fast, None), cap=n),
+        "resident": lambda: fn(*args),
+    }
+    first = {name: first_and_best(call, 0)[0] for name, call in calls.items()}  # compile / load
+    best = dict.fromkeys(calls, np.inf)
+    for _ in range(repeat):
+        for name, call in calls.items():
+            t, _, out = first_and_best(call, 0)
+            best[name] = min(best[name], t)
     status = np.asarray(out.status)
     return {
         "n": n,
-        "per_s": n / best,
-        "us_per_pose": 1e6 * best / n,
-        "compile_s": max(first - best, 0.0),
+        "per_s": n / best["resident"],
+        "us_per_pose": 1e6 * best["resident"] / n,
+        "direct_batch_fast_us_per_pose": 1e6 * best["fast"] / n,
+        "direct_batch_maps_us_per_pose": 1e6 * best["maps"] / n,
+        "engine_host_share": 1.0 - best["resident"] / best["fast"],
+        "compile_s": max(first["resident"] - best["resident"], 0.0),
         "solver": repr(MAPS.fast),
         "failed": int(np.sum(st.failed(status))),
         "newton_steps_mean": float(np.mean(np.asarray(out.iterations))),
@@ -307,7 +327,9 @@ def main(argv=None) -> int:
         r = out["resident"]
         print(f"resident: fast solver alone on {r['n']} poses on the device: {r['per_s']:.0f}/s "
               f"({r['us_per_pose']:.2f} us/pose; {r['failed']} not converged), "
-              f"compile {r['compile_s']:.1f} s")
+              f"compile {r['compile_s']:.1f} s; direct_batch same chunk: fast solver "
+              f"{r['direct_batch_fast_us_per_pose']:.2f}, MAPS {r['direct_batch_maps_us_per_pose']:.2f} "
+              f"us/pose (host share {100 * r['engine_host_share']:.0f} %)")
     path = write_results("statics", out, args.json, quick=args.quick)
     print(f"time per pose spread {100 * out['time_per_pose_spread']:.1f} %, peak RSS spread "
           f"{out['rss_peak_spread_mb']:.0f} MB; wrote {path}")
