@@ -72,7 +72,8 @@ def test_span_jacobian_matches_forward_mode():
     # taut (same sign, both signs of V), slack (straddling), near vertical, w = 0, EA = inf, V_A = V_B = 0
     cases = np.array([
         (2000.0, -1500.0, 12.0, 7e5, 0.3), (200.0, -30.0, 12.0, 7e5, 0.3), (5.0, -2.0, 12.0, 7e5, 0.3),
-        (0.5, -3.0, 15.0, 7e5, 0.3), (1e-3, 1500.0, 12.0, 7e5, 0.3), (2000.0, 1500.0, 12.0, np.inf, 0.3),
+        (0.5, -3.0, 15.0, 7e5, 0.3), (0.5, -2.25, 15.0, 7e5, 0.3), (1e-3, 1500.0, 12.0, 7e5, 0.3),
+        (2000.0, 1500.0, 12.0, np.inf, 0.3),
         (2000.0, 1500.0, 12.0, 7e5, 0.0), (3.0, 1500.0, 12.0, np.inf, 0.0), (2000.0, 0.0, 12.0, 7e5, 0.0),
     ])
 
@@ -84,7 +85,7 @@ def test_span_jacobian_matches_forward_mode():
         return jnp.stack([X, Z]), J, jnp.stack(span(H, V, L, EA, w)), ref
 
     XZ, J, XZ_ref, J_ref = jax.jit(jax.vmap(both))(jnp.asarray(cases))
-    np.testing.assert_array_equal(XZ, XZ_ref)
+    np.testing.assert_allclose(XZ, XZ_ref, rtol=1e-15, atol=1e-300)
     scale = np.max(np.abs(np.asarray(J_ref)), axis=(1, 2), keepdims=True)
     assert np.max(np.abs(np.asarray(J) - np.asarray(J_ref)) / scale) <= 1e-14
 

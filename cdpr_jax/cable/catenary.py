@@ -131,10 +131,10 @@ def span_jacobian(H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: 
     `g / H = asinhc(w L q) q` with `q = (V_A + V_B) / (V_B T_A + V_A T_B)`; straddling (`V_A < 0 < V_B`),
     `S = L (V_B T_A - V_A T_B) / (w L T_A T_B)` (both terms positive) and `g / H = asinh(...) / (w L)`;
     `V_A = V_B = 0` (`span`'s constant `g = 1`), `g / H = S / L = 1 / H`. `w = 0` and `EA = inf` are
-    exact. Equal to `jax.jacfwd(span)` to round-off (tests/test_statics_jacobian.py).
+    exact. One `asinh` (of the branch's argument) for the span and its derivatives. Equal to `span` and
+    `jax.jacfwd(span)` to round-off (tests/test_statics_jacobian.py).
     """
     H, V_A, L, EA, w = (jnp.asarray(a, dtype=float) for a in (H, V_A, L, EA, w))
-    X, Z = _span_parts(H, V_A, L, EA, w)
     wL = w * L
     V_B = V_A + wL
     T_A = jnp.hypot(H, V_A)
@@ -150,20 +150,31 @@ def span_jacobian(H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: 
     degenerate = den == 0
     ok_s = jnp.invert(straddle | degenerate)
     q = sumV / jnp.where(ok_s, den, 1.0)
-    gH_same = _asinhc(wL * q) * q
-    S_same = H * H * L * q / prodT_s
     ok_o = straddle & pos
     H_o = jnp.where(ok_o, H, 1.0)
     wL_o = jnp.where(ok_o, wL, 1.0)
     T_Ao = jnp.where(ok_o, T_A, 1.0)
     T_Bo = jnp.where(ok_o, T_B, 1.0)
     num_o = V_B * T_Ao - V_A * T_Bo
-    gH_o = jnp.where(ok_o, jnp.arcsinh(num_o / (H_o * H_o)) / wL_o, 0.0)
+    # one asinh for both branches: of the straddling argument, or of `w L q` (`_asinhc`'s series near 0)
+    x = wL * q
+    small = jnp.abs(x) < 1e-2
+    u = jnp.where(ok_o, num_o / (H_o * H_o), jnp.where(small, 1.0, x))
+    a = jnp.arcsinh(u)
+    x2 = x * x
+    series = 1.0 + x2 * (-1.0 / 6.0 + x2 * (3.0 / 40.0 + x2 * (-5.0 / 112.0)))
+    gH_same = jnp.where(small, series, a / u) * q
+    S_same = H * H * L * q / prodT_s
+    gH_o = jnp.where(ok_o, a / wL_o, 0.0)
     S_o = jnp.where(ok_o, L * num_o / (wL_o * T_Ao * T_Bo), 0.0)
     inv_H = jnp.where(pos, 1.0 / jnp.where(pos, H, 1.0), 0.0)
     gH = jnp.where(straddle, gH_o, jnp.where(degenerate, inv_H, gH_same))
     S = jnp.where(straddle, S_o, jnp.where(degenerate, L * inv_H, S_same))
     inv_EA = 1.0 / EA
+    # the span as `span` has it (g = H g / H; `span`'s g = 1 where V_A = V_B = 0 and H > 0)
+    g = jnp.where(degenerate & ~straddle, jnp.where(pos, 1.0, 0.0), H * gH)
+    X = H * L * inv_EA + L * g
+    Z = 0.5 * L * sumV * inv_EA + L * sumV / sumT_s
     inv_TB = 1.0 / jnp.where(T_B > 0, T_B, 1.0)
     X_V = -H * L * sumV / (prodT_s * sumT_s)
     dX = (L * inv_EA + L * gH - S, X_V, H * (inv_EA + inv_TB))
