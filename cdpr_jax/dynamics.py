@@ -21,6 +21,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .cable.tension import CableState, TensionLaw
+from .explicit_rk import FusedRK, fused_rk
 from .kinematics import cable_lengths, cable_vectors, wrench_matrix
 from .modal import axial_stiffness, natural_modes
 from .robot import Robot, check_positive
@@ -198,18 +199,35 @@ class SimulationResult(eqx.Module):
 
 
 DOPRI5 = diffrax.Dopri5()
-"""Dormand-Prince 5(4), MATLAB ode45's method and the paper's; `simulate(..., solver=DOPRI5)`."""
+"""Dormand-Prince 5(4) in diffrax, MATLAB ode45's method and the paper's (`simulate`'s default)."""
 TSIT5 = diffrax.Tsit5()
-"""Tsitouras 5(4): the same order and stage count as Dopri5 with smaller error constants."""
+"""Tsitouras 5(4) in diffrax: the same order and stage count as Dopri5, smaller error constants."""
+FAST = FusedRK(TSIT5)
+"""Tsit5 stepped by the fused loop of `explicit_rk` (`simulate_batch`'s default; forward mode only)."""
 DEFAULT_SOLVER = DOPRI5
 
+Solver = diffrax.AbstractAdaptiveSolver | FusedRK
 
-def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solver):
+
+def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solver: Solver):
+    """Integrate `(p, v)' = rhs(t, (p, v))`; returns the states at `ts` and `_stats`-style statistics."""
+    if isinstance(solver, FusedRK):
+        d = y0[0].shape[0]
+
+        def flat(t, y):
+            return jnp.concatenate(rhs(t, (y[:d], y[d:]), None))
+
+        sol = fused_rk(flat, jnp.concatenate(y0), ts, t1, solver=solver, rtol=rtol, atol=atol,
+                       max_steps=max_steps, norm=norm, jump_ts=traj.jump_times)
+        status = jnp.where(sol.success, Status.CONVERGED, Status.NOT_CONVERGED).astype(int)
+        return (sol.ys[:, :d], sol.ys[:, d:]), (sol.num_steps, sol.num_accepted, sol.num_rejected, status)
+    if not isinstance(solver, diffrax.AbstractAdaptiveSolver):
+        raise ValueError(f"solver: expected a diffrax adaptive solver or a FusedRK, got {solver!r}")
     controller = diffrax.PIDController(rtol=rtol, atol=atol, norm=norm)
     jumps = traj.jump_times
     if jumps:
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jumps, dtype=float))
-    return diffrax.diffeqsolve(
+    sol = diffrax.diffeqsolve(
         diffrax.ODETerm(rhs),
         solver,
         0.0,
@@ -221,6 +239,9 @@ def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solve
         max_steps=max_steps,
         throw=False,
     )
+    status = jnp.where(diffrax.is_successful(sol.result), Status.CONVERGED, Status.NOT_CONVERGED).astype(int)
+    st = sol.stats
+    return sol.ys, (st["num_steps"], st["num_accepted_steps"], st["num_rejected_steps"], status)
 
 
 def _initial_state(robot, traj, dp0, v0):
@@ -243,11 +264,11 @@ def simulate(
     v0: Float[Array, "3"] | None = None,
     t1: float | None = None,
     modal: bool = True,
-    solver: diffrax.AbstractAdaptiveSolver = DEFAULT_SOLVER,
+    solver: Solver = DEFAULT_SOLVER,
 ) -> SimulationResult:
     """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with `solver` (an
-    explicit adaptive diffrax solver; default Dopri5, ode45's method), adaptive steps with the given
-    tolerances.
+    explicit adaptive diffrax solver, default `DOPRI5`, ode45's method; or `FAST`, the fused Tsit5 loop,
+    which has no reverse-mode gradients), adaptive steps with the given tolerances.
 
     `dp0`, `v0` perturb the initial state (free oscillations); `ts` are the output times, `t1` the end
     of the integration (default `ts[-1]`). The integrator steps exactly onto the trajectory's
@@ -262,15 +283,8 @@ def simulate(
         return v, acceleration(robot, traj, law, eq, t, p, v)
 
     t1 = ts[-1] if t1 is None else t1
-    sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver)
-    return _outputs(robot, traj, law, eq, ts, *sol.ys, _stats(sol), modal)
-
-
-def _stats(sol) -> tuple:
-    """`(num_steps, num_accepted, num_rejected, status)` of a diffrax solution."""
-    status = jnp.where(diffrax.is_successful(sol.result), Status.CONVERGED, Status.NOT_CONVERGED).astype(int)
-    st = sol.stats
-    return st["num_steps"], st["num_accepted_steps"], st["num_rejected_steps"], status
+    (p, v), stats = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver)
+    return _outputs(robot, traj, law, eq, ts, p, v, stats, modal)
 
 
 def _outputs(robot, traj, law, eq, ts, p, v, stats, modal=True) -> SimulationResult:
@@ -335,7 +349,7 @@ def simulate_batch(
     max_steps: int = 200_000,
     t1: float | None = None,
     modal: bool = True,
-    solver: diffrax.AbstractAdaptiveSolver = DEFAULT_SOLVER,
+    solver: Solver = FAST,
     devices: int | None = None,
 ) -> SimulationResult:
     """`simulate` over a batch of robot parameters in one compiled call.
@@ -346,12 +360,13 @@ def simulate_batch(
 
     The batch is integrated as one ODE on a state laid out `(3, b)` (`PointMass`: batch on the last
     axis), with a step size shared by the batch and the error measured in the max norm over it, so every
-    sample meets the tolerances (its steps are a refinement of the ones it would take alone). This is
-    several times faster on a CPU than vmapping `simulate` (which runs a masked, per-sample adaptive
-    loop). The solver statistics are then those of the shared integration, and so is a failure: one
-    sample that exhausts `max_steps` (e.g. an absurdly stiff modulus) fails its whole group
-    (`Status.NOT_CONVERGED` for every sample of it); every sample pays for the stiffest one's steps. Use
-    `jax.vmap(simulate)` for very heterogeneous batches.
+    sample meets the tolerances (its steps are a refinement of the ones it would take alone), by default
+    with `FAST` (Tsit5 in the fused loop of `explicit_rk`, forward mode only; `solver=DOPRI5` is
+    diffrax's Dopri5, `simulate`'s default). This is several times faster on a CPU than vmapping
+    `simulate` (which runs a masked, per-sample adaptive loop). The solver statistics are then those of
+    the shared integration, and so is a failure: one sample that exhausts `max_steps` (e.g. an absurdly
+    stiff modulus) fails its whole group (`Status.NOT_CONVERGED` for every sample of it); every sample
+    pays for the stiffest one's steps. Use `jax.vmap(simulate)` for very heterogeneous batches.
 
     With several devices (`devices`, default every one of `jax.devices()`) the batch is padded to a
     multiple of their count and split into one group per device (`shard_map`), each integrated with its
@@ -386,9 +401,8 @@ def simulate_batch(
             l_ref, l_ref_dot = lengths(robots, t)
             return v, point_acceleration(pm, law, l_ref, l_ref_dot, p, v)
 
-        sol = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm, solver)
-        stats = tuple(jnp.broadcast_to(x, y0[0].shape[-1:]) for x in _stats(sol))
-        return sol.ys, stats
+        ys, stats = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm, solver)
+        return ys, tuple(jnp.broadcast_to(x, y0[0].shape[-1:]) for x in stats)
 
     y0 = (p0.T, v0.T)
     if n_dev > 1:
