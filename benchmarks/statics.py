@@ -69,19 +69,21 @@ CAP = {"cpu": 10_000}
 CAP_ACCELERATOR = 100_000
 
 
-def _accessible_poses(robot, n: int, rng, *, cap: int):
+def accessible_poses(robot, n: int, rng, *, cap: int | None = None, draw: int | None = None):
     """`n` accessible poses drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m (where most of the accessible
-    workspace is): their inverse models (host arrays; `batch.inverse_batch` in calls of `cap` rows), drawn
-    in batches sized by the fraction accepted so far (about half of the box is accessible for am15) and
-    rounded up to whole calls."""
+    workspace is): their inverse models (host arrays; `batch.inverse_batch` in calls of `cap` rows, default
+    `engine.SMALL`), drawn `draw` candidates at a time, or (None) in batches sized by the fraction accepted
+    so far (about half of the box is accessible for am15), rounded up to whole calls."""
     import jax
 
     from cdpr_jax.batch import inverse_batch
+    from cdpr_jax.engine import SMALL
 
+    cap = cap or SMALL
     keep, total, frac = [], 0, 0.5
     drawn = accepted = 0
     while total < n:
-        k = max(256, math.ceil(1.1 * (n - total) / frac))
+        k = draw or max(256, math.ceil(1.1 * (n - total) / frac))
         k = -(-k // cap) * cap if k > cap else k  # whole calls: no other bucket to compile
         P = rng.uniform([-6.5, -6.5, 3.0], [6.5, 6.5, 14.0], size=(k, 3))
         inv = inverse_batch(robot, P, cap=cap)
@@ -91,6 +93,13 @@ def _accessible_poses(robot, n: int, rng, *, cap: int):
         drawn, accepted = drawn + k, accepted + int(acc.sum())
         frac = max(accepted / drawn, 0.02)
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[:n], *keep)
+
+
+def _accessible_poses(robot, n: int, rng, chunk: int = 32768):
+    """`(P, inv)`: `accessible_poses` drawn `chunk` candidates at a time, as the other benchmarks
+    (compensation, calibration, worst case) have drawn their poses since before the chunked sweeps."""
+    inv = accessible_poses(robot, n, rng, draw=chunk)
+    return inv.p, inv
 
 
 def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pick: int, seen: set,
@@ -108,7 +117,7 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
     pick = np.sort(rng.choice(n, size=min(n_pick, n), replace=False))
     pool = []
     if 0 < distinct < n:
-        pool = [_accessible_poses(robot, width, rng, cap=inverse_cap) for _ in range(-(-distinct // width))]
+        pool = [accessible_poses(robot, width, rng, cap=inverse_cap) for _ in range(-(-distinct // width))]
     counts, chunk_us, picked = Counter(), [], []
     steady = compile_s = 0.0
     steps_sum, steps_max, mem0 = 0, 0, None
@@ -117,7 +126,7 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
         if pool:
             inv = take_rows(pool[j % len(pool)], slice(0, k))
         else:
-            inv = _accessible_poses(robot, k, rng, cap=inverse_cap)
+            inv = accessible_poses(robot, k, rng, cap=inverse_cap)
 
         def solve(inv=inv):
             return direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=width)
@@ -203,7 +212,7 @@ def resident(robot, n: int, rng, *, repeat: int, inverse_cap: int) -> dict:
     from cdpr_jax.solvers import MAPS, Retry
     from cdpr_jax.statics import direct_geometry
 
-    inv = _accessible_poses(robot, n, rng, cap=inverse_cap)
+    inv = accessible_poses(robot, n, rng, cap=inverse_cap)
     fn = jax.jit(jax.vmap(lambda L, g: direct_geometry(robot, L, robot.E, g, solver=MAPS.fast)))
     args = jax.device_put((inv.lengths, inv))
     calls = {

@@ -69,6 +69,20 @@ def test_sweep_distinct_pool_solves_its_chunks_again(am15):
     assert len(np.unique(P[:, 0])) == SMALL
 
 
+def test_accessible_poses_as_the_other_benchmarks_draw_them(am15):
+    """`_accessible_poses(robot, n, rng, chunk)` (compensation, calibration, worst case import it): the first
+    `n` accessible rows of `chunk` uniform draws and their inverse models, recomputed here by hand."""
+    from cdpr_jax.batch import inverse_batch
+
+    P, inv = statics._accessible_poses(am15, 100, np.random.default_rng(5), chunk=512)
+    Q = np.random.default_rng(5).uniform([-6.5, -6.5, 3.0], [6.5, 6.5, 14.0], size=(512, 3))
+    ref = inverse_batch(am15, Q)
+    keep = np.flatnonzero(ref.accessible)[:100]
+    np.testing.assert_array_equal(P, Q[keep])
+    np.testing.assert_array_equal(inv.lengths, ref.lengths[keep])
+    assert np.all(inv.accessible)
+
+
 def test_peak_memory_resets():
     """The peak resident size sees a 200 MB array, and forgets it once reset after the array is freed."""
     if not common.reset_peak_memory():
