@@ -14,7 +14,10 @@ about `A_i` (Eq. 6), which with equal tensions on both contact points reads
 `L_u + L_d + r phi = L_T` and the cable's pull on P, `-H_u e_rho - V_uP e_z` (Eq. 15). Every quantity is an
 elementwise expression over the cables (arrays of shape `(m,)`), so XLA fuses the whole Jacobian into a few
 loops instead of the 10 forward-mode passes of `statics.block_jacobian_forward`; equal to it (and to
-`jax.jacfwd` of the residual) to round-off (tests/test_statics_jacobian.py).
+`jax.jacfwd` of the residual) to round-off (tests/test_statics_jacobian.py). Measured on 1e4 am15 poses
+(`jit(vmap)`, rigid starts, 2 shared CPU cores, best of 40 alternating): 2.2-4.4 us per pose against 24-33
+us by forward mode (6-11x); by XLA's cost analysis 3.4k flops and 72 transcendentals per pose against 24k
+and 128 (the residual alone: 1.9k flops).
 
 Segment kinds: universal and point pulleys (point: `beta = 0` replaces the moment, the dead span is the
 fixed chord from `C_i` to `A_i`, no wrap); dead length elastic (`EA_d = EA`), rigid (`EA_d = inf`, also

@@ -1,9 +1,10 @@
 """Irvine's elastic catenary for one cable segment (accuracy paper, Sec. 2.2.1, Eq. 15-17; Irvine 1981).
 
 This file owns the planar elastic catenary of one uniform cable segment: the span of the segment from its
-end forces (`span`), the inverse problem, end forces from the span (`forces`), the end stiffness at B
-(`stiffness`) and the deformed shape (`profile`). The direct geometrico-catenary model of the accuracy paper
-uses it twice per cable (dead and useful lengths, Eq. 16 and 17) together with the equilibrium Eq. 15.
+end forces (`span`) and its closed-form derivatives (`span_jacobian`), the inverse problem, end forces from
+the span (`forces`), the end stiffness at B (`stiffness`) and the deformed shape (`profile`). The direct
+geometrico-catenary model of the accuracy paper uses it twice per cable (dead and useful lengths, Eq. 16 and
+17) together with the equilibrium Eq. 15.
 
 Convention (all quantities in the cable's vertical plane, `z` up against gravity):
 
