@@ -2,9 +2,13 @@
 
 The illustrative 3-cable robot of the dynamics paper follows its helix (Eq. 13, t in [0, 50] s, outputs at
 501 times) with the logarithmic tension law (Eq. 3), for batches of Young's moduli E drawn uniformly in
-[0.7, 1.3] * 102.2 GPa. Both sides use Dormand-Prince 5(4) with rtol = 1e-8, atol = 1e-10.
+[0.7, 1.3] * 102.2 GPa. Both sides use rtol = 1e-8, atol = 1e-10; scipy Dormand-Prince 5(4), cdpr_jax
+`--solver` (default `fast`: `dynamics.FAST`, Tsit5 5(4) in the fused loop of `explicit_rk`; `dopri5`:
+diffrax's Dopri5, the method of scipy's RK45; `tsit5`: diffrax's Tsit5; `fused-dopri5`: Dopri5 in the
+fused loop).
 
-- cdpr_jax: `simulate_batch(robot, helix, law, ts, {"E": E}, modal=False)`, jitted once per batch size n:
+- cdpr_jax: `simulate_batch(robot, helix, law, ts, {"E": E}, modal=False, solver=...)`, jitted once per
+  batch size n:
   positions, velocities, tensions, elongations, strains and slack flags at every output time, without the
   natural frequencies (`--modal` adds them; scipy computes none of these). `compile_s` is
   the first call minus the steady time; the steady time is the best of several repeats.
@@ -15,7 +19,10 @@ The illustrative 3-cable robot of the dynamics paper follows its helix (Eq. 13, 
 
 `max_abs_diff_m` is the largest |p_cdpr_jax - p_scipy| over the compared trajectories and output times.
 
-Usage: python benchmarks/dynamics.py [--quick] [--json PATH]
+`--host-devices N` runs on N XLA host devices (`--xla_force_host_platform_device_count`, set before JAX
+loads): `simulate_batch` then integrates one group of samples per device.
+
+Usage: python benchmarks/dynamics.py [--quick] [--json PATH] [--solver NAME] [--host-devices N]
 """
 
 from __future__ import annotations
@@ -34,6 +41,12 @@ from scipy.integrate import solve_ivp
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import add_json_argument, load_average, machine_info, write_results  # noqa: E402
 
+SOLVERS = {  # --solver name -> the solver object, from the dynamics module
+    "fast": lambda d: d.FAST,
+    "dopri5": lambda d: d.DOPRI5,
+    "tsit5": lambda d: d.TSIT5,
+    "fused-dopri5": lambda d: d.FusedRK(d.DOPRI5),
+}
 E_NOMINAL_PA = 102.2e9
 RTOL, ATOL = 1e-8, 1e-10
 T_END, N_OUT = 50.0, 501
@@ -175,13 +188,22 @@ def main(argv=None) -> int:
     ap.add_argument("--modal", action="store_true",
                     help="also compute natural frequencies and mode shapes at every output time")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar for the scipy loop")
+    ap.add_argument("--solver", choices=sorted(SOLVERS), default="fast", help="cdpr_jax's integrator")
+    ap.add_argument("--host-devices", type=int, default=None, metavar="N",
+                    help="XLA host devices to split the batch over (default: JAX's, usually 1)")
     args = ap.parse_args(argv)
     load0 = load_average()
+    if args.host_devices is not None:
+        if "jax" in sys.modules:
+            raise RuntimeError("--host-devices must be set before JAX is imported")
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + f" --xla_force_host_platform_device_count={args.host_devices}").strip()
 
     import jax
     import jax.numpy as jnp
 
     import cdpr_jax  # noqa: F401  (switches JAX to float64)
+    from cdpr_jax import dynamics
     from cdpr_jax.cable.tension import make_law
     from cdpr_jax.dynamics import simulate_batch
     from cdpr_jax.robot_file import load_robot
@@ -192,6 +214,7 @@ def main(argv=None) -> int:
     helix_spec = spec.trajectories["helix"]
     helix = from_spec("helix", helix_spec)
     law = make_law("log")
+    solver = SOLVERS[args.solver](dynamics)
     ts_np = np.linspace(0.0, T_END, N_OUT)
     ts = jnp.asarray(ts_np)
 
@@ -209,7 +232,8 @@ def main(argv=None) -> int:
     cases = []
     print(f"illustrative3 helix, log law, t in [0, {T_END:g}] s, {N_OUT} outputs, "
           f"rtol {RTOL:g}, atol {ATOL:g}")
-    print(f"jax {jax.__version__} on {jax.devices()[0]} ({os.cpu_count()} CPUs)")
+    print(f"jax {jax.__version__} on {len(jax.devices())} x {jax.devices()[0]} ({os.cpu_count()} CPUs), "
+          f"solver {args.solver}")
     header = (
         f"{'n':>6} {'compile_s':>10} {'jax_s':>9} {'jax traj/s':>11} {'scipy traj/s':>13} {'ratio':>8} "
         f"{'max diff (m)':>13} {'steps':>6}"
@@ -218,7 +242,8 @@ def main(argv=None) -> int:
     print("-" * len(header))
     for n in ns:
         E = rng.uniform(0.7, 1.3, size=n) * E_NOMINAL_PA
-        fn = jax.jit(lambda E_: simulate_batch(robot, helix, law, ts, {"E": E_}, modal=args.modal))
+        fn = jax.jit(lambda E_: simulate_batch(robot, helix, law, ts, {"E": E_}, modal=args.modal,
+                                               solver=solver))
         E_j = jnp.asarray(E)
         t0 = time.perf_counter()
         res = fn(E_j)
@@ -241,7 +266,7 @@ def main(argv=None) -> int:
             "ratio": (n / steady) / (k / scipy_s),
             "max_abs_diff_m": diff,
             "compile_s": max(first - steady, 0.0),
-            "steps": int(np.asarray(res.num_steps).reshape(-1)[0]),
+            "steps": int(np.max(np.asarray(res.num_steps))),  # the most of any device's group
             "cdpr_jax_steady_s": steady,
             "cdpr_jax_first_call_s": first,
             "cdpr_jax_repeats": repeats,
@@ -270,7 +295,10 @@ def main(argv=None) -> int:
             "E_range_factor": [0.7, 1.3],
             "E_sampling": f"numpy default_rng({SEED}).uniform, one draw per batch size in order {list(ns)}",
             "batch_sizes": list(ns),
-            "cdpr_jax": "jax.jit(simulate_batch) per n, Dopri5, shared step, max norm over the batch",
+            "cdpr_jax": f"jax.jit(simulate_batch) per n, solver {args.solver}, shared step per device, "
+                        "max norm over the device's samples",
+            "solver": args.solver,
+            "host_devices": len(jax.devices()),
             "scipy": "solve_ivp RK45 per trajectory, t_eval = ts, scalar-math Python RHS",
             "scipy_trajectories_max": n_scipy_max,
             "quick": args.quick,

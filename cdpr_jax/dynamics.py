@@ -20,7 +20,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
-from .cable.tension import CableState, TensionLaw
+from .cable.tension import CableState, TensionLaw, log_series_valid
 from .explicit_rk import FusedRK, fused_rk
 from .kinematics import cable_lengths, cable_vectors, wrench_matrix
 from .modal import axial_stiffness, natural_modes
@@ -130,24 +130,32 @@ def _components(pm: PointMass, p):
     return tuple(pm.exits[:, k] - p[k] for k in range(3))
 
 
-def point_cable_state(pm: PointMass, l_ref, l_ref_dot, p, v) -> CableState:
+def point_cable_state(pm: PointMass, l_ref, l_ref_dot, p, v, *, log_mode: str = "auto") -> CableState:
     """The `CableState` at the platform position `p` and velocity `v` (`(3, *B)`) under the commanded
     lengths `l_ref` and their rates (`(m, *B)`)."""
     dx, dy, dz = _components(pm, p)
     l = jnp.sqrt(dx * dx + dy * dy + dz * dz)
     l_dot = -(dx * v[0] + dy * v[1] + dz * v[2]) / l
     return CableState(l=l, l_dot=l_dot, l_ref=l_ref, l_ref_dot=l_ref_dot, l0=pm.l0, T0=pm.T0, EA=pm.EA,
-                      cA=pm.cA)
+                      cA=pm.cA, log_mode=log_mode)
 
 
-def point_acceleration(pm: PointMass, law: TensionLaw, l_ref, l_ref_dot, p, v) -> Float[Array, "3 ..."]:
+def point_acceleration(pm: PointMass, law: TensionLaw, l_ref, l_ref_dot, p, v, *,
+                       log_mode: str = "auto") -> Float[Array, "3 ..."]:
     """Right-hand side of dyn. Eq. 5 divided by `m`, `sum_i T_i u_i / m + g` (gravity along -z), for
     arrays with trailing batch axes (`PointMass`); the tension law must be elementwise (every law of
-    `cable.tension` is)."""
-    s = point_cable_state(pm, l_ref, l_ref_dot, p, v)
+    `cable.tension` is). `log_mode`: how a logarithmic law's strain is computed (`tension.log_ratio`)."""
+    s = point_cable_state(pm, l_ref, l_ref_dot, p, v, log_mode=log_mode)
     f = law(s) / s.l
     ax, ay, az = (jnp.sum(f * d, axis=0) / pm.mass for d in _components(pm, p))
     return jnp.stack([ax + 0.0, ay + 0.0, az - pm.g])
+
+
+def series_holds(pm: PointMass, l_ref, p) -> Bool[Array, ""]:
+    """Whether `point_acceleration(..., log_mode="series")` is exact at `p`: every cable's strain within
+    the Hencky series' range (`cable.tension.log_series_valid`)."""
+    dx, dy, dz = _components(pm, p)
+    return log_series_valid(jnp.sqrt(dx * dx + dy * dy + dz * dz), l_ref)
 
 
 def cable_state(robot: Robot, traj: Trajectory, eq: Equilibrium, t, p, v) -> CableState:
@@ -209,16 +217,21 @@ DEFAULT_SOLVER = DOPRI5
 Solver = diffrax.AbstractAdaptiveSolver | FusedRK
 
 
-def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solver: Solver):
-    """Integrate `(p, v)' = rhs(t, (p, v))`; returns the states at `ts` and `_stats`-style statistics."""
+def _solve(make_rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solver: Solver, holds=None):
+    """Integrate `(p, v)' = rhs(t, (p, v))`, `rhs = make_rhs(log_mode)`; returns the states at `ts` and
+    `(num_steps, num_accepted, num_rejected, status)`. `holds(t, (p, v))`: where `make_rhs("series")` is
+    exact (a logarithmic law), used by `FusedRK` as its cheaper right-hand side; None for other laws."""
     if isinstance(solver, FusedRK):
         d = y0[0].shape[0]
 
-        def flat(t, y):
-            return jnp.concatenate(rhs(t, (y[:d], y[d:]), None))
+        def flat(log_mode):
+            rhs = make_rhs(log_mode)
+            return lambda t, y: jnp.concatenate(rhs(t, (y[:d], y[d:]), None))
 
-        sol = fused_rk(flat, jnp.concatenate(y0), ts, t1, solver=solver, rtol=rtol, atol=atol,
-                       max_steps=max_steps, norm=norm, jump_ts=traj.jump_times)
+        fast = None if holds is None else (flat("series"), lambda t, y: holds(t, (y[:d], y[d:])))
+        f = flat("auto" if holds is None else "mixed")
+        sol = fused_rk(f, jnp.concatenate(y0), ts, t1, solver=solver, rtol=rtol, atol=atol,
+                       max_steps=max_steps, norm=norm, jump_ts=traj.jump_times, fast=fast)
         status = jnp.where(sol.success, Status.CONVERGED, Status.NOT_CONVERGED).astype(int)
         return (sol.ys[:, :d], sol.ys[:, d:]), (sol.num_steps, sol.num_accepted, sol.num_rejected, status)
     if not isinstance(solver, diffrax.AbstractAdaptiveSolver):
@@ -228,7 +241,7 @@ def _solve(rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solve
     if jumps:
         controller = diffrax.ClipStepSizeController(controller, jump_ts=jnp.asarray(jumps, dtype=float))
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(rhs),
+        diffrax.ODETerm(make_rhs("auto")),
         solver,
         0.0,
         t1,
@@ -278,12 +291,22 @@ def simulate(
     ts = jnp.asarray(ts, dtype=float)
     eq, y0 = _initial_state(robot, traj, dp0, v0)
 
-    def rhs(t, y, args):
-        p, v = y
-        return v, acceleration(robot, traj, law, eq, t, p, v)
+    pm = point_mass(robot, eq)
+
+    def make_rhs(log_mode):
+        def rhs(t, y, args):
+            p, v = y
+            l_ref, l_ref_dot = traj.lengths_and_rates(robot, t)
+            return v, point_acceleration(pm, law, l_ref, l_ref_dot, p, v, log_mode=log_mode)
+
+        return rhs
+
+    def holds(t, y):
+        return series_holds(pm, traj.lengths(robot, t), y[0])
 
     t1 = ts[-1] if t1 is None else t1
-    (p, v), stats = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver)
+    (p, v), stats = _solve(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver,
+                           holds if law.uses_log else None)
     return _outputs(robot, traj, law, eq, ts, p, v, stats, modal)
 
 
@@ -396,12 +419,19 @@ def simulate_batch(
         robots = jax.vmap(lambda vals: with_params(robot, **vals), out_axes=batch_axes)(params)
         lengths = jax.vmap(traj.lengths_and_rates, (batch_axes, None), out_axes=-1)
 
-        def rhs(t, y, args):
-            p, v = y
-            l_ref, l_ref_dot = lengths(robots, t)
-            return v, point_acceleration(pm, law, l_ref, l_ref_dot, p, v)
+        def make_rhs(log_mode):
+            def rhs(t, y, args):
+                p, v = y
+                l_ref, l_ref_dot = lengths(robots, t)
+                return v, point_acceleration(pm, law, l_ref, l_ref_dot, p, v, log_mode=log_mode)
 
-        ys, stats = _solve(rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm, solver)
+            return rhs
+
+        def holds(t, y):
+            return series_holds(pm, lengths(robots, t)[0], y[0])
+
+        ys, stats = _solve(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm, solver,
+                           holds if law.uses_log else None)
         return ys, tuple(jnp.broadcast_to(x, y0[0].shape[-1:]) for x in stats)
 
     y0 = (p0.T, v0.T)

@@ -94,9 +94,15 @@ def fused_rk(
     norm: Callable[[Array], Array],
     jump_ts: tuple[float, ...] = (),
     t0: float = 0.0,
+    fast: tuple[Callable, Callable] | None = None,
 ) -> RKSolution:
     """Integrate `y' = f(t, y)` (one array `y`) from `t0` to `t1` with adaptive steps; `ys[k] = y(ts[k])`
-    (`t0 <= ts[k] <= t1`). `success` is False where `max_steps` ran out or the step size collapsed."""
+    (`t0 <= ts[k] <= t1`). `success` is False where `max_steps` ran out or the step size collapsed.
+
+    `fast = (f_fast, valid)`: a cheaper right-hand side, equal to `f` wherever `valid(t, y)` holds. A
+    step's stages then use `f_fast` while the previous step ended where it is valid; a step with a stage
+    where it is not is void (it counts as rejected) and is attempted again with `f`. The choice is one
+    `lax.cond` per step, so each variant's stages stay one fused computation."""
     tab = solver.method.tableau
     a_rows = [np.asarray(a, dtype=float) for a in tab.a_lower]
     c = np.asarray(tab.c, dtype=float)
@@ -116,33 +122,46 @@ def fused_rk(
     i_start = jnp.sum(ts <= t0)
     zero = jnp.zeros((), dtype=int)
 
+    def stages(g, valid, t, dt, y, fy):
+        """The derivatives at the stages (the last at `(t + dt, y1)`) and whether `g` held at them."""
+        fs, ok = [fy], jnp.asarray(True)
+        for k, a in enumerate(a_rows):
+            y_k = _combine(y, dt, a, fs)
+            fs.append(g(t + c[k] * dt, y_k))
+            if valid is not None:
+                ok = ok & valid(t + c[k] * dt, y_k)
+        return jnp.stack(fs), ok
+
     def step(carry):
-        t, h, y, fy, ys, i, n_steps, n_acc, failed = carry
+        t, h, y, fy, ys, i, n_steps, n_acc, failed, use_fast = carry
         t_next = jnp.minimum(t + h, t1)
         jump = jnp.min(jnp.where(jumps > t, jumps, jnp.inf))
         jumped = t_next >= jump
         t_next = jnp.where(jumped, jnp.nextafter(jump, -jnp.inf), t_next)
         dt = t_next - t
-        fs = [fy]
-        for k, a in enumerate(a_rows):  # stages 2..s; the last one is at (t_next, y1)
-            y_k = _combine(y, dt, a, fs)
-            fs.append(f(t + c[k] * dt, y_k))
-        y1 = _combine(y, dt, a_rows[-1], fs)
-        err = _combine(jnp.zeros_like(y), dt, b_err, fs)
+        if fast is None:
+            fs, ok = stages(f, None, t, dt, y, fy)
+        else:  # the safe variant reports whether the next step may try the fast one
+            fs, ok = jax.lax.cond(use_fast, lambda: stages(*fast, t, dt, y, fy),
+                                  lambda: stages(f, fast[1], t, dt, y, fy))
+        fs_list = list(fs)
+        y1 = _combine(y, dt, a_rows[-1], fs_list)
+        err = _combine(jnp.zeros_like(y), dt, b_err, fs_list)
         y1_safe = jnp.where(jnp.isnan(y1), y, y1)
         scaled = norm(err / (atol + rtol * jnp.maximum(jnp.abs(y), jnp.abs(y1_safe))))
-        accept = scaled < 1.0
+        void = use_fast & ~ok  # the fast variant left its range: try again with f
+        accept = (scaled < 1.0) & ~void
         factor = jnp.clip(solver.safety * scaled ** (-1.0 / (order + 1)),
                           jnp.where(accept, 1.0, solver.factormin),
                           jnp.where(accept, solver.factormax, solver.safety))
         factor = jnp.where(jnp.isnan(scaled), solver.factormin, factor)
-        h_new = dt * factor
+        h_new = jnp.where(void, h, dt * factor)
         t_new = jnp.where(jumped, jnp.nextafter(jnp.nextafter(t_next, jnp.inf), jnp.inf), t_next)
         t_new = jnp.where(accept, t_new, t)
 
         def save(sc):
             k, ys = sc
-            value = interp(t0=t, t1=t_next, y0=y, y1=y1, k=dt * jnp.stack(fs)).evaluate(ts[k])
+            value = interp(t0=t, t1=t_next, y0=y, y1=y1, k=dt * fs).evaluate(ts[k])
             return k + 1, jax.lax.dynamic_update_index_in_dim(ys, value, k, 0)
 
         def pending(sc):
@@ -154,13 +173,15 @@ def fused_rk(
         y = jnp.where(accept, y1, y)
         fy = jnp.where(accept, f_next, fy)
         failed = failed | ~(h_new > 1e-14 * jnp.maximum(jnp.abs(t), 1.0))
-        return t_new, h_new, y, fy, ys, i, n_steps + 1, n_acc + accept.astype(int), failed
+        use_fast = ok  # False after a void step, or where the safe variant's stages left the fast range
+        return t_new, h_new, y, fy, ys, i, n_steps + 1, n_acc + accept.astype(int), failed, use_fast
 
     def running(carry):
-        t, *_, n_steps, _, failed = carry
+        t, *_, n_steps, _, failed, _ = carry
         return (t < t1) & (n_steps < max_steps) & ~failed
 
-    carry = (t0, h_start, y0, f_start, ys, i_start, zero, zero, jnp.asarray(False))
-    t, _, _, _, ys, i, n_steps, n_acc, failed = jax.lax.while_loop(running, step, carry)
+    no, try_fast = jnp.asarray(False), jnp.asarray(fast is not None)
+    carry = (t0, h_start, y0, f_start, ys, i_start, zero, zero, no, try_fast)
+    t, _, _, _, ys, i, n_steps, n_acc, failed, _ = jax.lax.while_loop(running, step, carry)
     return RKSolution(ys=ys, num_steps=n_steps, num_accepted=n_acc, num_rejected=n_steps - n_acc,
                       success=(t >= t1) & (i == n_ts) & ~failed)

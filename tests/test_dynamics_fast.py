@@ -99,9 +99,10 @@ def cases(robot, short_helix):
         "helix": (short_helix, jnp.linspace(0.0, 5.0, 26), make_law("log"), None),
         # jumps at 3 s (the winches stop) and at 3.33 s, 4 s (the cruise would start)
         "trapezoid": (trapezoid, jnp.linspace(0.0, 5.0, 26), make_law("log"), None),
-        # thrown upwards at 2.5 m/s: the cables go slack (T = 0) and catch the platform again
-        "slack": (Stationary(p=P1, hold=1.5), jnp.linspace(0.0, 1.5, 16), make_law("log", unilateral=True),
-                  jnp.array([0.0, 0.0, 2.5])),
+        # thrown upwards at 12 m/s: the cables go slack (T = 0), their strains leave the Hencky series' range
+        # (l / l_ref - 1 ~ -7 %: the fused loop's stages switch to the library log)
+        "slack": (Stationary(p=P1, hold=3.0), jnp.linspace(0.0, 3.0, 31), make_law("log", unilateral=True),
+                  jnp.array([0.0, 0.0, 12.0])),
     }
 
 
@@ -118,6 +119,8 @@ def test_fused_loop_equals_diffrax_dopri5(robot, cases, name):
     assert abs(int(fast.num_steps) - int(ref.num_steps)) < 0.2 * int(ref.num_steps)
     if name == "slack":
         assert bool(jnp.any(ref.slack)) and float(jnp.min(ref.tension)) == 0.0
+        u = jnp.abs(ref.elongation) / (2 * ref.length - ref.elongation)  # |l - l_ref| / (l + l_ref)
+        assert float(jnp.max(u)) > 1.2 * LOG_SERIES_MAX
 
 
 def test_fused_loop_on_a_closed_form():

@@ -23,10 +23,12 @@ range the library log.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 LOG_SERIES_MAX = 0.02
 """`|u| = |l - l_ref| / (l + l_ref)` up to which `log_ratio` uses its series (strains up to ~4 %): the first
@@ -39,17 +41,28 @@ def log_series(u: Float[Array, "..."]) -> Float[Array, "..."]:
     return 2.0 * u * (1.0 + u2 * (1.0 / 3.0 + u2 * (1.0 / 5.0 + u2 * (1.0 / 7.0 + u2 * (1.0 / 9.0)))))
 
 
-def log_ratio(a: Float[Array, "..."], b: Float[Array, "..."]) -> Float[Array, "..."]:
-    """`ln(a / b)` for positive `a`, `b`: `log_series((a - b) / (a + b))` when every element lies in the
-    series' range (a `lax.cond` on the whole array, so the library log is not evaluated then), else
-    elementwise the series where it is valid and `jnp.log(a / b)` elsewhere."""
+def log_ratio(a: Float[Array, "..."], b: Float[Array, "..."], mode: str = "auto") -> Float[Array, "..."]:
+    """`ln(a / b)` for positive `a`, `b`: `log_series((a - b) / (a + b))` where the series is valid, the
+    library `jnp.log(a / b)` elsewhere. `mode="auto"`: the series alone when every element lies in its
+    range (a `lax.cond` on the whole array, so that the library log is not evaluated then), else
+    elementwise; `"mixed"`: elementwise (both evaluated); `"series"`: the series alone (the caller has
+    checked `log_series_valid`)."""
     u = (a - b) / (a + b)
+    if mode == "series":
+        return log_series(u)
     near = jnp.abs(u) <= LOG_SERIES_MAX
 
     def mixed(u):
         return jnp.where(near, log_series(u), jnp.log(a / b))
 
+    if mode == "mixed":
+        return mixed(u)
     return jax.lax.cond(jnp.all(near), log_series, mixed, u)
+
+
+def log_series_valid(a: Float[Array, "..."], b: Float[Array, "..."]) -> Bool[Array, ""]:
+    """Whether `log_ratio(a, b, "series")` holds for every element: `|a - b| <= LOG_SERIES_MAX (a + b)`."""
+    return jnp.all(jnp.abs(a - b) <= LOG_SERIES_MAX * (a + b))
 
 
 class CableState(eqx.Module):
@@ -63,6 +76,7 @@ class CableState(eqx.Module):
     T0: Float[Array, " m"]  # tension at the initial static equilibrium
     EA: Float[Array, " m"]  # E S
     cA: Float[Array, " m"]  # c S (N.s), damping coefficient times area
+    log_mode: str = eqx.field(static=True, default="auto", kw_only=True)  # how `hencky_strain` is computed
 
     @property
     def elongation(self) -> Float[Array, " m"]:
@@ -70,7 +84,7 @@ class CableState(eqx.Module):
 
     @property
     def hencky_strain(self) -> Float[Array, " m"]:
-        return log_ratio(self.l, self.l_ref)
+        return log_ratio(self.l, self.l_ref, self.log_mode)
 
     @property
     def hencky_strain_rate(self) -> Float[Array, " m"]:
@@ -81,6 +95,7 @@ class TensionLaw(eqx.Module):
     """Base class: subclasses implement `bilateral(state)`; `__call__` applies the unilateral option."""
 
     unilateral: bool = eqx.field(static=True, default=False, kw_only=True)
+    uses_log: ClassVar[bool] = False  # the law reads `hencky_strain` (then batched callers check the range)
 
     def bilateral(self, s: CableState) -> Float[Array, " m"]:
         raise NotImplementedError
@@ -107,12 +122,16 @@ class LinearCurrent(TensionLaw):
 class Hencky(TensionLaw):
     """Dyn. Eq. 3: `T = T0 + E S ln(l / l_ref)`."""
 
+    uses_log: ClassVar[bool] = True
+
     def bilateral(self, s: CableState) -> Float[Array, " m"]:
         return s.T0 + s.EA * s.hencky_strain
 
 
 class HenckyKelvinVoigt(TensionLaw):
     """Dyn. Eq. 10-12: Hencky elasticity plus Kelvin-Voigt damping `c S d/dt ln(l / l_ref)`."""
+
+    uses_log: ClassVar[bool] = True
 
     def bilateral(self, s: CableState) -> Float[Array, " m"]:
         return s.T0 + s.EA * s.hencky_strain + s.cA * s.hencky_strain_rate
