@@ -1,6 +1,10 @@
 """The persistent compilation cache: on by default, moved or turned off by the environment, and complete:
 a second process running the worst-case command (the differentiated solves that used to hold host
-callbacks) compiles nothing."""
+callbacks) compiles nothing.
+
+The two processes use the test session's own cache (a fresh one only where the session runs without a
+cache): whatever the first process finds there or compiles, the second must find every program it asks
+for; and the first one's compiles then serve the rest of the suite instead of being thrown away."""
 
 from __future__ import annotations
 
@@ -37,11 +41,14 @@ def _env(**extra):
 
 
 def test_second_process_compiles_nothing(tmp_path):
-    env = _env(CDPR_JAX_CACHE_DIR=str(tmp_path / "cache"))
+    from cdpr_jax.cache import cache_dir
+
+    cache = cache_dir() or tmp_path / "cache"
+    env = _env(CDPR_JAX_CACHE_DIR=str(cache))
     args = ["-q", "worst-case", "--robot", "am15", "--at", "0,0,7", "--json"]
     first = _run(args, env)
     assert first["rc"] == 0 and first["requests"] > 0
-    assert any((tmp_path / "cache").iterdir())
+    assert any(cache.iterdir())
     second = _run(args, env)
     assert second["rc"] == 0
     assert second["requests"] > 0 and second["hits"] == second["requests"], second
