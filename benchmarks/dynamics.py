@@ -22,7 +22,10 @@ fused loop).
 `--host-devices N` runs on N XLA host devices (`--xla_force_host_platform_device_count`, set before JAX
 loads): `simulate_batch` then integrates one group of samples per device.
 
-Usage: python benchmarks/dynamics.py [--quick] [--json PATH] [--solver NAME] [--host-devices N]
+`--baseline NAME` also times another solver at each n, alternating with `--solver` in the same process.
+
+Usage: python benchmarks/dynamics.py [--quick] [--json PATH] [--solver NAME] [--baseline NAME]
+       [--host-devices N]
 """
 
 from __future__ import annotations
@@ -151,12 +154,15 @@ class NumpyModel:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _best_time(fn, arg, repeats: int) -> float:
-    best = math.inf
+def _best_times(fns, arg, repeats: int) -> list[float]:
+    """Best wall time of each function over `repeats` rounds, the functions alternating within a round
+    (so that a side-by-side ratio sees the same machine load)."""
+    best = [math.inf] * len(fns)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(arg).p.block_until_ready()
-        best = min(best, time.perf_counter() - t0)
+        for j, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn(arg).p.block_until_ready()
+            best[j] = min(best[j], time.perf_counter() - t0)
     return best
 
 
@@ -189,6 +195,8 @@ def main(argv=None) -> int:
                     help="also compute natural frequencies and mode shapes at every output time")
     ap.add_argument("--no-progress", action="store_true", help="no tqdm bar for the scipy loop")
     ap.add_argument("--solver", choices=sorted(SOLVERS), default="fast", help="cdpr_jax's integrator")
+    ap.add_argument("--baseline", choices=sorted(SOLVERS), default=None,
+                    help="also time this solver, alternating with --solver in one process (speed-up, diff)")
     ap.add_argument("--host-devices", type=int, default=None, metavar="N",
                     help="XLA host devices to split the batch over (default: JAX's, usually 1)")
     args = ap.parse_args(argv)
@@ -242,15 +250,23 @@ def main(argv=None) -> int:
     print("-" * len(header))
     for n in ns:
         E = rng.uniform(0.7, 1.3, size=n) * E_NOMINAL_PA
-        fn = jax.jit(lambda E_: simulate_batch(robot, helix, law, ts, {"E": E_}, modal=args.modal,
-                                               solver=solver))
+
+        def batch(s):
+            return jax.jit(lambda E_: simulate_batch(robot, helix, law, ts, {"E": E_}, modal=args.modal,
+                                                     solver=s))
+
+        fn = batch(solver)
         E_j = jnp.asarray(E)
         t0 = time.perf_counter()
         res = fn(E_j)
         res.p.block_until_ready()
         first = time.perf_counter() - t0
         repeats = 5 if n <= 64 else (3 if n <= 256 else 2)
-        steady = _best_time(fn, E_j, repeats)
+        fns = [fn]
+        if args.baseline:
+            fns.append(batch(SOLVERS[args.baseline](dynamics)))
+            p_base = np.asarray(fns[1](E_j).p)
+        steady, *base = _best_times(fns, E_j, repeats)
         if not bool(np.all(np.asarray(res.ok))):
             raise RuntimeError(f"cdpr_jax simulation failed for n = {n}")
         p_jax = np.asarray(res.p)
@@ -274,10 +290,17 @@ def main(argv=None) -> int:
             "scipy_s": scipy_s,
             "scipy_nfev_mean": float(np.mean(nfev)),
         }
+        if args.baseline:
+            case.update(baseline_steady_s=base[0], speedup_vs_baseline=base[0] / steady,
+                        max_abs_diff_to_baseline_m=float(np.max(np.abs(p_jax - p_base))))
         cases.append(case)
         print(f"{n:>6} {case['compile_s']:>10.2f} {steady:>9.4f} {case['cdpr_jax_traj_per_s']:>11.1f} "
               f"{case['scipy_traj_per_s']:>13.3f} {case['ratio']:>8.1f} {diff:>13.2e} {case['steps']:>6}",
               flush=True)
+        if args.baseline:
+            print(f"{'':>6} baseline {args.baseline}: {base[0]:.4f} s in the same process, "
+                  f"{base[0] / steady:.2f}x the time, max diff {case['max_abs_diff_to_baseline_m']:.2e} m",
+                  flush=True)
 
     out = {
         "benchmark": "dynamics",
@@ -298,6 +321,7 @@ def main(argv=None) -> int:
             "cdpr_jax": f"jax.jit(simulate_batch) per n, solver {args.solver}, shared step per device, "
                         "max norm over the device's samples",
             "solver": args.solver,
+            "baseline": args.baseline,
             "host_devices": len(jax.devices()),
             "scipy": "solve_ivp RK45 per trajectory, t_eval = ts, scalar-math Python RHS",
             "scipy_trajectories_max": n_scipy_max,
