@@ -40,6 +40,7 @@ from .statics import (
     WarmStart,
     check_lengths,
     direct_geometry,
+    elastic_start,
     inverse_geometry,
     rigid_start,
 )
@@ -99,7 +100,10 @@ def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = SMALL, s
 @lru_cache(maxsize=16)
 def _direct_fn(solver, single: bool = False):
     def one(robot, row):
-        return direct_geometry(robot, row["lengths"], row["E"], row["guess"], solver=solver)
+        guess = row["guess"]
+        if isinstance(guess, InverseGeometry):  # the elastic prediction's start: fewer Newton steps
+            guess = elastic_start(robot.with_modulus(row["E"]), guess)
+        return direct_geometry(robot, row["lengths"], row["E"], guess, solver=solver)
 
     return Exported("direct", jax.jit(_rowwise(one, single)), static=(solver, single))
 

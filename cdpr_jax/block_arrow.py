@@ -16,15 +16,36 @@ with `A_i = dr_i / dx_i` (n_x, n_x), `C_i = dr_i / dP` (n_x, n_P), `B_i = dr_b /
 `D = dr_b / dP` (n_P, n_P). It is solved by eliminating every `x_i` (per-cable solves with `A_i`) and the
 Schur complement `S = D - sum_i B_i A_i^-1 C_i` on `P`: `O(m n_x^3)` instead of `O((m n_x)^3)`.
 
-`solve` is linear in the right-hand side `(f_b, f_r)` for fixed blocks, so JAX transposes it (the implicit
-adjoint's reverse mode) without a second factorisation.
+Two ways to solve:
+
+- `solve_dense(J, f_b, f_r)`: LAPACK (`jnp.linalg.solve`, partial pivoting) on every block; any sizes.
+- `factor(J, pivots)` then `solve_factored(F, f_b, f_r)` (`solve(J, f_b, f_r, pivots)` does both): Gaussian
+  elimination of each `A_i` in a FIXED pivot order (`pivots`: the `(equation, unknown)` pairs in the order
+  they are eliminated, static), written out entry by entry (unrolled; no LAPACK call, no pivot search,
+  so XLA fuses the elimination with the code that made the blocks), and the `3 x 3` Schur complement
+  solved by its adjugate (closed form). A fixed order is only as good as its pivots, so `factor` checks
+  every one: `Factors.ok` is False where a pivot is smaller than `PIVOT_RTOL` times the largest entry of
+  its row in `A_i` (for the Schur step: `|det S|` against the product of the row norms of `D` and
+  `sum_i B_i A_i^-1 C_i`, the scale before their cancellation), or not finite; the caller treats such a
+  pose as failed (the Newton solvers of
+  `cdpr_jax.statics` do: the batch engine's retry solves it again with a pivoting solver). Measured on
+  ~5e4 Jacobians of am15 (starts and roots, accessible and not, near slack): with the order of
+  `cdpr_jax.statics` the relative pivots stay above 2e-5, the growth below 80, the backward error of the
+  7 x 7 solves below 1e-15 (as LAPACK's).
+
+`solve_factored` is linear in the right-hand side `(f_b, f_r)` for fixed factors, so JAX transposes it (the
+implicit adjoint's reverse mode) without a second factorisation.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
+
+PIVOT_RTOL = 1e-10
+"""`factor` flags a pose whose pivot is below this fraction of its row's scale (a nearly singular block:
+the fixed order would lose more than ~10 digits there)."""
 
 
 class BlockArrow(eqx.Module):
@@ -54,12 +75,127 @@ class BlockArrow(eqx.Module):
         return jnp.concatenate([top, *rows], 0)
 
 
-def solve(J: BlockArrow, f_b: Float[Array, " p"], f_r: Float[Array, "m x"]) -> tuple[Float[Array, " p"],
-                                                                                    Float[Array, "m x"]]:
-    """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)`: per-cable solves with `A_i`, Schur complement on `P`."""
+def solve_dense(J: BlockArrow, f_b: Float[Array, " p"], f_r: Float[Array, "m x"]) -> tuple[
+        Float[Array, " p"], Float[Array, "m x"]]:
+    """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)`: LAPACK solves with `A_i` (partial pivoting), Schur
+    complement on `P`."""
     X = jnp.linalg.solve(J.A, jnp.concatenate([f_r[..., None], J.C], -1))  # (m, x, 1 + p)
     u, U = X[..., 0], X[..., 1:]
     S = J.D - jnp.einsum("mij,mjk->ik", J.B, U)
     d_b = jnp.linalg.solve(S, f_b - jnp.einsum("mij,mj->i", J.B, u))
     d_r = u - jnp.einsum("mij,j->mi", U, d_b)
     return d_b, d_r
+
+
+Pivots = tuple[tuple[int, int], ...]
+"""`((equation, unknown), ...)`: the pivots of the elimination of each `A_i`, in the order they are used
+(a permutation of the rows and one of the columns, static)."""
+
+
+class Factors(eqx.Module):
+    """`factor`'s result, entry by entry (tuples of `(m,)` arrays: the elimination is unrolled): the
+    multipliers and the upper triangle of each permuted `A_i`, `U_i = A_i^-1 C_i`, `B_i`, the inverse of the
+    Schur complement and the pivot check."""
+
+    lower: tuple  # lower[k][j - k - 1] (j > k): multiplier of pivot k in permuted row j
+    upper: tuple  # upper[k][j - k] (j >= k): permuted row k after elimination
+    U: tuple  # U[x][p]: (A_i^-1 C_i)[x, p]
+    B: tuple  # B[p][x]
+    S_inv: Float[Array, "p p"]
+    ok: Bool[Array, ""]
+    pivots: Pivots = eqx.field(static=True)
+
+
+def inverse_3x3(S) -> tuple[Float[Array, "3 3"], Float[Array, ""]]:
+    """`(S^-1, det S)` of a 3 x 3 matrix (nested lists of scalars) by its adjugate (closed form)."""
+    (a, b, c), (d, e, f), (g, h, i) = S
+    co = [[e * i - f * h, c * h - b * i, b * f - c * e],
+          [f * g - d * i, a * i - c * g, c * d - a * f],
+          [d * h - e * g, b * g - a * h, a * e - b * d]]
+    det = a * co[0][0] + b * co[1][0] + c * co[2][0]
+    return jnp.stack([jnp.stack(row) for row in co]) / det, det
+
+
+def factor(J: BlockArrow, pivots: Pivots, *, rtol: float = PIVOT_RTOL) -> Factors:
+    """Factor `J` for `solve_factored`: each `A_i` eliminated in the fixed order `pivots`, its solves of
+    `C_i`, the Schur complement's inverse (3 platform unknowns); `ok` False where a pivot is tiny (see the
+    module docstring) or not finite. Every pose and cable is eliminated the same way, entry by entry (the
+    blocks are only ever read entrywise, so XLA fuses this with the code that made them)."""
+    m, nx, _ = J.A.shape
+    n_p = J.D.shape[0]
+    if n_p != 3:
+        raise ValueError(f"factor: the closed-form Schur solve takes 3 platform unknowns, got {n_p}")
+    rows = [p[0] for p in pivots]
+    cols = [p[1] for p in pivots]
+    if sorted(rows) != list(range(nx)) or sorted(cols) != list(range(nx)):
+        raise ValueError(f"factor: pivots {pivots} are not a permutation of the {nx} rows and columns")
+    A = [[J.A[:, r, c] for c in range(nx)] for r in range(nx)]
+    M = [[A[r][c] for c in cols] for r in rows]  # permuted A_i, entry by entry, each (m,)
+    ok = jnp.asarray(True)
+    lower, upper = [], []
+    for k in range(nx):
+        scale = A[rows[k]][0]
+        for c in range(1, nx):
+            scale = jnp.maximum(scale, jnp.abs(A[rows[k]][c]))
+        p = M[k][k]
+        ok = ok & jnp.all(jnp.abs(p) >= rtol * jnp.abs(scale))  # False for NaN
+        inv_p = 1.0 / p
+        lk = []
+        for j in range(k + 1, nx):
+            lk.append(M[j][k] * inv_p)
+            for c in range(k + 1, nx):
+                M[j][c] = M[j][c] - lk[-1] * M[k][c]
+        lower.append(tuple(lk))
+        upper.append(tuple(M[k][k:]))
+    B = tuple(tuple(J.B[:, a, x] for x in range(nx)) for a in range(n_p))
+    F = Factors(tuple(lower), tuple(upper), (), B, jnp.eye(n_p), ok, tuple(pivots))
+    U = [_solve_entries(F, [J.C[:, x, a] for x in range(nx)]) for a in range(n_p)]  # U[a][x]
+    BU = [[jnp.sum(sum(B[a][x] * U[b][x] for x in range(nx))) for b in range(n_p)] for a in range(n_p)]
+    S = [[J.D[a, b] - BU[a][b] for b in range(n_p)] for a in range(n_p)]
+    S_inv, det = inverse_3x3(S)
+    # row scales before the cancellation of D against sum B A^-1 C (Hadamard: |det| <= prod of row norms)
+    norm = lambda rows, a: jnp.sqrt(sum(x * x for x in rows[a]))  # noqa: E731
+    scale = [norm([[J.D[a, b] for b in range(n_p)] for a in range(n_p)], a) + norm(BU, a) for a in range(n_p)]
+    ok = ok & (jnp.abs(det) >= rtol * scale[0] * scale[1] * scale[2]) & jnp.all(jnp.isfinite(S_inv))
+    U = tuple(tuple(U[a][x] for a in range(n_p)) for x in range(nx))
+    return Factors(F.lower, F.upper, U, B, S_inv, ok, F.pivots)
+
+
+def _solve_entries(F: Factors, b: list) -> list:
+    """`A_i^-1 b_i` for every cable, entry lists in and out (forward then back substitution, unrolled)."""
+    nx = len(F.pivots)
+    c = [b[r] for r, _ in F.pivots]
+    for k in range(nx):
+        for j in range(k + 1, nx):
+            c[j] = c[j] - F.lower[k][j - k - 1] * c[k]
+    z = [None] * nx
+    for k in range(nx - 1, -1, -1):
+        acc = c[k]
+        for j in range(k + 1, nx):
+            acc = acc - F.upper[k][j - k] * z[j]
+        z[k] = acc / F.upper[k][0]
+    x = [None] * nx
+    for k, (_, col) in enumerate(F.pivots):
+        x[col] = z[k]
+    return x
+
+
+def solve_factored(F: Factors, f_b: Float[Array, " p"], f_r: Float[Array, "m x"]) -> tuple[
+        Float[Array, " p"], Float[Array, "m x"]]:
+    """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)` from `F = factor(J, ...)`: linear in `(f_b, f_r)`.
+    Not meaningful where `F.ok` is False: check it."""
+    nx, n_p = len(F.pivots), len(F.B)
+    u = _solve_entries(F, [f_r[:, x] for x in range(nx)])
+    g = jnp.stack([f_b[a] - jnp.sum(sum(F.B[a][x] * u[x] for x in range(nx))) for a in range(n_p)])
+    d_b = F.S_inv @ g
+    d_r = jnp.stack([u[x] - sum(F.U[x][a] * d_b[a] for a in range(n_p)) for x in range(nx)], -1)
+    return d_b, d_r
+
+
+def solve(J: BlockArrow, f_b: Float[Array, " p"], f_r: Float[Array, "m x"], pivots: Pivots | None = None
+          ) -> tuple[Float[Array, " p"], Float[Array, "m x"]]:
+    """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)`: `solve_factored(factor(J, pivots), ...)` with a fixed
+    pivot order, or `solve_dense` (LAPACK) where `pivots` is None. Linear in `(f_b, f_r)`."""
+    if pivots is None:
+        return solve_dense(J, f_b, f_r)
+    return solve_factored(factor(J, pivots), f_b, f_r)

@@ -164,6 +164,15 @@ def map_rows(fn: Callable, shared, rows, *, cap: int = 4096, sharding: Any = "au
     return concat_rows(parts)
 
 
+def retry_cap(solver, cap: int) -> int:
+    """Rows per call of a retry pass with `solver`: `RETRY_ROWS` for a slow robust solver (Dogleg: every
+    row of a vmapped call runs the slowest one's steps), the normal `cap` (bucketed) for Newton-type ones,
+    whose retry passes are compactions of the batch (a few more steps on the rows left unconverged)."""
+    from .solvers import FixedNewton, Newton
+
+    return cap if isinstance(solver, Newton | FixedNewton) else min(cap, RETRY_ROWS)
+
+
 def solve_rows(
     make_fn: Callable[[Any], Callable],
     shared,
@@ -180,20 +189,29 @@ def solve_rows(
     `make_fn(solver)` returns the jitted, vmapped `fn(shared, rows) -> result` for one
     `cdpr_jax.solvers` object (cache it: the engine calls it once per solver). `failures(result)` counts
     the failed solves of each row (> 0: rerun), `status(result)` is its `Status`; a retried row replaces
-    the first result where `status.retry_wins`. Returns host numpy.
+    the first result where `status.retry_wins`. A `strategy.robust` that is itself a `Retry` is a chain:
+    its stages run in turn, each on the rows the previous ones left failed (compaction: the converged rows
+    leave the batch), in calls of `retry_cap` rows. Returns host numpy.
     """
     sharding = batch_sharding() if sharding == "auto" else sharding
     out = map_rows(make_fn(strategy.fast), shared, rows, cap=cap, sharding=sharding)
-    if strategy.robust is None:
+    robust = strategy.robust
+    if robust is None:
         return out
     first = np.asarray(failures(out))
     again = np.flatnonzero(first > 0)
     if len(again) == 0:
         return out
+    nxt = robust.fast if isinstance(robust, Retry) else robust
     log.info("%d of %d rows did not converge: solving them again with %s (first time: compiling)",
-             len(again), len(first), type(strategy.robust).__name__)
-    retry = map_rows(make_fn(strategy.robust), shared, take_rows(rows, again), cap=min(cap, RETRY_ROWS),
-                     sharding=sharding)
+             len(again), len(first), type(nxt).__name__)
+    sub = take_rows(rows, again)
+    call = retry_cap(nxt, cap)
+    if isinstance(robust, Retry):
+        retry = solve_rows(make_fn, shared, sub, strategy=robust, cap=call, sharding=sharding,
+                           failures=failures, status=status)
+    else:
+        retry = map_rows(make_fn(robust), shared, sub, cap=call, sharding=sharding)
     wins = np.asarray(retry_wins(first[again], np.asarray(failures(retry)), np.asarray(status(retry))))
     return put_rows(out, again[wins], take_rows(retry, wins))
 

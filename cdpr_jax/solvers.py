@@ -6,12 +6,16 @@ instead of a string and loose numbers:
 - `Newton`: the fast solver (optimistix `Newton` with the block-arrow step of `cdpr_jax.statics`;
   4-6 steps from the inverse model, may diverge where a cable nearly slackens);
 - `Dogleg`: the robust solver (optimistix `Dogleg` trust region, ~3x the steps);
+- `FixedNewton`: exactly `steps` Newton steps (a `fori_loop`, no early exit, no per-step test across a
+  vmapped batch), the iterate frozen once converged; converged by optimistix's test on the last step. The
+  first pass of maps: the engine solves the rows it leaves unconverged again (`Retry` chains);
 - `NewtonThenDogleg`: inside one jitted call, Newton, then Dogleg from the same start where Newton failed
   (`lax.cond`; under `vmap` both always run, so batch drivers use `cdpr_jax.engine` with
   `Retry(Newton(...), Dogleg(...))` instead, which reruns only the rows that failed).
 
 They are static pytrees (hashable): usable as `jax.jit` static arguments and as cache keys. `Retry` pairs
-a fast and a robust solver for the batch engine.
+a fast and a robust solver for the batch engine; its robust member may itself be a `Retry` (a chain of
+stages, each on the rows the previous one left unconverged).
 """
 
 from __future__ import annotations
@@ -35,6 +39,16 @@ class Dogleg(eqx.Module):
     max_steps: int = eqx.field(static=True, default=128)
 
 
+class FixedNewton(eqx.Module):
+    """`steps` Newton steps with the block-arrow step, no early exit (under `vmap` no pose waits for a
+    test of the others); converged where the last step taken met optimistix's test (scaled step below
+    `rtol`/`atol`, residual below `atol`); the iterate is frozen from the step that converged on."""
+
+    steps: int = eqx.field(static=True, default=4)
+    rtol: float = eqx.field(static=True, default=1e-10)
+    atol: float = eqx.field(static=True, default=1e-10)
+
+
 class NewtonThenDogleg(eqx.Module):
     """Newton, then Dogleg from the same start where Newton did not converge (one jitted call)."""
 
@@ -43,18 +57,27 @@ class NewtonThenDogleg(eqx.Module):
 
 
 class Retry(eqx.Module):
-    """For the batch engine: `fast` on every row, then `robust` on the rows that failed (`None`: no retry)."""
+    """For the batch engine: `fast` on every row, then `robust` on the rows that failed (`None`: no retry;
+    a `Retry`: a further chain of stages on those rows)."""
 
-    fast: Newton | Dogleg = eqx.field(static=True, default=Newton(max_steps=6))
-    robust: Newton | Dogleg | None = eqx.field(static=True, default=Dogleg())
+    fast: Newton | Dogleg | FixedNewton = eqx.field(static=True, default=Newton(max_steps=6))
+    robust: Newton | Dogleg | FixedNewton | Retry | None = eqx.field(static=True, default=Dogleg())
+
+    @property
+    def stages(self) -> tuple:
+        """The solvers of the chain, in the order they run."""
+        rest = () if self.robust is None else (
+            self.robust.stages if isinstance(self.robust, Retry) else (self.robust,))
+        return (self.fast, *rest)
 
 
-FAST = Newton(max_steps=6)
-"""The first pass of maps: converged poses need 4-6 steps from the inverse model's start, so a few hard
-poses do not hold the vmapped batch in lockstep for 32 steps."""
+FAST = FixedNewton(steps=4)
+"""The first pass of maps: 4 Newton steps on every pose (from the inverse model's start with the
+catenary-corrected tensions most poses converge in 4), no pose waiting for the others."""
 
-MAPS = Retry(FAST, Dogleg())
-"""The maps' default: `FAST`, then Dogleg (128 steps) on the poses that did not converge."""
+MAPS = Retry(FAST, Retry(Newton(max_steps=12), Dogleg()))
+"""The maps' default: `FAST` on every pose; Newton (early exit, 12 steps) from the same start on the poses
+it left unconverged (a smaller batch); Dogleg (128 steps) on what still failed."""
 
 ROBUST = Retry(Newton(), Dogleg())
 """Single poses and small batches: Newton with the full budget, then Dogleg on what failed."""

@@ -30,7 +30,7 @@ from .block_arrow import BlockArrow
 from .cable.catenary import span
 from .kinematics import forward_kinematics
 from .robot import Robot, concrete
-from .solvers import Dogleg, Newton, NewtonThenDogleg
+from .solvers import Dogleg, FixedNewton, Newton, NewtonThenDogleg
 from .status import Status, first_failed, retry_wins
 from .tension_distribution import distribute_tensions
 
@@ -446,11 +446,42 @@ def residual(robot: Robot, y, lengths) -> Float[Array, " n"]:
     return _residual(y, (robot, lengths))
 
 
-def _newton_direction(robot: Robot, y, lengths):
-    """`(d, f)`: the Newton step `J d = f` and the residual `f`, both in the layout of `y`."""
-    r_b, r, J = block_jacobian_forward(robot, y, lengths)
-    dP, dx = block_arrow.solve(J, r_b, r)
-    return jnp.concatenate([dP, dx.T.reshape(-1)]), jnp.concatenate([r_b, r.T.reshape(-1)])
+PIVOTS = ((5, 0), (2, 4), (4, 5), (0, 1), (6, 3), (3, 6), (1, 2))
+"""The fixed pivot order of each cable's 7 x 7 block (`block_arrow.factor`), `(equation, unknown)` in the
+order eliminated (equations `useful X, Z; dead X, Z, T_dK - T_uD; moment; length`, unknowns `beta, h_u, v_u,
+L_u, h_d, v_d, L_d`): the moment on `beta` first (it couples the two segments through the small lever arm),
+the dead span on `h_d` and `L_d`, the tension continuity on `v_d`, the useful span on `h_u` and `v_u` last
+(its 2 x 2 flexibility is positive definite), the length on `L_u`. Chosen from the structure and checked on
+~5e4 Jacobians of am15 (starts and roots, accessible and not, near slack): relative pivots above 2e-5,
+growth below 80, backward error as LAPACK's."""
+
+PIVOTS_NO_DEAD = ((5, 0), (2, 4), (3, 5), (4, 6), (0, 1), (6, 3), (1, 2))
+"""Point pulleys without dead length: the dead rows are the identity on the pinned dead unknowns."""
+
+
+def newton_pivots(robot: Robot):
+    """The fixed pivot order of the Newton step for `robot`'s structure, or None (LAPACK's partial pivoting:
+    point pulleys with a dead segment, whose chord `C_i -> A_i` may lie at any angle)."""
+    if robot.pulley.kind == "universal":
+        return PIVOTS
+    return PIVOTS_NO_DEAD if robot.dead_length == "none" else None
+
+
+def newton_direction(
+    robot: Robot, y, lengths
+) -> tuple[Float[Array, " n"], Float[Array, " n"], Bool[Array, ""]]:
+    """`(d, f, ok)`: the Newton step `J d = f` and the residual `f` at `y`, both in the layout of `y`, by the
+    closed-form Jacobian (`block_jacobian`) and the fixed-order elimination (`block_arrow.factor`,
+    `newton_pivots`); `ok` False where a pivot was tiny or the step is not finite (then `d` is no step)."""
+    r_b, r, J = block_jacobian(robot, y, lengths)
+    pivots = newton_pivots(robot)
+    if pivots is None:
+        (dP, dx), ok = block_arrow.solve_dense(J, r_b, r), jnp.asarray(True)
+    else:
+        F = block_arrow.factor(J, pivots)
+        (dP, dx), ok = block_arrow.solve_factored(F, r_b, r), F.ok
+    d = jnp.concatenate([dP, dx.T.reshape(-1)])
+    return d, jnp.concatenate([r_b, r.T.reshape(-1)]), ok & jnp.all(jnp.isfinite(d))
 
 
 class _BlockArrowNewton(optx.Newton):
@@ -461,12 +492,12 @@ class _BlockArrowNewton(optx.Newton):
     def step(self, fn, y, args, options, state, tags):
         del options, tags
         robot, lengths = args
-        diff, fx = _newton_direction(robot, y, lengths)
+        diff, fx, finite = newton_direction(robot, y, lengths)
         _, aux = fn(y, args)  # aux only; the unused residual is eliminated by XLA
-        # a non-finite step (a diverging iterate) is not taken: the iterate stays finite, so the implicit
-        # adjoint's linear solve never sees NaN (lineax raises on it), and `diffsize = inf` keeps the solve
-        # from terminating as converged: it runs out of steps and is reported not converged
-        finite = jnp.all(jnp.isfinite(diff))
+        # a non-finite step (a diverging iterate) or one from a tiny pivot is not taken: the iterate stays
+        # finite, so the implicit adjoint's linear solve never sees NaN (lineax raises on it), and
+        # `diffsize = inf` keeps the solve from terminating as converged: it runs out of steps and is
+        # reported not converged (the batch engine's retry solves it with Dogleg)
         diff = jnp.where(finite, diff, 0.0)
         new_y = y - diff
         diffsize = jnp.where(finite, self.norm(diff / (self.atol + self.rtol * jnp.abs(new_y))), jnp.inf)
@@ -521,6 +552,61 @@ def rigid_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
     return WarmStart(inv.p, inv.beta, T * inv.t_useful[:, 0], T * inv.t_useful[:, 1], Lu, Hd, VdC, Ld)
 
 
+def elastic_prediction(
+    robot: Robot, inv: InverseGeometry, *, sweeps: int = 2
+) -> tuple[Float[Array, "3"], Float[Array, " m"]]:
+    """`(p, T)`: the platform position and cable tensions of the straight elastic cable model for the
+    inverse model's lengths (`sweeps` Newton sweeps from `(inv.p, inv.tension)`): the platform balance
+    `sum_i T_i u_i(p) + w' = 0` (`u_i` towards the sheave exit `D_i`, `w'` the weight plus half of each
+    useful segment's weight) and the compatibility `|D_i - p| - |D_i - p_0| = T_i L_T,i / EA_i` (the whole
+    cable stretches under `T_i`), linearised with the geometric stiffness `-(T_i / l_i) (I - u_i u_i^T)` and
+    solved by eliminating `T` (a 3 x 3 solve). On a redundant robot the tensions are set by the cables'
+    stiffness, not by the inverse model's minimum norm: on 4e3 am15 poses this start is within 3e-4
+    (median; 3e-3 at the 99th percentile) of the root's tensions, the inverse model within 3e-2 (5e-1)."""
+    D, p0 = inv.exit, inv.p
+    wl = robot.linear_mass * robot.g * inv.useful_length
+    w = robot.weight - 0.5 * jnp.sum(wl) * _EZ
+    flex = jnp.maximum(inv.lengths / robot.EA, 1e-12 * inv.lengths)  # rigid cables: very stiff, finite
+    l0 = jnp.linalg.norm(D - p0, axis=-1)
+    p, T = p0, inv.tension
+    for _ in range(sweeps):
+        d = D - p
+        l = jnp.linalg.norm(d, axis=-1)
+        u = d / l[:, None]
+        f_b = u.T @ T + w  # balance residual
+        f_c = l - l0 - flex * T  # compatibility residual
+        # [G  U^T; -U  -diag(flex)] (dp, dT) = (f_b, f_c), T eliminated: dT = -(f_c + U dp) / flex
+        G = -jnp.einsum("i,ijk->jk", T / l, jnp.eye(3)[None] - u[:, :, None] * u[:, None, :])
+        K = G - jnp.einsum("ij,i,ik->jk", u, 1.0 / flex, u)
+        S_inv, _ = block_arrow.inverse_3x3([[K[a, b] for b in range(3)] for a in range(3)])
+        dp = S_inv @ (f_b + u.T @ (f_c / flex))
+        dT = -(f_c + u @ dp) / flex
+        p, T = p - dp, T - dT
+    return p, T
+
+
+def elastic_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
+    """`rigid_start` with the tensions and platform position of `elastic_prediction`: the useful end forces
+    along the chord from the sheave exit to the predicted position, half of the segment's weight taken at
+    each end; the dead segment and unstrained lengths as `rigid_start`'s at those tensions. Where the
+    prediction is not usable (not finite, a tension below a tenth of the inverse model's, a platform
+    moved by more than a tenth of the shortest chord) it is `rigid_start(robot, inv)`. The direct model
+    from it takes 3.4 Newton steps on average (at most 4) on 4e3 am15 poses, against 4.7 (at most 8, two
+    failures) from `rigid_start`."""
+    p, T = elastic_prediction(robot, inv)
+    base = rigid_start(robot, inv)
+    d = p - inv.exit
+    l = jnp.linalg.norm(d, axis=-1)
+    wl = robot.linear_mass * robot.g * inv.useful_length
+    moved = jnp.linalg.norm(p - inv.p)
+    usable = (jnp.all(jnp.isfinite(T)) & jnp.all(jnp.isfinite(p)) & jnp.all(T > 0.1 * inv.tension)
+              & (moved < 0.1 * jnp.min(inv.useful_length)))
+    pred = rigid_start(robot, eqx.tree_at(lambda i: i.tension, inv, jnp.where(usable, T, inv.tension)))
+    pred = eqx.tree_at(lambda s: (s.p, s.H_u, s.V_uD), pred,
+                       (p, T * jnp.hypot(d[:, 0], d[:, 1]) / l, T * d[:, 2] / l - 0.5 * wl))
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(usable, a, b), pred, base)
+
+
 def as_warm_start(robot: Robot, guess: InverseGeometry | DirectGeometry | WarmStart) -> WarmStart:
     """The unknowns a solve of `robot` starts from with `guess`: the rigid solution of an
     `InverseGeometry` (`rigid_start`), the unknowns of a `DirectGeometry` (`warm_start`), or `guess`."""
@@ -559,8 +645,35 @@ def rigid_guess(robot: Robot, lengths: ArrayLike, *, sweeps: int = 4) -> Inverse
     return inverse_geometry(robot, p)
 
 
-Solver = Newton | Dogleg | NewtonThenDogleg
+Solver = Newton | Dogleg | NewtonThenDogleg | FixedNewton
 NEWTON = Newton()
+
+
+def fixed_newton(
+    robot: Robot, lengths: Float[Array, " m"], y0: Float[Array, " n"], solver: FixedNewton
+) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
+    """`(y, solved, steps)` of `solver.steps` Newton steps from `y0` (`newton_direction`; a `fori_loop` of
+    fixed length: under `vmap` no per-step test across the batch, unlike optimistix's `while_loop`).
+    `solved` as optimistix's `Newton` decides it (Cauchy test: the scaled step below 1 and the residual
+    before it below `atol`); the iterate is frozen from the step that met it, so `y` and `steps` are
+    optimistix's, to round-off. A step from a tiny pivot or a non-finite one is not taken, and the solve
+    is not solved (its iterate would not move again: the engine's next stage takes the row)."""
+
+    def body(i, carry):
+        y, done, bad, steps = carry
+        d, f, ok = newton_direction(robot, y, lengths)
+        d = jnp.where(ok, d, 0.0)
+        y_new = y - d
+        small = (jnp.max(jnp.abs(d) / (solver.atol + solver.rtol * jnp.abs(y_new))) < 1.0) & (
+            jnp.max(jnp.abs(f)) < solver.atol)
+        bad = bad | ~ok
+        y = jnp.where(done, y, y_new)
+        steps = jnp.where(done, steps, i + 1)
+        return y, done | (small & ~bad), bad, steps
+
+    init = (y0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(0))
+    y, done, _, steps = jax.lax.fori_loop(0, solver.steps, body, init)
+    return y, done, steps
 
 
 def solve_unknowns(
@@ -576,6 +689,8 @@ def solve_unknowns(
 
     if isinstance(solver, Newton):
         return run(_BlockArrowNewton(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
+    if isinstance(solver, FixedNewton):
+        return fixed_newton(robot, lengths, y0, solver)
     if isinstance(solver, Dogleg):
         return run(optx.Dogleg(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
     if isinstance(solver, NewtonThenDogleg):
@@ -586,7 +701,7 @@ def solve_unknowns(
             lambda: _retry(robot, lengths, y0, solver.dogleg, (y, solved, steps)),
             lambda: (y, solved, steps),
         )
-    raise TypeError(f"solver: expected Newton, Dogleg or NewtonThenDogleg, got {solver!r}")
+    raise TypeError(f"solver: expected Newton, FixedNewton, Dogleg or NewtonThenDogleg, got {solver!r}")
 
 
 def _retry(robot, lengths, y0, robust, first):
