@@ -8,6 +8,13 @@ norm in the tension window for more) and `l_i0 = |p_d(0) - b_i|`, so that `r_i(0
 
 `simulate` is a pure function of the robot pytree: `jax.vmap` it over a batch of robots (moduli, masses,
 anything) and the whole batch is one compiled call (`simulate_batch`).
+
+Solvers are objects: `DOPRI5` (diffrax's Dopri5, `simulate`'s default, differentiable in reverse mode),
+`TSIT5`, and `FAST` (Tsit5 in the fused loop of `explicit_rk`, forward mode only; `simulate_batch`'s
+default). For throughput (issue 12) `simulate_batch` lays the batch on the last axis (`PointMass`: a
+`(3, b)` state and `(m, b)` cable arrays, which XLA vectorises), its fused loop evaluates the Hencky strain
+by a series while every cable is in the series' range (`cable.tension.log_ratio`), and it integrates one
+group of samples per device (`shard_map`) where there are several.
 """
 
 from __future__ import annotations
