@@ -203,17 +203,22 @@ def resident(robot, n: int, rng, *, repeat: int, inverse_cap: int) -> dict:
     """Where a chunk's time goes, on one chunk of `n` poses, the three calls alternated `repeat` times
     (best of each): `direct_batch` with `MAPS` (the benchmark's path), `direct_batch` with `MAPS`'s fast
     solver alone (no retry pass: the engine's host work, padding, transfer, gather, plus the solve), and
-    that solver alone, `jax.jit(jax.vmap(direct_geometry))`, on inputs already on the device with the
-    result left there (the kernel's rate)."""
+    that solver alone, `jax.jit(jax.vmap(direct_geometry))` from `statics.elastic_start` (as
+    `direct_batch` starts from an inverse model), on inputs already on the device with the result left
+    there (the kernel's rate)."""
     import jax
 
     from cdpr_jax import status as st
     from cdpr_jax.batch import direct_batch
     from cdpr_jax.solvers import MAPS, Retry
-    from cdpr_jax.statics import direct_geometry
+    from cdpr_jax.statics import direct_geometry, elastic_start
 
     inv = accessible_poses(robot, n, rng, cap=inverse_cap)
-    fn = jax.jit(jax.vmap(lambda L, g: direct_geometry(robot, L, robot.E, g, solver=MAPS.fast)))
+
+    def one(L, inv):  # as `direct_batch` solves a row started from an inverse model
+        return direct_geometry(robot, L, robot.E, elastic_start(robot, inv), solver=MAPS.fast)
+
+    fn = jax.jit(jax.vmap(one))
     args = jax.device_put((inv.lengths, inv))
     calls = {
         "maps": lambda: direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=n),
