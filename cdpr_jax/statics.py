@@ -28,6 +28,7 @@ from . import block_arrow, statics_jacobian
 from . import pulley as pl
 from .block_arrow import BlockArrow
 from .cable.catenary import span
+from .implicit import implicit_root
 from .kinematics import forward_kinematics
 from .robot import Robot, concrete
 from .solvers import Dogleg, FixedNewton, Newton, NewtonThenDogleg
@@ -843,5 +844,7 @@ def direct_geometry(
     if guess is None:
         guess = rigid_guess(robot, lengths)
     y0 = initial_unknowns(robot, jax.lax.stop_gradient(guess))
-    y, solved, steps = solve_unknowns(robot, lengths, y0, solver)
+    # derivatives: the implicit function theorem with the block-arrow Jacobian (`cdpr_jax.implicit`)
+    y, solved, steps = implicit_root(lambda r, L, y: solve_unknowns(r, L, y, solver), block_jacobian, y0,
+                                     robot, lengths, residual=residual)
     return equilibrium(robot, lengths, y, solved, steps, window_tol=window_tol)
