@@ -164,13 +164,16 @@ def map_rows(fn: Callable, shared, rows, *, cap: int = 4096, sharding: Any = "au
     return concat_rows(parts)
 
 
-def retry_cap(solver, cap: int) -> int:
-    """Rows per call of a retry pass with `solver`: `RETRY_ROWS` for a slow robust solver (Dogleg: every
-    row of a vmapped call runs the slowest one's steps), the normal `cap` (bucketed) for Newton-type ones,
-    whose retry passes are compactions of the batch (a few more steps on the rows left unconverged)."""
+def retry_cap(solver, cap: int, n: int) -> int:
+    """Rows per call of a retry pass of `n` rows with `solver`: `RETRY_ROWS` for a slow robust solver
+    (Dogleg: every row of a vmapped call runs the slowest one's steps); for Newton-type ones, whose retry
+    passes are compactions of the batch (a few more steps on the rows left unconverged), the normal `cap`
+    (bucketed), or one call of `SMALL` rows where that holds them all (the size most batches compile)."""
     from .solvers import FixedNewton, Newton
 
-    return cap if isinstance(solver, Newton | FixedNewton) else min(cap, RETRY_ROWS)
+    if not isinstance(solver, Newton | FixedNewton):
+        return min(cap, RETRY_ROWS)
+    return min(cap, SMALL) if n <= SMALL else cap
 
 
 def solve_rows(
@@ -206,7 +209,7 @@ def solve_rows(
     log.info("%d of %d rows did not converge: solving them again with %s (first time: compiling)",
              len(again), len(first), type(nxt).__name__)
     sub = take_rows(rows, again)
-    call = retry_cap(nxt, cap)
+    call = retry_cap(nxt, cap, len(again))
     if isinstance(robust, Retry):
         retry = solve_rows(make_fn, shared, sub, strategy=robust, cap=call, sharding=sharding,
                            failures=failures, status=status)

@@ -6,9 +6,9 @@ instead of a string and loose numbers:
 - `Newton`: the fast solver (optimistix `Newton` with the block-arrow step of `cdpr_jax.statics`;
   4-6 steps from the inverse model, may diverge where a cable nearly slackens);
 - `Dogleg`: the robust solver (optimistix `Dogleg` trust region, ~3x the steps);
-- `FixedNewton`: exactly `steps` Newton steps (a `fori_loop`, no early exit, no per-step test across a
-  vmapped batch), the iterate frozen once converged; converged by optimistix's test on the last step. The
-  first pass of maps: the engine solves the rows it leaves unconverged again (`Retry` chains);
+- `FixedNewton`: exactly `steps` Newton steps (written out, or a `fori_loop`; no early exit, no per-step
+  test across a vmapped batch), the iterate frozen once converged; converged by optimistix's test. The first
+  pass of maps: the engine solves the rows it leaves unconverged again (`Retry` chains);
 - `NewtonThenDogleg`: inside one jitted call, Newton, then Dogleg from the same start where Newton failed
   (`lax.cond`; under `vmap` both always run, so batch drivers use `cdpr_jax.engine` with
   `Retry(Newton(...), Dogleg(...))` instead, which reruns only the rows that failed).
@@ -47,6 +47,7 @@ class FixedNewton(eqx.Module):
     steps: int = eqx.field(static=True, default=4)
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-10)
+    unroll: bool = eqx.field(static=True, default=True)  # the steps written out (False: a fori_loop)
 
 
 class NewtonThenDogleg(eqx.Module):

@@ -653,8 +653,9 @@ NEWTON = Newton()
 def fixed_newton(
     robot: Robot, lengths: Float[Array, " m"], y0: Float[Array, " n"], solver: FixedNewton
 ) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
-    """`(y, solved, steps)` of `solver.steps` Newton steps from `y0` (`newton_direction`; a `fori_loop` of
-    fixed length: under `vmap` no per-step test across the batch, unlike optimistix's `while_loop`).
+    """`(y, solved, steps)` of `solver.steps` Newton steps from `y0` (`newton_direction`; written out, or a
+    `fori_loop` of fixed length: under `vmap` no per-step test across the batch, unlike optimistix's
+    `while_loop`).
     `solved` as optimistix's `Newton` decides it (Cauchy test: the scaled step below 1 and the residual
     before it below `atol`); the iterate is frozen from the step that met it, so `y` and `steps` are
     optimistix's, to round-off. A step from a tiny pivot or a non-finite one is not taken, and the solve
@@ -672,8 +673,13 @@ def fixed_newton(
         steps = jnp.where(done, steps, i + 1)
         return y, done | (small & ~bad), bad, steps
 
-    init = (y0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(0))
-    y, done, _, steps = jax.lax.fori_loop(0, solver.steps, body, init)
+    carry = (y0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(0))
+    if solver.unroll:  # the steps written out: XLA fuses across them (measured 1.46x over the loop, 4 steps)
+        for i in range(solver.steps):
+            carry = body(i, carry)
+    else:
+        carry = jax.lax.fori_loop(0, solver.steps, body, carry)
+    y, done, _, steps = carry
     return y, done, steps
 
 

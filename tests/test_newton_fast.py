@@ -268,8 +268,8 @@ class _Chain:
 
 def test_retry_chain_compacts_the_batch():
     """`Retry(fast, Retry(newton, dogleg))`: each stage sees only the rows the previous ones left failed;
-    the Newton-type retry runs in calls of the normal (bucketed) cap, the Dogleg one in `RETRY_ROWS`
-    calls; rows no stage solves keep the first result."""
+    the Newton-type retry runs in calls of the normal (bucketed) cap (of `SMALL` rows where that holds
+    them), the Dogleg one in `RETRY_ROWS` calls; rows no stage solves keep the first result."""
     n, cap = 600, 512
     fast, more, last = FixedNewton(4), Newton(max_steps=12), Dogleg()
     rng = np.random.default_rng(2)
@@ -290,4 +290,5 @@ def test_retry_chain_compacts_the_batch():
     np.testing.assert_array_equal(out.status[~solved], Status.NOT_CONVERGED)
     np.testing.assert_array_equal(out.id, rows["id"])
     assert Retry(fast, Retry(more, last)).stages == (fast, more, last)
-    assert engine.retry_cap(more, cap) == cap and engine.retry_cap(last, cap) == engine.RETRY_ROWS
+    assert engine.retry_cap(more, cap, 300) == cap and engine.retry_cap(last, cap, 300) == engine.RETRY_ROWS
+    assert engine.retry_cap(more, 4096, 100) == engine.SMALL == engine.retry_cap(FixedNewton(), 4096, 256)
