@@ -26,7 +26,9 @@ l / (1 + T / EA)):
 poses where only one converged are counted in the JSON). Memory per case: `rss_start_mb` (resident size
 before the sweep's steady part), `rss_peak_mb` (the peak during it: the peak is reset after the first
 chunk's compile, `/proc/self/clear_refs`) and `rss_growth_mb` (their difference); `peak_rss_mb` is the
-process's peak so far (monotonic). `chunk_us_per_pose`: the spread of the chunks' times within a case.
+process's peak so far (monotonic); `rss_peak_spread_mb` compares the cases solved in chunks of the
+largest size (one compiled program: a smaller case ran before that program's compile grew the process).
+`chunk_us_per_pose`: the spread of the chunks' times within a case.
 `--resident`: on one more chunk, `direct_batch` (MAPS, and its fast solver alone) side by side with that
 solver alone (`jax.jit(jax.vmap(direct_geometry))`) on inputs already on the device, its result left there:
 the rate without the engine's host work (padding, transfer, gather), and that work's share. Results go
@@ -315,7 +317,7 @@ def main(argv=None) -> int:
             flush=True,
         )
     us = [c["us_per_pose"] for c in cases]
-    peaks = [c["rss_peak_mb"] for c in cases]
+    peaks = [c["rss_peak_mb"] for c in cases if c["cap"] == max(c["cap"] for c in cases)]  # one program
     out = {
         "benchmark": "statics",
         "robot": "am15",
@@ -346,7 +348,8 @@ def main(argv=None) -> int:
               f"us/pose (host share {100 * r['engine_host_share']:.0f} %)")
     path = write_results("statics", out, args.json, quick=args.quick)
     print(f"time per pose spread {100 * out['time_per_pose_spread']:.1f} %, peak RSS spread "
-          f"{out['rss_peak_spread_mb']:.0f} MB; wrote {path}")
+          f"{out['rss_peak_spread_mb']:.0f} MB (cases in chunks of {max(c['cap'] for c in cases)}); "
+          f"wrote {path}")
     return 0
 
 
