@@ -36,6 +36,7 @@ starts); scipy's numpy inverse models are not timed either. The machine may be s
 (see `load_average_1min_at_start`): timings are noisy. Results go to benchmarks/results/.
 
 Usage: python benchmarks/worst_case.py [--quick] [--json PATH] [--sizes 1000,10000] [--scipy-poses 20]
+       [--poses16 5 (0: skip the 16-parameter box)] [--alt none]
 """
 
 from __future__ import annotations
@@ -435,7 +436,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="n = 100, 5 scipy poses, 1 pose for the 16-box")
     ap.add_argument("--sizes", default=None, help="comma-separated pose counts (default 1000,10000)")
     ap.add_argument("--scipy-poses", type=int, default=None, help="scipy poses per size (default 20)")
-    ap.add_argument("--poses16", type=int, default=None, help="poses for the 16-parameter box (default 5)")
+    ap.add_argument("--poses16", type=int, default=None,
+                    help="poses for the 16-parameter box (default 5; 0: skip that case)")
     ap.add_argument("--batch", type=int, default=1000,
                     help="poses per worst_case_batch call (default 1000: the engine fills its 256-row calls)")
     ap.add_argument("--vertex-batch", type=int, default=1000, help="poses per vertex chunk (default 1000)")
@@ -457,7 +459,7 @@ def main(argv=None) -> int:
 
     sizes = [100] if args.quick else [int(s) for s in (args.sizes or "1000,10000").split(",")]
     n_scipy = args.scipy_poses or (5 if args.quick else 20)
-    n16 = args.poses16 or (1 if args.quick else 5)
+    n16 = (1 if args.quick else 5) if args.poses16 is None else args.poses16
     args.scipy_poses = n_scipy
     args.vertex_batch = min(args.vertex_batch, max(sizes))
     args.batch = min(args.batch, max(sizes))
@@ -473,11 +475,12 @@ def main(argv=None) -> int:
             print(f"n={n}: skipped ({elapsed:.0f} s gone, over --time-cap {args.time_cap:.0f} s)", flush=True)
             continue
         _modulus_cases(robot, box, n, rng, args, alt, cases)
-    box16 = _box16_cases(robot, n16, rng, cases)
+    box16 = _box16_cases(robot, n16, rng, cases) if n16 > 0 else None
     rows = _table(cases)
     c16 = {c["method"]: c for c in cases if c["params"] == 16}
-    speedup16 = c16["search"]["per_s"] / c16["vertex"]["per_s"]
-    print(f"16-parameter box: search {speedup16:.1f}x faster than enumeration (target >= 10x)")
+    speedup16 = c16["search"]["per_s"] / c16["vertex"]["per_s"] if c16 else None
+    if c16:
+        print(f"16-parameter box: search {speedup16:.1f}x faster than enumeration (target >= 10x)")
     for c in cases:
         if c["method"].startswith("search") and c["params"] == 4:
             print(
