@@ -72,13 +72,24 @@ class Retry(eqx.Module):
         return (self.fast, *rest)
 
 
-FAST = FixedNewton(steps=4)
-"""The first pass of maps: 4 Newton steps on every pose (from the inverse model's start with the
-catenary-corrected tensions most poses converge in 4), no pose waiting for the others."""
+FAST = Newton(max_steps=6)
+"""The first pass of `MAPS`: converged poses need 3-6 steps, so a few hard poses do not hold the vmapped
+batch in lockstep for 32 steps."""
 
-MAPS = Retry(FAST, Retry(Newton(max_steps=12), Dogleg()))
-"""The maps' default: `FAST` on every pose; Newton (early exit, 12 steps) from the same start on the poses
-it left unconverged (a smaller batch); Dogleg (128 steps) on what still failed."""
+MAPS = Retry(FAST, Dogleg())
+"""The maps' default: `FAST`, then Dogleg (128 steps) on the poses that did not converge."""
+
+FIXED = FixedNewton(steps=3)
+"""The first pass of `THROUGHPUT`: 3 Newton steps on every pose, no pose waiting for the others. From the
+elastic start (`statics.elastic_start`) Newton converges quadratically within 3-4 steps, the 4th only
+confirming the 3rd: the equations then hold to round-off (`statics.equilibrium` counts a residual below
+1e-12 as converged), so 3 steps serve 99.4 % of 1e4 accessible am15 poses (positions within 3e-14 m of 4
+steps'), and the engine solves the rest again."""
+
+THROUGHPUT = Retry(FIXED, Retry(Newton(max_steps=12), Dogleg()))
+"""Large batches: `FIXED` on every pose; Newton (early exit, 12 steps) from the same start on the poses it
+left unconverged (compaction: a smaller batch); Dogleg (128 steps) on what still failed. Same equilibria
+as `MAPS` to round-off (not bit for bit: the rows `MAPS`'s Newton solves come out of other steps)."""
 
 ROBUST = Retry(Newton(), Dogleg())
 """Single poses and small batches: Newton with the full budget, then Dogleg on what failed."""
