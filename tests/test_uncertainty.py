@@ -27,8 +27,8 @@ from scipy.spatial import ConvexHull, Delaunay
 
 from cdpr_jax import batch, search, statics
 from cdpr_jax import uncertainty as unc
-from cdpr_jax.engine import RETRY_ROWS
-from cdpr_jax.solvers import MAPS, Dogleg, Newton, Retry
+from cdpr_jax.engine import SMALL, retry_cap
+from cdpr_jax.solvers import MAPS, Newton, Retry
 from cdpr_jax.status import Status
 
 REL = 0.3  # acc. Eq. 23 (the conftest's `ebox`)
@@ -201,22 +201,24 @@ def _platform_imbalance(robot, d):
 
 
 def test_direct_batch_reruns_failed_rows_with_dogleg(am15, reference, ebox_vertices):
-    """At a top-edge pose, Newton (6 steps) from the inverse model fails on most vertices of the E box; the
-    maps' strategy reruns exactly those rows with Dogleg, which converges, and keeps the others."""
+    """At a top-edge pose, the maps' first pass (`MAPS.fast`) from the inverse model fails on most vertices
+    of the E box; the maps' strategy reruns exactly those rows with its retry (Dogleg last), which
+    converges, and keeps the others."""
     _, E = ebox_vertices
     p = EDGE_POSES[0]
-    newton = reference(p, E, strategy=Retry(Newton(max_steps=6), None))
-    bad = newton.status == NOT_CONVERGED
-    assert bad.sum() >= 8 and (~bad).sum() >= 2, newton.status  # the fast pass failed on the chosen rows
-    assert np.all(np.isnan(newton.p[bad]))  # ... and report no position there (not their start)
+    first = reference(p, E, strategy=Retry(MAPS.fast, None))  # the first pass alone: its compiled solve
+    bad = first.status == NOT_CONVERGED
+    assert bad.sum() >= 8 and (~bad).sum() >= 2, first.status  # the fast pass failed on the chosen rows
+    assert np.all(np.isnan(first.p[bad]))  # ... and report no position there (not their start)
     maps = reference(p, E, strategy=MAPS)
     assert np.all(maps.status != NOT_CONVERGED), maps.status
-    # rows Newton solved are kept as they were; the failed ones are Dogleg's (solved here on every row)
-    np.testing.assert_array_equal(maps.p[~bad], newton.p[~bad])
-    # Dogleg alone on every row, in calls of the retry's size (the same compiled solve)
-    dogleg = reference(p, E, strategy=Retry(Dogleg(), None), cap=RETRY_ROWS)
-    np.testing.assert_allclose(maps.p[bad], dogleg.p[bad], rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(maps.status[bad], dogleg.status[bad])
+    # rows the first pass solved are kept as they were; the failed ones are the retry's (solved here on
+    # every row, in calls of the retry's size: the same compiled solves)
+    np.testing.assert_array_equal(maps.p[~bad], first.p[~bad])
+    rest = MAPS.robust if isinstance(MAPS.robust, Retry) else Retry(MAPS.robust, None)
+    again = reference(p, E, strategy=rest, cap=retry_cap(rest.fast, SMALL, int(bad.sum())))
+    np.testing.assert_allclose(maps.p[bad], again.p[bad], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(maps.status[bad], again.status[bad])
     # independent check: every row is an equilibrium of the platform and closes the commanded lengths
     assert np.all(_platform_imbalance(am15, maps) < 1e-9)
     inv = batch.inverse_batch(am15, np.asarray([p]))
