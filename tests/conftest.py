@@ -124,9 +124,11 @@ def reference(am15):
     return call
 
 
-# the longest files first, so that two xdist workers (`--dist loadfile`) do not end on one long file
-_LONG_FIRST = ("test_uncertainty.py", "test_notebooks.py", "test_workspace.py", "test_statics.py",
-               "test_cli.py")
+# the longest files first (CPU seconds from an empty cache, 2 workers: notebooks ~340, readme ~260, statics
+# ~170, cli ~120, workspace ~95, uncertainty ~90, dynamics ~80), so that two xdist workers
+# (`--dist loadfile`) do not end on one long file
+_LONG_FIRST = ("test_notebooks.py", "test_readme.py", "test_statics.py", "test_cli.py", "test_workspace.py",
+               "test_uncertainty.py", "test_dynamics.py")
 
 
 def pytest_collection_modifyitems(session, config, items):

@@ -7,7 +7,9 @@ the README assumes the user has: `my_robot.toml` (a copy of a preset) and `examp
 cut to at most 3 per axis and `simulate` saves 101 output times (`--n-out 101`, as `tests/test_cli.py`
 does, so that the compiled programs are shared); nothing else is changed. `cdpr-jax run` (the accuracy
 study, the README's main job) is run by `tests/test_cli.py::test_run_accuracy_study_is_the_default` with
-the same arguments; here it is parsed only.
+the same arguments, and the robust compensation command by
+`tests/test_robust.py::test_cli_compensate_robust_json` (with `-q`, and checks against an independent
+recomputation); here they are parsed only (`RUN_ELSEWHERE`; a README command that changes runs here again).
 """
 
 from __future__ import annotations
@@ -24,8 +26,15 @@ from cdpr_jax.cli import DEFAULT_OUT, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
-RUN_ELSEWHERE = {"run"}
-"""Subcommands whose README commands another test runs with the same arguments."""
+RUN_ELSEWHERE = {("run",): "tests/test_cli.py::test_run_accuracy_study_is_the_default",
+                 ("compensate", "--robot", "am15", "--at", "0,0,13.25", "--robust", "--json"):
+                 "tests/test_robust.py::test_cli_compensate_robust_json"}
+"""README commands that another test runs with the same arguments (a subcommand alone: all of its
+commands), and that test."""
+
+
+def run_elsewhere(argv: list[str]) -> bool:
+    return (argv[0],) in RUN_ELSEWHERE or tuple(argv) in RUN_ELSEWHERE
 
 
 def readme_commands(text: str) -> list[list[str]]:
@@ -65,7 +74,13 @@ def test_readme_command_parses(argv):
     build_parser().parse_args(argv)
 
 
-@pytest.mark.parametrize("argv", [c for c in COMMANDS if c[0] not in RUN_ELSEWHERE], ids=" ".join)
+def test_commands_run_elsewhere_are_in_the_readme():
+    """Each command left to another test is still a README command."""
+    for argv in RUN_ELSEWHERE:
+        assert any(tuple(c[: len(argv)]) == argv for c in COMMANDS), argv
+
+
+@pytest.mark.parametrize("argv", [c for c in COMMANDS if not run_elsewhere(c)], ids=" ".join)
 def test_readme_command_runs(argv, tmp_path, monkeypatch, capsys):
     shutil.copy(ROOT / "cdpr_jax" / "presets" / "illustrative3.toml", tmp_path / "my_robot.toml")
     shutil.copytree(ROOT / "examples", tmp_path / "examples")

@@ -134,7 +134,8 @@ def test_tension_window_bounds_the_nominal_tensions(robot, box, result):
 def test_cli_compensate_robust_json(am15, ebox_vertices, capsys):
     """`cdpr-jax compensate --robust` on am15 at P2: the robust worst case (the independent search's)
     equals the largest error over the 16 vertices recomputed here, is below the nominal compensation's,
-    and the gain is their difference; the keys of the plain command stay."""
+    and the gain is their difference; the keys of the plain command stay. (The README's command, with `-q`:
+    `tests/test_readme.py` leaves it to this test.)"""
     import json
 
     from cdpr_jax.cli import main
