@@ -26,20 +26,9 @@ def _statics_numpy(robot, p):
     return np.linalg.lstsq(u.T, -w, rcond=None)[0]
 
 
-# the accuracy study's maps on small grids (the notebooks' quick sizes): Table 1 (P1, P2), the compensated
-# points and every map, figure and report of the full study still run, on fewer poses
-SMALL_STUDY = {"grid": (3, 3, 4), "plane": (3, 3), "n_helix": 8}
-
-
-def test_run_accuracy_study_is_the_default(tmp_path, capsys, monkeypatch):
+def test_run_accuracy_study_is_the_default(tmp_path, capsys):
     """`cdpr-jax run` (the README's main job) runs the accuracy study on am15 in both dead-length readings,
-    side by side beside the paper: the rigid one lands near Table 1, the elastic one well above it. (The
-    maps run on `SMALL_STUDY`'s grids; the command and the Table 1 points are the README's.)"""
-    import functools
-
-    from cdpr_jax.studies import accuracy as acc
-
-    monkeypatch.setattr(acc, "accuracy_study", functools.partial(acc.accuracy_study, **SMALL_STUDY))
+    side by side beside the paper: the rigid one lands near Table 1, the elastic one well above it."""
     assert main(["run", "--out", str(tmp_path)]) == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["robot"] == "am15" and [r["point"] for r in s["table1"]] == ["P1", "P2"]
@@ -63,7 +52,6 @@ def test_run_accuracy_study_is_the_default(tmp_path, capsys, monkeypatch):
         assert all(n > 0 for p in r["figure_panels"].values() for n in p.values()), reading
         for plane in ("plane_0", "plane_7.5"):
             assert r["planes"][plane]["n_accessible"] > 0.5 * r["planes"][plane]["n_poses"]
-        assert r["workspace"]["n_poses"] == 36 and r["helix"]["n_poses"] == 8, reading  # SMALL_STUDY's
     text = (tmp_path / "report.md").read_text()
     assert "Accuracy study" in text and "ours, elastic | ratio | ours, rigid | ratio" in text
     assert "P2" in capsys.readouterr().out
