@@ -29,22 +29,26 @@ _EXPORTS = {
     "calibration": ("Calibration", "calibrate", "design_experiment"),
     "compensated_motion": ("Compensated", "compensated_inputs", "invert_static_tension"),
     "compensation": ("Compensation", "compensate"),
-    "dynamics": ("SimulationResult", "simulate", "simulate_batch", "static_equilibrium"),
+    "dynamics": (
+        "DOPRI5", "FAST", "TSIT5", "SimulationResult", "simulate", "simulate_batch", "static_equilibrium",
+    ),
     "modal": ("natural_modes",),
     "robot": ("Pulley", "Robot"),
     "robot_file": ("RobotFileError", "RobotSpec", "list_presets", "load_robot", "write_robot"),
     "robust": ("RobustCompensation", "RobustSettings", "robust_compensate"),
-    "solvers": ("Dogleg", "Newton", "NewtonThenDogleg"),
-    "statics": ("DirectGeometry", "InverseGeometry", "direct_geometry", "inverse_geometry"),
+    "explicit_rk": ("FusedRK",),
+    "solvers": ("Dogleg", "FixedNewton", "Newton", "NewtonThenDogleg", "Retry", "THROUGHPUT"),
+    "statics": ("DirectGeometry", "InverseGeometry", "direct_geometry", "elastic_start", "inverse_geometry"),
     "status": ("Status",),
     "tension_distribution": ("distribute_tensions",),
     "trajectory": ("Helix", "Stationary", "Trapezoid", "UserTrajectory"),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 _SUBMODULES = (
-    "batch", "cable", "calibration", "compensated_motion", "compensation", "design", "dynamics", "engine",
-    "kinematics", "modal", "plotting", "pulley", "robot", "robot_file", "robust", "search", "solvers",
-    "statics", "status", "studies", "tension_distribution", "trajectory", "uncertainty", "workspace",
+    "batch", "block_arrow", "cable", "calibration", "compensated_motion", "compensation", "design",
+    "dynamics", "engine", "explicit_rk", "implicit", "kinematics", "modal", "plotting", "pulley", "robot",
+    "robot_file", "robust", "search", "solvers", "statics", "statics_jacobian", "status", "studies",
+    "tension_distribution", "trajectory", "uncertainty", "workspace",
 )
 
 __all__ = sorted(_WHERE)

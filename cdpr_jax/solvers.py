@@ -73,11 +73,8 @@ class Retry(eqx.Module):
 
 
 FAST = Newton(max_steps=6)
-"""The first pass of `MAPS`: converged poses need 3-6 steps, so a few hard poses do not hold the vmapped
-batch in lockstep for 32 steps."""
-
-MAPS = Retry(FAST, Dogleg())
-"""The maps' default: `FAST`, then Dogleg (128 steps) on the poses that did not converge."""
+"""The first pass of the former maps' default (`Retry(FAST, Dogleg())`): converged poses need 3-6 steps,
+so a few hard poses do not hold the vmapped batch in lockstep for 32 steps."""
 
 FIXED = FixedNewton(steps=3)
 """The first pass of `THROUGHPUT`: 3 Newton steps on every pose, no pose waiting for the others. From the
@@ -89,7 +86,11 @@ steps'), and the engine solves the rest again."""
 THROUGHPUT = Retry(FIXED, Retry(Newton(max_steps=12), Dogleg()))
 """Large batches: `FIXED` on every pose; Newton (early exit, 12 steps) from the same start on the poses it
 left unconverged (compaction: a smaller batch); Dogleg (128 steps) on what still failed. Same equilibria
-as `MAPS` to round-off (not bit for bit: the rows `MAPS`'s Newton solves come out of other steps)."""
+as the former `Retry(FAST, Dogleg())` to round-off (not bit for bit: other steps)."""
+
+MAPS = THROUGHPUT
+"""The maps' default (every batch driver's): `THROUGHPUT`. Measured on 1e4 am15 poses (2 cores, issue 12):
+~3.5x the equilibria per second of the former `Retry(FAST, Dogleg())` at the same positions (8e-14 m)."""
 
 ROBUST = Retry(Newton(), Dogleg())
 """Single poses and small batches: Newton with the full budget, then Dogleg on what failed."""

@@ -119,11 +119,13 @@ def test_sensitivities_are_finite_differences_of_the_direct_model(r3):
         ps = []
         for sgn in (1, -1):
             theta = x0 * scale
-            theta[j] += sgn * 1e-6 * scale[j]
+            theta[j] += sgn * 1e-4 * scale[j]
             rob = calibration.set_params(r3, {"E": theta[:3], "exits": theta[3:].reshape(3, 3)})
             ps.append(np.asarray(direct_batch(rob, sens.lengths, None, inv, strategy=ROBUST).p))
-        fd = (ps[0] - ps[1]) / 2e-6
-        np.testing.assert_allclose(sens.J[:, :, j], fd, rtol=1e-5, atol=1e-8 * np.abs(fd).max())
+        # step 1e-4: truncation ~1e-8 relative, round-off of the positions (a few ulp of ~10 m) / 2e-4 below
+        # 1e-10 (a step of 1e-6 put that noise at ~1e-8, the size of the weakest sensitivities)
+        fd = (ps[0] - ps[1]) / 2e-4
+        np.testing.assert_allclose(sens.J[:, :, j], fd, rtol=1e-5, atol=1e-7 * np.abs(sens.J).max())
 
 
 def test_design_beats_random_picks(r3):

@@ -208,7 +208,7 @@ def test_direct_batch_reruns_failed_rows_with_dogleg(am15, reference, ebox_verti
     p = EDGE_POSES[0]
     first = reference(p, E, strategy=Retry(MAPS.fast, None))  # the first pass alone: its compiled solve
     bad = first.status == NOT_CONVERGED
-    assert bad.sum() >= 8 and (~bad).sum() >= 2, first.status  # the fast pass failed on the chosen rows
+    assert bad.sum() >= 8, first.status  # the fast pass failed on the chosen rows (3 fixed steps: all 16)
     assert np.all(np.isnan(first.p[bad]))  # ... and report no position there (not their start)
     maps = reference(p, E, strategy=MAPS)
     assert np.all(maps.status != NOT_CONVERGED), maps.status
