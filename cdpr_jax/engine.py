@@ -57,6 +57,11 @@ RETRY_ROWS = 16
 """Rows per call of the robust solver in a retry pass: the failed rows are few, and a vmapped robust solve
 runs every row for the slowest one's steps, so small calls of one size (one compile)."""
 
+RETRY_SMALL = 32
+"""A Newton-type retry pass of at most this many rows runs in one call of this size, not of `SMALL`: a
+chunk of 1e3 am15 poses leaves ~6 to its second stage, and 12 steps on 256 padded rows took ~14 ms, more
+than the first pass over the 1e3 (2 cores)."""
+
 
 # ----------------------------------------------------------------------------------------------------------
 # rows: padding, gathering, scattering
@@ -168,12 +173,15 @@ def retry_cap(solver, cap: int, n: int) -> int:
     """Rows per call of a retry pass of `n` rows with `solver`: `RETRY_ROWS` for a slow robust solver
     (Dogleg: every row of a vmapped call runs the slowest one's steps); for Newton-type ones, whose retry
     passes are compactions of the batch (a few more steps on the rows left unconverged), the normal `cap`
-    (bucketed), or one call of `SMALL` rows where that holds them all (the size most batches compile)."""
+    (bucketed), or one call of `RETRY_SMALL` or `SMALL` rows where that holds them all."""
     from .solvers import FixedNewton, Newton
 
     if not isinstance(solver, Newton | FixedNewton):
         return min(cap, RETRY_ROWS)
-    return min(cap, SMALL) if n <= SMALL else cap
+    for size in (RETRY_SMALL, SMALL):
+        if n <= size:
+            return min(cap, size)
+    return cap
 
 
 def solve_rows(

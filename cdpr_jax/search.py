@@ -3,15 +3,17 @@ the max / min of one component), the vertex certificate and the uncertainty regi
 over batches of poses.
 
 The search runs in stages, each one batch of `uncertainty.evaluate` rows (objective and gradient through
-the implicit adjoint) through the batch engine, so that every stage of every pose shares ONE compiled
-solve (`batch.evaluate_batch`) instead of tracing the direct model once per stage:
+the implicit adjoint) through the batch engine, so that every stage of every pose shares one compiled
+solve (`batch.evaluate_batch`; a second, value-only one for the rows whose gradient is not used: the
+centre, the screened vertices, the last ascent iterate, the polish) instead of tracing the direct model
+once per stage, in calls of two sizes (`in_stage_calls`):
 
 0. the box centre's equilibrium from the inverse model (`batch.direct_batch`: Newton, then Dogleg on the
    poses where it failed); every later solve starts from it (continuation);
 1. the linearisation `J = dp/du` at the centre (three rows per pose, one per component of `p`);
 2. screening: the vertices where the linearised objective is largest (all `2^k` ranked when
    `k <= SCREEN_MAX_PARAMS`, else the gradient's vertex and the two signs of `J`'s leading right singular
-   vector), solved exactly, beside the first step of the ascent;
+   vector), solved exactly (value only);
 3. projected Adam ascent (optax) from the centre, the linearised vertex and `n_random` random starts;
 4. a vertex polish: `polish` rounds of the best one-coordinate flip, from the ascent's maximiser snapped
    to a vertex and from the best screened vertex (the maximum of a near-linear map is at a vertex).
@@ -32,7 +34,7 @@ import optax
 
 from . import uncertainty as unc
 from .batch import direct_batch, evaluate_batch, inverse_batch, rigid_start_batch
-from .engine import take_rows
+from .engine import concat_rows, n_rows, take_rows
 from .robot import Robot
 from .solvers import ROBUST, Dogleg, Newton, Retry
 from .statics import DirectGeometry, InverseGeometry, WarmStart, warm_start
@@ -53,10 +55,13 @@ class SearchSettings(eqx.Module):
     centre: Retry = eqx.field(static=True, default=ROBUST)  # the centre's solve (from the inverse model)
     solver: Newton | Dogleg = eqx.field(static=True, default=Newton())  # the continuation solves
     rows: int = eqx.field(static=True, default=256)  # rows per call of the compiled solve (`stage_cap`)
+    rows_large: int = eqx.field(static=True, default=1024)  # rows per call where a stage has this many
 
     def __check_init__(self):
-        if self.steps < 1 or self.polish < 0 or self.n_random < 0 or self.n_screen < 1 or self.rows < 1:
-            raise ValueError(f"search settings: need steps >= 1, polish >= 0, n_random >= 0, n_screen >= 1; "
+        if (self.steps < 1 or self.polish < 0 or self.n_random < 0 or self.n_screen < 1 or self.rows < 1
+                or self.rows_large < self.rows):
+            raise ValueError(f"search settings: need steps >= 1, polish >= 0, n_random >= 0, n_screen >= 1, "
+                             f"rows >= 1, rows_large >= rows; "
                              f"got {self}")
         if not self.learning_rate > 0:
             raise ValueError(f"search settings: learning_rate must be > 0, got {self.learning_rate}")
@@ -101,12 +106,13 @@ class _Context(eqx.Module):
     warm: object
     p_ref: np.ndarray
     W: np.ndarray
-    cap: int = eqx.field(static=True)
+    settings: SearchSettings = eqx.field(static=True)
     sharding: object = eqx.field(static=True)
-    solver: Newton | Dogleg = eqx.field(static=True)
 
-    def evaluate(self, pose: np.ndarray, U: np.ndarray, W: np.ndarray | None = None) -> unc.Evaluation:
-        """`uncertainty.evaluate` at rows `(pose[r], U[r], W[r])` (W default: each pose's objective)."""
+    def evaluate(self, pose: np.ndarray, U: np.ndarray, W: np.ndarray | None = None, *,
+                 grad: bool = True) -> unc.Evaluation:
+        """`uncertainty.evaluate` at rows `(pose[r], U[r], W[r])` (W default: each pose's objective);
+        `grad=False`: the value-only program (no adjoint), for the rows whose gradient is not used."""
         rows = {
             "lengths": self.lengths[pose],
             "warm": take_rows(self.warm, pose),
@@ -114,8 +120,11 @@ class _Context(eqx.Module):
             "u": np.asarray(U, dtype=float),
             "w": self.W[pose] if W is None else np.asarray(W, dtype=float),
         }
-        return evaluate_batch(self.robot, self.box, rows, strategy=Retry(self.solver, None), cap=self.cap,
-                              sharding=self.sharding)
+        strategy = Retry(self.settings.solver, None)
+        return in_stage_calls(
+            lambda part, cap: evaluate_batch(self.robot, self.box, part, strategy=strategy, cap=cap,
+                                             sharding=self.sharding, grad=grad),
+            rows, self.settings)
 
 
 def solve_at(
@@ -126,16 +135,16 @@ def solve_at(
     *,
     strategy: Retry = ROBUST,
     cap: int | None = None,
+    settings: SearchSettings = DEFAULT,
     sharding="auto",
     grad: bool = True,
 ) -> unc.Evaluation:
     """The direct model at normalised parameters `u` (`(k,)`, the same for every pose of `inv`, host
     arrays) from the inverse model's rigid start, by `strategy` (Newton, then Dogleg where it failed),
-    through the search's compiled solve (calls of `cap` rows, default `stage_cap`): the box centre's
-    equilibrium, or the nominal one."""
+    through the search's compiled solve (calls of `cap` rows, default `settings`' two sizes,
+    `in_stage_calls`): the box centre's equilibrium, or the nominal one."""
     u = np.asarray(u, dtype=float)
     n = len(np.asarray(inv.lengths))
-    cap = cap or stage_cap()
     robot_u = unc.apply(robot, box.from_unit(jnp.asarray(u)))
     rows = {
         "lengths": np.asarray(inv.lengths),
@@ -144,7 +153,9 @@ def solve_at(
         "u": np.tile(u, (n, 1)),
         "w": np.tile(np.asarray(unc.objective_weights()), (n, 1)),
     }
-    return evaluate_batch(robot, box, rows, strategy=strategy, cap=cap, sharding=sharding, grad=grad)
+    run = lambda part, c: evaluate_batch(robot, box, part, strategy=strategy, cap=c,  # noqa: E731
+                                         sharding=sharding, grad=grad)
+    return run(rows, cap) if cap else in_stage_calls(run, rows, settings)
 
 
 def nominal_solve(robot: Robot, box: unc.Box, inv: InverseGeometry, **kw) -> unc.Evaluation:
@@ -165,6 +176,19 @@ def stage_cap(settings: SearchSettings = DEFAULT) -> int:
     `solve_at`, so one compile (and one exported program) serves the CLI's single pose, the maps and
     Omega; a small call also keeps a few slow rows from holding many in lockstep."""
     return settings.rows
+
+
+def in_stage_calls(evaluate, rows, settings: SearchSettings = DEFAULT):
+    """`evaluate(part, cap)` over `rows` (a host pytree of rows) in whole calls of `settings.rows_large` rows,
+    the rest in calls of `settings.rows`: two compiled sizes. A stage of 1e3 poses or more runs in the large
+    calls (the per-call and per-Newton-step overhead of a 256-row call is about half its time on a CPU: 1e3
+    am15 poses, 4-modulus box, 460-680 poses/s in 256-row calls, 920-990 in 1024-row calls, 2 cores), a
+    single pose in the small one (as `stage_cap`)."""
+    n, large = n_rows(rows), settings.rows_large
+    head = n - n % large
+    parts = [(slice(0, head), large), (slice(head, n), settings.rows)]
+    outs = [evaluate(take_rows(rows, s), cap) for s, cap in parts if s.stop > s.start]
+    return outs[0] if len(outs) == 1 else concat_rows(outs)
 
 
 def _masked(v, st):
@@ -198,14 +222,14 @@ def worst_case_batch(
         n_cand = min(S.n_screen, len(V))
     else:
         n_cand = 3
-    cap = stage_cap(S)
-    log.info("worst-case search: %d pose(s), %d parameters; every stage in calls of %d rows", n, k, cap)
+    log.info("worst-case search: %d pose(s), %d parameters; every stage in calls of %d or %d rows", n, k,
+             S.rows_large, S.rows)
 
     # 0. the centre's equilibrium: the continuation start of every later solve
     centre = np.full(k, 0.5)
-    d_c = solve_at(robot, box, inv, centre, strategy=S.centre, cap=cap, sharding=sharding)
+    d_c = solve_at(robot, box, inv, centre, strategy=S.centre, settings=S, sharding=sharding, grad=False)
     n_failed = failed(d_c.status).astype(np.int64)
-    ctx = _Context(robot, box, np.asarray(inv.lengths), d_c.warm, p_ref, W, cap, sharding, S.solver)
+    ctx = _Context(robot, box, np.asarray(inv.lengths), d_c.warm, p_ref, W, S, sharding)
 
     # 1. linearisation at the centre: row c of J = gradient of (p - p_ref)_c
     lin = ctx.evaluate(np.repeat(poses, 3), np.tile(centre, (3 * n, 1)),
@@ -230,13 +254,10 @@ def worst_case_batch(
         [np.tile(centre, (n, 1, 1)), (0.5 + 0.45 * (2 * lin_vertex - 1))[:, None], np.tile(rand, (n, 1, 1))],
         axis=1,
     )
-    first = ctx.evaluate(
-        np.concatenate([np.repeat(poses, n_cand), np.repeat(poses, n_starts)]),
-        np.concatenate([cand.reshape(-1, k), starts.reshape(-1, k)]),
-    )
-    nc = n * n_cand
-    v_c = _masked(first.value[:nc], first.status[:nc]).reshape(n, n_cand)
-    p_c, st_c = first.p[:nc].reshape(n, n_cand, 3), first.status[:nc].reshape(n, n_cand)
+    screened = ctx.evaluate(np.repeat(poses, n_cand), cand.reshape(-1, k), grad=False)
+    first = ctx.evaluate(np.repeat(poses, n_starts), starts.reshape(-1, k))
+    v_c = _masked(screened.value, screened.status).reshape(n, n_cand)
+    p_c, st_c = screened.p.reshape(n, n_cand, 3), screened.status.reshape(n, n_cand)
     n_failed += failed(st_c).sum(1)
     j_c = np.argmax(v_c, axis=1)
 
@@ -250,10 +271,10 @@ def worst_case_batch(
     best_st = np.full(n * n_starts, int(Status.NOT_CONVERGED))
     hist = np.zeros((n * n_starts, S.steps))
     lo, hi = np.full(n * n_starts, np.inf), np.full(n * n_starts, -np.inf)
-    ev = take_rows(first, slice(nc, None))
+    ev = first
     for t in range(S.steps + 1):
-        if t > 0:
-            ev = ctx.evaluate(pose_s, np.asarray(U))
+        if t > 0:  # the last iterate's gradient is not used
+            ev = ctx.evaluate(pose_s, np.asarray(U), grad=t < S.steps)
         bad = failed(ev.status)
         n_failed += bad.reshape(n, n_starts).sum(1)
         better = (ev.value > best_v) & ~bad
@@ -283,7 +304,7 @@ def worst_case_batch(
         pose_r = np.repeat(poses, 2 * k)
         if r == 0:  # the snapped vertex itself, in the same call
             U_r, pose_r = np.concatenate([snap, U_r]), np.concatenate([poses, pose_r])
-        ev = ctx.evaluate(pose_r, U_r)
+        ev = ctx.evaluate(pose_r, U_r, grad=False)
         if r == 0:
             v_snap0, st_snap0, p_snap0 = ev.value[:n], ev.status[:n], ev.p[:n]
             n_failed += failed(st_snap0)

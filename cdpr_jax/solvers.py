@@ -83,10 +83,17 @@ confirming the 3rd: the equations then hold to round-off (`statics.equilibrium` 
 1e-12 as converged), so 3 steps serve 99.4 % of 1e4 accessible am15 poses (positions within 3e-14 m of 4
 steps'), and the engine solves the rest again."""
 
-THROUGHPUT = Retry(FIXED, Retry(Newton(max_steps=12), Dogleg()))
-"""Large batches: `FIXED` on every pose; Newton (early exit, 12 steps) from the same start on the poses it
-left unconverged (compaction: a smaller batch); Dogleg (128 steps) on what still failed. Same equilibria
-as the former `Retry(FAST, Dogleg())` to round-off (not bit for bit: other steps)."""
+MORE = FixedNewton(steps=8, unroll=False)
+"""The second stage of `THROUGHPUT`: 8 Newton steps (a `fori_loop`) from the same start on the few poses
+`FIXED` left unconverged. On 1e4 am15 poses `FIXED` leaves 59, of which Newton converges 58 in 6-8 steps
+and one not in 32 (Dogleg's). Under `vmap` optimistix's early-exit `Newton` runs as many steps as the
+slowest row anyway; this loop, without the per-step test and optimistix's state, took 14.8 vs 33.5 ms for
+12 steps on those 59 poses (a 256-row call, 2 cores), the same iterates."""
+
+THROUGHPUT = Retry(FIXED, Retry(MORE, Dogleg()))
+"""Large batches: `FIXED` on every pose; `MORE` from the same start on the poses it left unconverged
+(compaction: a smaller batch); Dogleg (128 steps) on what still failed. Same equilibria as the former
+`Retry(FAST, Dogleg())` to round-off (not bit for bit: other steps)."""
 
 MAPS = THROUGHPUT
 """The maps' default (every batch driver's): `THROUGHPUT`. Measured on 1e4 am15 poses (2 cores, issue 12):
