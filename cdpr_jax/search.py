@@ -16,7 +16,8 @@ once per stage, in calls of two sizes (`in_stage_calls`):
    vector), solved exactly (value only);
 3. projected Adam ascent (optax) from the centre, the linearised vertex and `n_random` random starts;
 4. a vertex polish: `polish` rounds of the best one-coordinate flip, from the ascent's maximiser snapped
-   to a vertex and from the best screened vertex (the maximum of a near-linear map is at a vertex).
+   to a vertex and from the best screened vertex (the maximum of a near-linear map is at a vertex); a
+   vertex already solved for a pose is not solved again (`_Vertices`).
 
 Solves that do not converge never count as the maximum; `n_failed` says how many there were.
 """
@@ -125,6 +126,39 @@ class _Context(eqx.Module):
             lambda part, cap: evaluate_batch(self.robot, self.box, part, strategy=strategy, cap=cap,
                                              sharding=self.sharding, grad=grad),
             rows, self.settings)
+
+
+class _Vertices:
+    """Value-only evaluations at vertices of the box, each (pose, vertex) solved once per search: the
+    polish's two starts often coincide (the snapped maximiser is the best screened vertex), and its
+    neighbours include screened vertices and the vertex it came from. Only `value`, `p` and `status`
+    are kept (what screening and polish read); the rows come back in the order asked."""
+
+    MAX_PARAMS = 40  # a (pose, vertex) key is `pose << k | bits(vertex)` in an int64
+
+    def __init__(self, ctx: _Context, k: int):
+        self.ctx, self.k = ctx, k
+        self.keys = np.zeros(0, np.int64)
+        self.value, self.p, self.status = np.zeros(0), np.zeros((0, 3)), np.zeros(0, np.int32)
+
+    def evaluate(self, pose: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self.k > self.MAX_PARAMS:
+            ev = self.ctx.evaluate(pose, U, grad=False)
+            return ev.value, ev.p, ev.status
+        bits = np.int64(1) << np.arange(self.k, dtype=np.int64)
+        key = (np.asarray(pose, np.int64) << self.k) | (np.asarray(U) > 0.5).astype(np.int64) @ bits
+        new = np.setdiff1d(key, self.keys)  # sorted, unique
+        if len(new):
+            U_new = ((new[:, None] & bits) > 0).astype(float)
+            ev = self.ctx.evaluate(new >> self.k, U_new, grad=False)
+            keys = np.concatenate([self.keys, new])
+            order = np.argsort(keys, kind="stable")
+            self.keys = keys[order]
+            self.value = np.concatenate([self.value, ev.value])[order]
+            self.p = np.concatenate([self.p, ev.p])[order]
+            self.status = np.concatenate([self.status, ev.status])[order]
+        i = np.searchsorted(self.keys, key)
+        return self.value[i], self.p[i], self.status[i]
 
 
 def solve_at(
@@ -254,10 +288,11 @@ def worst_case_batch(
         [np.tile(centre, (n, 1, 1)), (0.5 + 0.45 * (2 * lin_vertex - 1))[:, None], np.tile(rand, (n, 1, 1))],
         axis=1,
     )
-    screened = ctx.evaluate(np.repeat(poses, n_cand), cand.reshape(-1, k), grad=False)
+    memo = _Vertices(ctx, k)
+    v_c, p_c, st_c = memo.evaluate(np.repeat(poses, n_cand), cand.reshape(-1, k))
     first = ctx.evaluate(np.repeat(poses, n_starts), starts.reshape(-1, k))
-    v_c = _masked(screened.value, screened.status).reshape(n, n_cand)
-    p_c, st_c = screened.p.reshape(n, n_cand, 3), screened.status.reshape(n, n_cand)
+    v_c = _masked(v_c, st_c).reshape(n, n_cand)
+    p_c, st_c = p_c.reshape(n, n_cand, 3), st_c.reshape(n, n_cand)
     n_failed += failed(st_c).sum(1)
     j_c = np.argmax(v_c, axis=1)
 
@@ -304,23 +339,23 @@ def worst_case_batch(
         pose_r = np.repeat(poses, 2 * k)
         if r == 0:  # the snapped vertex itself, in the same call
             U_r, pose_r = np.concatenate([snap, U_r]), np.concatenate([poses, pose_r])
-        ev = ctx.evaluate(pose_r, U_r, grad=False)
+        value, p_r, st_r = memo.evaluate(pose_r, U_r)
         if r == 0:
-            v_snap0, st_snap0, p_snap0 = ev.value[:n], ev.status[:n], ev.p[:n]
+            v_snap0, st_snap0, p_snap0 = value[:n], st_r[:n], p_r[:n]
             n_failed += failed(st_snap0)
             Vcur[:, 0], Pcur[:, 0], Scur[:, 0] = _masked(v_snap0, st_snap0), p_snap0, st_snap0
-            ev = take_rows(ev, slice(n, None))
+            value, p_r, st_r = value[n:], p_r[n:], st_r[n:]
             if S.polish == 0:
                 break
-        vn = _masked(ev.value, ev.status).reshape(n, 2, k)
-        n_failed += failed(ev.status).reshape(n, 2 * k).sum(1)
+        vn = _masked(value, st_r).reshape(n, 2, k)
+        n_failed += failed(st_r).reshape(n, 2 * k).sum(1)
         j = np.argmax(vn, axis=2)
         a0, a1 = np.meshgrid(poses, np.arange(2), indexing="ij")
         up = vn[a0, a1, j] > Vcur
         Ucur = np.where(up[..., None], nbrs[a0, a1, j], Ucur)
         Vcur = np.where(up, vn[a0, a1, j], Vcur)
-        Pcur = np.where(up[..., None], ev.p.reshape(n, 2, k, 3)[a0, a1, j], Pcur)
-        Scur = np.where(up, ev.status.reshape(n, 2, k)[a0, a1, j], Scur)
+        Pcur = np.where(up[..., None], p_r.reshape(n, 2, k, 3)[a0, a1, j], Pcur)
+        Scur = np.where(up, st_r.reshape(n, 2, k)[a0, a1, j], Scur)
     j1 = np.argmax(Vcur, axis=1)
     v_snap, u_snap, p_snap, st_snap = Vcur[poses, j1], Ucur[poses, j1], Pcur[poses, j1], Scur[poses, j1]
     use = (v_snap >= v_best) & ~failed(st_snap)
