@@ -48,6 +48,7 @@ nav:
   - The statics model: statics-model.md
   - Readings of the papers: model-readings.md
   - Reproduction: reproduction.md
+  - Performance: performance.md
   - API reference:
       - Overview: api/index.md
       - Robots and robot files: api/robot.md

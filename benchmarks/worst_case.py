@@ -11,13 +11,14 @@ unstrained lengths and the warm start are the nominal inverse model at `p_ini`.
    - `search`: `cdpr_jax.search.worst_case_batch` with the default `SearchSettings` (the box centre's
      equilibrium by Newton, then Dogleg where it failed; every later solve Newton from it: centre +
      linearised vertex + 1 random start, 5 Adam steps, 4 vertices screened on the linearisation, 2 rounds
-     of vertex polish), every stage one batch of one compiled solve (the batch engine calls it in rows of
+     of vertex polish), every stage one batch of one compiled solve (with and without the adjoint; the batch
+     engine calls it in whole calls of `SearchSettings.rows_large` rows, the rest in calls of
      `SearchSettings.rows`), on chunks of `--batch` poses;
    - `search_alt`: the same with `--alt` settings (`n_random,steps,polish`; default `2,10,0`, the
      previous default without the vertex polish, for comparison);
    - `vertex`: `|p - p_ini|` at the 16 vertices, `direct_geometry` vmapped over (pose, vertex) pairs via
-     `cdpr_jax.batch.direct_batch` (`solvers.MAPS`: Newton with 6 steps, then Dogleg on the pairs that did
-     not converge). Its maximum over the converged vertices is the reference;
+     `cdpr_jax.batch.direct_batch` (`solvers.MAPS`: 3 fixed Newton steps, 8 more on the pairs left
+     unconverged, then Dogleg). Its maximum over the converged vertices is the reference;
    - `scipy`: per pose on a subset, `scipy.optimize.minimize(method="SLSQP", bounds=[0, 1]^4)` on the
      normalised moduli from the centre, finite-difference gradients (scipy's default 2-point, step 1.5e-8
      in the normalised coordinates) of the numpy/scipy direct model (`benchmarks/scipy_statics.py`,
@@ -214,6 +215,12 @@ def _scipy_search(par, box, p, maxiter: int = 100) -> dict:
     }
 
 
+def _maps():
+    from cdpr_jax.solvers import MAPS
+
+    return MAPS
+
+
 def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
     P, inv = _accessible_poses(robot, n, rng)
     ref, c_v, s_v = _vertex_4(robot, box, inv, n, args.vertex_batch)
@@ -233,8 +240,7 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
             "frac_within": 1.0,
             "status_counts": _status_counts(ref["status"]),
             "poses_without_converged_vertex": int(np.sum(~has_ref)),
-            "solver": "direct_batch, solvers.MAPS: Newton 6 steps, then Dogleg 128 on the pairs that did not "
-            "converge",
+            "solver": f"direct_batch, solvers.MAPS = {_maps()!r}",
             "chunk_poses": args.vertex_batch,
         }
     )
