@@ -105,8 +105,10 @@ def _accessible_poses(robot, n: int, rng, chunk: int = 32768):
 
 
 def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pick: int, seen: set,
-          distinct: int = 0) -> dict:
-    """Solve `n` fresh accessible poses by `direct_batch` in chunks of `width` (see the module docstring).
+          distinct: int = 0, cap: int | None = None) -> dict:
+    """Solve `n` fresh accessible poses by `direct_batch` in chunks of `width` (see the module docstring),
+    each chunk one `direct_batch` call in calls of `cap` rows (default `width`: one call per chunk; a
+    smaller `cap`: the engine's retry passes pool the unconverged rows of the chunk's calls).
     `seen`: the padded call sizes (`engine.bucket_size`) solved before in this process (compiled).
     `distinct` (> 0, < n): only the first `ceil(distinct / width)` chunks are drawn (before the sweep, and
     held), the later ones solve them again in turn (the inverse models cost more than the solves). Returns
@@ -116,6 +118,7 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
     from cdpr_jax.engine import bucket_size, take_rows
     from cdpr_jax.solvers import MAPS
 
+    cap = min(cap or width, width)
     pick = np.sort(rng.choice(n, size=min(n_pick, n), replace=False))
     pool = []
     if 0 < distinct < n:
@@ -131,12 +134,13 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
             inv = accessible_poses(robot, k, rng, cap=inverse_cap)
 
         def solve(inv=inv):
-            return direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=width)
+            return direct_batch(robot, inv.lengths, None, inv, strategy=MAPS, cap=cap)
 
         warm = None
-        if bucket_size(k, width) not in seen:  # compile (or load) and run once, untimed
+        size = (bucket_size(min(k, cap), cap), k if k > cap else 0)  # the calls' size, the retry's pool
+        if size not in seen:  # compile (or load) and run once, untimed
             warm, _, _ = first_and_best(solve, 0)
-            seen.add(bucket_size(k, width))
+            seen.add(size)
         if j == 0:  # the steady part of the sweep starts after the first chunk's compile
             reset = reset_peak_memory()
             mem0 = memory_mb()
@@ -156,7 +160,8 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
     mem1 = memory_mb()
     return {
         "n": n,
-        "cap": width,
+        "cap": cap,
+        "call_poses": width,
         "chunks": len(chunk_us),
         "distinct_poses": len(pool) * width if pool else n,
         "repeat": repeat,
@@ -256,6 +261,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cap", type=int, default=None,
                     help=f"poses per direct_batch call (default {CAP['cpu']} on a CPU, {CAP_ACCELERATOR} "
                     "on an accelerator)")
+    ap.add_argument("--call", type=int, default=None,
+                    help="poses per direct_batch call, in calls of --cap rows (default --cap: one call per "
+                    "chunk); a larger call pools the retry passes of its chunks")
     ap.add_argument("--inverse-cap", type=int, default=None,
                     help="rows per inverse_batch call drawing the poses (default 256 on a CPU, --cap else)")
     ap.add_argument("--repeat", type=int, default=3, help="timed calls per chunk, best kept (default 3)")
@@ -276,7 +284,8 @@ def main(argv=None) -> int:
                                             .split(",")]
     except ValueError:
         ap.error(f"--sizes: expected comma-separated integers, got {args.sizes!r}")
-    for name, value in (("sizes", min(sizes)), ("cap", args.cap), ("inverse-cap", args.inverse_cap),
+    for name, value in (("sizes", min(sizes)), ("cap", args.cap), ("call", args.call),
+                        ("inverse-cap", args.inverse_cap),
                         ("repeat", args.repeat), ("scipy-poses", args.scipy_poses)):
         if value is not None and value < 1:
             ap.error(f"--{name}: expected positive integers, got {value}")
@@ -301,15 +310,16 @@ def main(argv=None) -> int:
           f"chunks of min(n, {cap}) poses, best of {args.repeat} calls each; load {load}", flush=True)
     cases, seen = [], set()
     for n in sizes:
-        case = sweep(robot, n, min(cap, n), rng, repeat=args.repeat, inverse_cap=inverse_cap, n_pick=n_scipy,
-                     seen=seen, distinct=args.distinct)
+        case = sweep(robot, n, min(args.call or cap, n), rng, repeat=args.repeat, inverse_cap=inverse_cap,
+                     n_pick=n_scipy, seen=seen, distinct=args.distinct, cap=min(cap, n))
         case.update(compare_scipy(par, *case.pop("pick")))
         case["ratio"] = case["cdpr_jax_per_s"] / case["scipy_per_s"]
         cases.append(case)
         cu = case["chunk_us_per_pose"]
         print(
             f"n={n:>8d}  cdpr_jax {case['cdpr_jax_per_s']:10.0f}/s ({case['us_per_pose']:.2f} us/pose, "
-            f"chunks {case['chunks']} of {case['cap']}: {cu['min']:.2f}-{cu['max']:.2f} us/pose, "
+            f"chunks {case['chunks']} of {case['call_poses']} in calls of {case['cap']}: "
+            f"{cu['min']:.2f}-{cu['max']:.2f} us/pose, "
             f"compile {case['compile_s']:.1f} s)  scipy {case['scipy_per_s']:7.1f}/s  "
             f"ratio {case['ratio']:7.1f}  "
             f"max|dp| {case['max_abs_diff_m']:.1e} m  rss {case['rss_start_mb']:.0f} -> peak "
@@ -331,6 +341,7 @@ def main(argv=None) -> int:
         "quick": args.quick,
         "strategy": repr(MAPS),
         "cap": cap,
+        "call": args.call or cap,
         "inverse_cap": inverse_cap,
         "repeat": args.repeat,
         "time_per_pose_spread": (max(us) - min(us)) / min(us),
