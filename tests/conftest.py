@@ -125,8 +125,12 @@ def reference(am15):
 
 
 # the longest files first (CPU seconds from an empty cache, 2 workers: notebooks ~340, readme ~260, statics
-# ~170, cli ~120, workspace ~95, uncertainty ~90, dynamics ~80), so that two xdist workers
-# (`--dist loadfile`) do not end on one long file
+# ~170, cli ~120, workspace ~95, uncertainty ~90, dynamics ~80). Under pytest-xdist 3.x this order only holds
+# with `-n 0`: `--dist loadfile` sorts the files by their number of tests (`--loadscope-reorder`, on by
+# default), so the notebooks start mid-run, when the programs they share are cached. Forcing this order
+# there (`config.option.loadscopereorder = False`) balanced the workers (954 / 938 s) but was slower: 16:16
+# wall, notebooks 427 s and workspace 132 s, both started beside the files that compile the same programs
+# (2026-12-23, 2 cores, against 12:52 for the default order on an earlier, quieter run)
 _LONG_FIRST = ("test_notebooks.py", "test_readme.py", "test_statics.py", "test_cli.py", "test_workspace.py",
                "test_uncertainty.py", "test_dynamics.py")
 
