@@ -43,7 +43,7 @@ def test_sweep_chunks_keep_every_pose_and_match_scipy(am15):
     case = statics.sweep(am15, n, width, np.random.default_rng(3), repeat=1, inverse_cap=SMALL, n_pick=n,
                          seen=seen)
     P, p, status = case.pop("pick")
-    assert case["chunks"] == 2 and seen == {SMALL}
+    assert case["chunks"] == 2 and seen == {(SMALL, 0)}  # one call size, no pooled retry
     assert sum(case["cdpr_jax_status_counts"].values()) == n and len(P) == n
     assert np.isclose(case["us_per_pose"], 1e6 * case["steady_s"] / n)
     assert case["cdpr_jax_newton_steps_max"] >= case["cdpr_jax_newton_steps_mean"] > 0
