@@ -215,13 +215,9 @@ def _scipy_search(par, box, p, maxiter: int = 100) -> dict:
     }
 
 
-def _maps():
+def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
     from cdpr_jax.solvers import MAPS
 
-    return MAPS
-
-
-def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
     P, inv = _accessible_poses(robot, n, rng)
     ref, c_v, s_v = _vertex_4(robot, box, inv, n, args.vertex_batch)
     vals = np.where(~_failed(ref["status"]), ref["values"], -np.inf)
@@ -240,7 +236,7 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
             "frac_within": 1.0,
             "status_counts": _status_counts(ref["status"]),
             "poses_without_converged_vertex": int(np.sum(~has_ref)),
-            "solver": f"direct_batch, solvers.MAPS = {_maps()!r}",
+            "solver": f"direct_batch, solvers.MAPS = {MAPS!r}",
             "chunk_poses": args.vertex_batch,
         }
     )

@@ -187,8 +187,9 @@ def solve_at(
         "u": np.tile(u, (n, 1)),
         "w": np.tile(np.asarray(unc.objective_weights()), (n, 1)),
     }
-    run = lambda part, c: evaluate_batch(robot, box, part, strategy=strategy, cap=c,  # noqa: E731
-                                         sharding=sharding, grad=grad)
+    def run(part, c):
+        return evaluate_batch(robot, box, part, strategy=strategy, cap=c, sharding=sharding, grad=grad)
+
     return run(rows, cap) if cap else in_stage_calls(run, rows, settings)
 
 

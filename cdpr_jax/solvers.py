@@ -72,10 +72,6 @@ class Retry(eqx.Module):
         return (self.fast, *rest)
 
 
-FAST = Newton(max_steps=6)
-"""The first pass of the former maps' default (`Retry(FAST, Dogleg())`): converged poses need 3-6 steps,
-so a few hard poses do not hold the vmapped batch in lockstep for 32 steps."""
-
 FIXED = FixedNewton(steps=3)
 """The first pass of `THROUGHPUT`: 3 Newton steps on every pose, no pose waiting for the others. From the
 elastic start (`statics.elastic_start`) Newton converges quadratically within 3-4 steps, the 4th only
@@ -93,11 +89,12 @@ slowest row anyway; this loop, without the per-step test and optimistix's state,
 THROUGHPUT = Retry(FIXED, Retry(MORE, Dogleg()))
 """Large batches: `FIXED` on every pose; `MORE` from the same start on the poses it left unconverged
 (compaction: a smaller batch); Dogleg (128 steps) on what still failed. Same equilibria as the former
-`Retry(FAST, Dogleg())` to round-off (not bit for bit: other steps)."""
+`Retry(Newton(max_steps=6), Dogleg())` to round-off (not bit for bit: other steps)."""
 
 MAPS = THROUGHPUT
 """The maps' default (every batch driver's): `THROUGHPUT`. Measured on 1e4 am15 poses (2 cores, issue 12):
-~3.5x the equilibria per second of the former `Retry(FAST, Dogleg())` at the same positions (8e-14 m)."""
+~3.5x the equilibria per second of the former `Retry(Newton(max_steps=6), Dogleg())` at the same
+positions (8e-14 m)."""
 
 ROBUST = Retry(Newton(), Dogleg())
 """Single poses and small batches: Newton with the full budget, then Dogleg on what failed."""
