@@ -43,6 +43,8 @@ plugins:
             heading_level: 2
 nav:
   - Home: index.md
+  - Install: install.md
+  - Command line: cli.md
   - Robot files: robot-file.md
   - Architecture: architecture.md
   - The statics model: statics-model.md

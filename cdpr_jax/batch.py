@@ -40,7 +40,6 @@ from .statics import (
     WarmStart,
     check_lengths,
     direct_geometry,
-    elastic_start,
     inverse_geometry,
     rigid_start,
 )
@@ -55,36 +54,28 @@ def _structure(robot: Robot) -> Robot:
     return dataclasses.replace(robot, name="", dead_length=dead_length, dead_rigid=np.asarray(float(rigid)))
 
 
-def _rowwise(one, single: bool):
-    """`one(shared, row)` over a batch of rows: vmapped, or (`single`, calls of one row) the unbatched
-    program with the row axis added back, which compiles about twice as fast as the vmapped one."""
-    if not single:
-        return jax.vmap(one, in_axes=(None, 0))
-
-    def call(shared, rows):
-        out = one(shared, jax.tree_util.tree_map(lambda x: x[0], rows))
-        return jax.tree_util.tree_map(lambda x: x[None], out)
-
-    return call
+def _rowwise(one):
+    """`one(shared, row)` vmapped over a batch of rows (every call, a single pose included, runs the batch
+    program: no unbatched twin to compile)."""
+    return jax.vmap(one, in_axes=(None, 0))
 
 
-@lru_cache(maxsize=4)
-def _inverse_fn(single: bool = False):
-    return Exported("inverse", jax.jit(_rowwise(inverse_geometry, single)), static=single)
+@lru_cache(maxsize=1)
+def _inverse_fn():
+    return Exported("inverse", jax.jit(_rowwise(inverse_geometry)))
 
 
-@lru_cache(maxsize=4)
-def _compensate_fn(single: bool = False):
-    return Exported("compensate", jax.jit(_rowwise(compensate, single)), static=single)
+@lru_cache(maxsize=1)
+def _compensate_fn():
+    return Exported("compensate", jax.jit(_rowwise(compensate)))
 
 
 def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> Compensation:
-    """`compensation.compensate` at every row of `points` (host arrays out; `cap=1`: one pose per call,
-    the unbatched program)."""
+    """`compensation.compensate` at every row of `points` (host arrays out)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
-    return map_rows(_compensate_fn(cap == 1), _structure(robot), points, cap=cap, sharding=sharding)
+    return map_rows(_compensate_fn(), _structure(robot), points, cap=cap, sharding=sharding)
 
 
 @lru_cache(maxsize=4)
@@ -98,14 +89,20 @@ def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = SMALL, s
 
 
 @lru_cache(maxsize=16)
-def _direct_fn(solver, single: bool = False):
-    def one(robot, row):
-        guess = row["guess"]
-        if isinstance(guess, InverseGeometry):  # the elastic prediction's start: fewer Newton steps
-            guess = elastic_start(robot.with_modulus(row["E"]), guess)
-        return direct_geometry(robot, row["lengths"], row["E"], guess, solver=solver)
+def _direct_program(solver):
+    def one(args, row):  # an `InverseGeometry` guess: `direct_geometry` starts from its elastic prediction
+        robot, budget = args
+        return direct_geometry(robot, row["lengths"], row["E"], row["guess"], solver=solver, budget=budget)
 
-    return Exported("direct", jax.jit(_rowwise(one, single)), static=(solver, single))
+    return Exported("direct", jax.jit(_rowwise(one)), static=solver)
+
+
+def _direct_fn(solver):
+    """`fn(robot, rows)` of `solver`: the program of `solver.program()`, its step budget an argument."""
+    template, budget = solver.program()
+    program = _direct_program(template)
+    budget = None if budget is None else np.int32(budget)
+    return lambda robot, rows: program((robot, budget), rows)
 
 
 @lru_cache(maxsize=16)
@@ -119,12 +116,11 @@ def _evaluate_fn(solver, grad: bool = True):
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:
-    """`inverse_geometry` at every row of `points` (host arrays out; `cap=1`: one pose per call, the
-    unbatched program)."""
+    """`inverse_geometry` at every row of `points` (host arrays out)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
-    return map_rows(_inverse_fn(cap == 1), _structure(robot), points, cap=cap, sharding=sharding)
+    return map_rows(_inverse_fn(), _structure(robot), points, cap=cap, sharding=sharding)
 
 
 def direct_batch(
@@ -139,8 +135,8 @@ def direct_batch(
 ) -> DirectGeometry:
     """`direct_geometry` over rows (host arrays: `lengths (n, m)`, `E (n, m)` or None for `robot.E`,
     `guess` an `InverseGeometry` / `DirectGeometry` / `WarmStart` with leading axis `n`), by `strategy`
-    (default: Newton with 6 steps on every row, then Dogleg on the rows that did not converge). `cap=1`:
-    one row per call with the unbatched program (single poses: faster to compile)."""
+    (default `solvers.MAPS`: 3 Newton steps on every row, 8 more on the rows left unconverged, then
+    Dogleg on what still failed)."""
     lengths = check_lengths(robot, lengths, batch=True)
     n, m = lengths.shape
     if E is not None:
@@ -151,8 +147,7 @@ def direct_batch(
         raise ValueError(f"E: expected a shape that broadcasts to (rows, cables) = {(n, m)}, got "
                          f"{np.shape(E)}") from None
     rows = {"lengths": lengths, "E": E, "guess": guess}
-    make = (lambda solver: _direct_fn(solver, True)) if cap == 1 else _direct_fn
-    return solve_rows(make, _structure(robot), rows, strategy=strategy, cap=cap, sharding=sharding)
+    return solve_rows(_direct_fn, _structure(robot), rows, strategy=strategy, cap=cap, sharding=sharding)
 
 
 EVALUATE = Retry(Newton(), None)
@@ -191,12 +186,12 @@ ROBUST_RETRY = Dogleg()
 
 
 @lru_cache(maxsize=8)
-def _robust_fn(settings: RobustSettings, single: bool = False):
+def _robust_fn(settings: RobustSettings):
     def one(args, row):
         robot, box = args
         return robust_compensate(robot, box, row["p"], row["lengths"], settings=settings)
 
-    return Exported("robust", jax.jit(_rowwise(one, single)), static=(settings, single))
+    return Exported("robust", jax.jit(_rowwise(one)), static=settings)
 
 
 def robust_compensate_batch(
@@ -212,8 +207,7 @@ def robust_compensate_batch(
 ) -> RobustCompensation:
     """`robust.robust_compensate` at every row of `points` (host arrays out), from `lengths` (`(n, m)`,
     default the nominal compensation, `compensate_batch`); the rows that fail with `settings.solver` run
-    again with the direct solves by `robust` (None: no retry). `cap=1`: one pose per call, the unbatched
-    program (a single pose: faster to compile)."""
+    again with the direct solves by `robust` (None: no retry)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
@@ -226,7 +220,7 @@ def robust_compensate_batch(
     rows = {"p": points, "lengths": lengths}
 
     def make(solver):
-        return _robust_fn(dataclasses.replace(settings, solver=solver), cap == 1)
+        return _robust_fn(dataclasses.replace(settings, solver=solver))
 
     return solve_rows(make, (_structure(robot), box), rows, strategy=Retry(settings.solver, robust), cap=cap,
                       sharding=sharding)

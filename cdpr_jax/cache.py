@@ -89,3 +89,80 @@ def configure() -> None:
     _set("jax_persistent_cache_min_compile_time_secs", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
          MIN_COMPILE_SECS)
     _set("jax_persistent_cache_min_entry_size_bytes", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", 0)
+
+
+def programs(path: Path | None = None) -> list[dict]:
+    """What the cache holds (`cdpr-jax cache info`), without importing JAX: one dict per entry, the
+    package's exported programs (`kind` "exported": `name`, `rows`, `bytes`, `trace_s`, `compile_s` of the
+    process that exported it, `static`: its solver settings) and JAX's compiled programs (`kind` "xla":
+    `name` from the jitted function, `bytes`, `compile_s` as JAX stores it, whole seconds)."""
+    import json
+
+    path = cache_dir() if path is None else Path(path)
+    if path is None or not path.is_dir():
+        return []
+    out = []
+    exports = path / "exports"
+    for bin_path in sorted(exports.glob("*.bin")) if exports.is_dir() else ():
+        rec = {"kind": "exported", "name": bin_path.stem.rsplit("-", 1)[0], "bytes": bin_path.stat().st_size}
+        meta = bin_path.with_suffix(".json")
+        if meta.exists():
+            try:
+                rec |= {k: v for k, v in json.loads(meta.read_text()).items() if k != "bytes"}
+            except (OSError, ValueError):
+                pass
+        out.append(rec)
+    for entry in sorted(path.glob("*-cache")):
+        name = entry.name.rsplit("-", 2)[0]
+        rec = {"kind": "xla", "name": name[4:] if name.startswith("jit_") else name,
+               "bytes": entry.stat().st_size, "compile_s": _xla_compile_seconds(entry)}
+        out.append(rec)
+    return out
+
+
+def _xla_compile_seconds(entry: Path) -> float | None:
+    """The compile time JAX wrote in a cache entry (its first bytes after decompression), or None."""
+    import zlib
+
+    try:
+        blob = entry.read_bytes()
+    except OSError:
+        return None
+    for decompress in (_zstd_decompress, zlib.decompress):
+        try:
+            raw = decompress(blob)
+        except Exception:  # noqa: BLE001  (another compression, or a corrupt entry)
+            continue
+        if raw is not None and len(raw) >= 4:
+            return float(int.from_bytes(raw[:4], "big"))
+    return None
+
+
+def _zstd_decompress(blob: bytes):
+    try:
+        from compression import zstd  # Python >= 3.14
+    except ImportError:
+        try:
+            import zstandard
+        except ImportError:
+            return None
+        return zstandard.ZstdDecompressor().decompress(blob)
+    return zstd.decompress(blob)
+
+
+def clear(path: Path | None = None) -> tuple[int, int]:
+    """Remove every entry of the cache directory (`cdpr-jax cache clear`): `(files, bytes)` removed. Always
+    safe: a later run compiles again."""
+    import shutil
+
+    path = cache_dir() if path is None else Path(path)
+    if path is None or not path.is_dir():
+        return 0, 0
+    files = [p for p in path.rglob("*") if p.is_file()]
+    size = sum(p.stat().st_size for p in files)
+    for child in path.iterdir():
+        if child.is_dir():
+            shutil.rmtree(child, ignore_errors=True)
+        else:
+            child.unlink(missing_ok=True)
+    return len(files), size

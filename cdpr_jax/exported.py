@@ -13,9 +13,10 @@ call) or a program that cannot be exported, the jitted function is called as it 
 from __future__ import annotations
 
 import hashlib
+import json
 import logging
-import os
 import pickle
+import time
 from functools import lru_cache
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cache import cache_dir
+from .engine.io import write_atomic
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +58,7 @@ class Exported:
         self.fn = fn
         self.static = repr(static)
         self._programs: dict[str, tuple] = {}
+        self._pending: dict[str, dict] = {}  # exported here, not called yet: its record waits for the compile
 
     def __call__(self, *args):
         directory = cache_dir()
@@ -69,8 +72,33 @@ class Exported:
             entry = self._load(directory, key) or self._export(directory, key, tree, leaves)
         if entry is None:
             return self.fn(*args)
-        program, out_tree = entry
-        return jax.tree_util.tree_unflatten(out_tree, program.call(*leaves))
+        call, out_tree = entry
+        if key in self._pending:  # the first call of a program exported here: time its compile
+            start = time.perf_counter()
+            out = jax.block_until_ready(call(*leaves))
+            self._record(directory, key, compile_s=time.perf_counter() - start)
+            return jax.tree_util.tree_unflatten(out_tree, out)
+        return jax.tree_util.tree_unflatten(out_tree, call(*leaves))
+
+    def _named_call(self, program):
+        """`program.call`, jitted under the program's name (the compilation cache's entry is then named
+        `jit_<name>-...`, which `cdpr-jax cache info` lists)."""
+
+        def call(*xs):
+            return program.call(*xs)
+
+        call.__name__ = call.__qualname__ = self.name
+        return jax.jit(call)
+
+    def _record(self, directory: Path, key: str, *, compile_s: float) -> None:
+        """Write the program's record next to it (`cdpr-jax cache info`): name, rows, static settings,
+        trace and first-call (compile) seconds, size."""
+        rec = self._pending.pop(key) | {"compile_s": compile_s, "key": key}
+        path = directory / "exports" / f"{self.name}-{key}.json"
+        try:
+            write_atomic(path, json.dumps(rec).encode())
+        except OSError as e:
+            log.debug("cannot write %s (%s)", path, e)
 
     def _key(self, tree, leaves) -> str:
         shapes = [(np.shape(x), str(jnp.result_type(x))) for x in leaves]
@@ -83,7 +111,7 @@ class Exported:
             return None
         try:
             blob, skeleton = pickle.loads(path.read_bytes())
-            entry = (jax.export.deserialize(blob), jax.tree_util.tree_structure(skeleton))
+            entry = (self._named_call(jax.export.deserialize(blob)), jax.tree_util.tree_structure(skeleton))
         except Exception as e:  # a truncated or foreign file: export again
             log.debug("exported program %s unreadable (%s): exporting again", path, e)
             return None
@@ -101,6 +129,7 @@ class Exported:
         specs = [jax.ShapeDtypeStruct(np.shape(x), jnp.result_type(x)) for x in leaves]
         rows = max((np.shape(x)[0] for x in leaves if np.ndim(x)), default=0)
         log.info("compiling %s (%d rows; first run with this cache only, then reused) ...", self.name, rows)
+        start = time.perf_counter()
         try:
             program = jax.export.export(jax.jit(flat))(*specs)
             blob = program.serialize()
@@ -108,18 +137,18 @@ class Exported:
             log.debug("%s cannot be exported (%s): calling the jitted function", self.name, e)
             self._programs[key] = None
             return None
-        entry = (program, box["tree"])
+        entry = (self._named_call(program), box["tree"])
         self._programs[key] = entry
+        self._pending[key] = {"name": self.name, "rows": int(rows), "static": self.static[:200],
+                              "trace_s": time.perf_counter() - start, "bytes": len(blob)}
         path = directory / "exports" / f"{self.name}-{key}.bin"
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
             # the output structure as a skeleton (the output with integer leaves): a pickled treedef of
             # equinox modules does not round-trip, the modules themselves do
             n_out = box["tree"].num_leaves
             skeleton = jax.tree_util.tree_unflatten(box["tree"], list(range(n_out)))
-            tmp.write_bytes(pickle.dumps((blob, skeleton)))
-            os.replace(tmp, path)
+            write_atomic(path, pickle.dumps((blob, skeleton)))
         except OSError as e:
             log.debug("cannot write %s (%s)", path, e)
         return entry

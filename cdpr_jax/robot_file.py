@@ -554,10 +554,12 @@ def load_robot(name_or_path: str | os.PathLike) -> RobotSpec:
     s = os.fspath(name_or_path)
     if isinstance(name_or_path, os.PathLike) or s.endswith(".toml") or "/" in s or os.sep in s:
         p = Path(s)
+        if p.is_dir():
+            raise RobotFileError(f"file: {s} is a directory, not a robot file (give a .toml file's path)")
         if not p.is_file():
             raise RobotFileError(f"file: robot file not found (in {s})")
         try:
-            text = p.read_text(encoding="utf-8")
+            text = p.read_text(encoding="utf-8-sig")  # without the UTF-8 byte-order mark some editors write
         except (UnicodeDecodeError, OSError) as e:
             raise RobotFileError(f"file: cannot read the robot file as UTF-8 TOML: {e} (in {s})") from e
         return load_robot_dict(_parse(text, s), origin=s, path=str(p.resolve()))
@@ -691,7 +693,7 @@ def write_robot(path: str | os.PathLike, robot: Robot, like: RobotSpec | None = 
                 provenance: dict[str, str] | None = None) -> Path:
     """Write `robot_toml(robot, like, provenance=...)` to `path` (atomically); the file loads back with
     `load_robot` to `robot`'s parameters. Returns the path."""
-    from .engine import write_atomic
+    from .engine.io import write_atomic
 
     text = robot_toml(robot, like, provenance=provenance)
     load_robot_dict(tomllib.loads(text), origin=os.fspath(path))  # what is written must load

@@ -514,4 +514,34 @@ def pose_accuracy(
         vok = ok[:nv]
         out["vertex_max"] = float(np.max(vals[vok])) if vok.any() else float("nan")
         out["gap"] = out["vertex_max"] - out["dp_max"]
+    out["search_problems"] = search_problems(robot, box, out)
+    out["status"] = int(Status.NOT_CONVERGED) if out["search_problems"] else out["status_star"]
     return out
+
+
+SEARCH_RTOL = 1e-3
+"""`search_problems`: a search maximum below a lower bound it has itself computed by more than this
+fraction of the bound (and 1 um) is no maximum."""
+
+
+def search_problems(robot: Robot, box: unc.Box, acc: dict) -> list[str]:
+    """Why the result of `pose_accuracy` is no worst case (empty: it is one): the search's maximum is below
+    its own vertex check, or below `Delta p_n` while the nominal parameters lie inside the box (both are
+    values of the objective over the box), or no solve of the search converged."""
+    problems = []
+    value = acc["dp_max"]
+    if not np.isfinite(value):
+        return [f"no solve of the search converged ({acc['n_failed']} failed)"]
+    tol = lambda bound: SEARCH_RTOL * bound + 1e-6  # noqa: E731
+    vmax = acc.get("vertex_max", np.nan)
+    if np.isfinite(vmax) and value < vmax - tol(vmax):
+        problems.append(f"the search's maximum {1e3 * value:.4g} mm is below its own vertex check "
+                        f"{1e3 * vmax:.4g} mm ({acc['n_failed']} solves of the search failed)")
+    theta = {k: np.asarray(getattr(robot, k), dtype=float) for k in box.names}
+    u_nom = np.asarray(box.to_unit(theta))
+    dp_n = float(np.linalg.norm(acc["dp_n"]))
+    if np.all((u_nom >= -1e-12) & (u_nom <= 1 + 1e-12)) and np.isfinite(dp_n) and value < dp_n - tol(dp_n):
+        problems.append(f"the search's maximum {1e3 * value:.4g} mm is below Delta p_n {1e3 * dp_n:.4g} "
+                        f"mm, the error at the nominal parameters inside the box ({acc['n_failed']} solves "
+                        "of the search failed)")
+    return problems

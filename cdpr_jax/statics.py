@@ -31,7 +31,7 @@ from .cable.catenary import span
 from .implicit import implicit_root
 from .kinematics import forward_kinematics
 from .robot import Robot, concrete
-from .solvers import Dogleg, FixedNewton, Newton, NewtonThenDogleg
+from .solvers import ONE, Dogleg, FixedNewton, Newton, Retry
 from .status import Status, first_failed, retry_wins
 from .tension_distribution import distribute_tensions
 
@@ -646,20 +646,22 @@ def rigid_guess(robot: Robot, lengths: ArrayLike, *, sweeps: int = 4) -> Inverse
     return inverse_geometry(robot, p)
 
 
-Solver = Newton | Dogleg | NewtonThenDogleg | FixedNewton
+Solver = Newton | Dogleg | FixedNewton | Retry
 NEWTON = Newton()
 
 
 def fixed_newton(
-    robot: Robot, lengths: Float[Array, " m"], y0: Float[Array, " n"], solver: FixedNewton
+    robot: Robot, lengths: Float[Array, " m"], y0: Float[Array, " n"], solver: FixedNewton, budget=None
 ) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
-    """`(y, solved, steps)` of `solver.steps` Newton steps from `y0` (`newton_direction`; written out, or a
-    `fori_loop` of fixed length: under `vmap` no per-step test across the batch, unlike optimistix's
-    `while_loop`).
+    """`(y, solved, steps)` of at most `solver.steps` Newton steps from `y0` (`newton_direction`; written
+    out, or a `while_loop` that stops once the solve (under `vmap`: every row) is solved: no per-step test
+    across the batch beyond that one flag, unlike optimistix's state).
     `solved` as optimistix's `Newton` decides it (Cauchy test: the scaled step below 1 and the residual
     before it below `atol`); the iterate is frozen from the step that met it, so `y` and `steps` are
     optimistix's, to round-off. A step from a tiny pivot or a non-finite one is not taken, and the solve
-    is not solved (its iterate would not move again: the engine's next stage takes the row)."""
+    is not solved (its iterate would not move again: the engine's next stage takes the row).
+    `budget` (the loop only): the step budget as a traced value, in place of `solver.steps`, so that one
+    compiled program serves every budget (`solvers.program_of`)."""
 
     def body(i, carry):
         y, done, bad, steps = carry
@@ -675,19 +677,28 @@ def fixed_newton(
 
     carry = (y0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(0))
     if solver.unroll:  # the steps written out: XLA fuses across them (measured 1.46x over the loop, 4 steps)
+        if budget is not None:
+            raise ValueError("fixed_newton: a traced budget needs the loop (FixedNewton(unroll=False))")
         for i in range(solver.steps):
             carry = body(i, carry)
     else:
-        carry = jax.lax.fori_loop(0, solver.steps, body, carry)
+        limit = solver.steps if budget is None else budget
+
+        def cond(state):
+            i, (_, done, bad, _) = state
+            return (i < limit) & ~(done | bad)
+
+        _, carry = jax.lax.while_loop(cond, lambda state: (state[0] + 1, body(*state)), (0, carry))
     y, done, _, steps = carry
     return y, done, steps
 
 
 def solve_unknowns(
-    robot: Robot, lengths: Float[Array, " m"], y0: Float[Array, " n"], solver: Solver
+    robot: Robot, lengths: Float[Array, " m"], y0: Float[Array, " n"], solver: Solver, budget=None
 ) -> tuple[Float[Array, " n"], Bool[Array, ""], Int[Array, ""]]:
     """`(y, solved, steps)`: the root of the `7 m + 3` scaled equations (`docs/statics-model.md`) from `y0`
-    with `solver` (implicit adjoint: gradients through `y` by the implicit function theorem)."""
+    with `solver` (implicit adjoint: gradients through `y` by the implicit function theorem); `budget`: a
+    traced step budget for a looped `FixedNewton` (`fixed_newton`)."""
     args = (robot, lengths)
 
     def run(method, max_steps):
@@ -697,22 +708,26 @@ def solve_unknowns(
     if isinstance(solver, Newton):
         return run(_BlockArrowNewton(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
     if isinstance(solver, FixedNewton):
-        return fixed_newton(robot, lengths, y0, solver)
+        return fixed_newton(robot, lengths, y0, solver, budget)
     if isinstance(solver, Dogleg):
         return run(optx.Dogleg(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
-    if isinstance(solver, NewtonThenDogleg):
-        y, solved, steps = solve_unknowns(robot, lengths, y0, solver.newton)
+    if isinstance(solver, Retry):
+        first = solve_unknowns(robot, lengths, y0, solver.fast)
+        if solver.robust is None:
+            return first
+        y, solved, steps = first
         failures = (~(solved & jnp.all(jnp.isfinite(y)))).astype(jnp.int32)
         return jax.lax.cond(
             failures > 0,
-            lambda: _retry(robot, lengths, y0, solver.dogleg, (y, solved, steps)),
-            lambda: (y, solved, steps),
+            lambda: _retry(robot, lengths, y0, solver.robust, first),
+            lambda: first,
         )
-    raise TypeError(f"solver: expected Newton, FixedNewton, Dogleg or NewtonThenDogleg, got {solver!r}")
+    raise TypeError(f"solver: expected Newton, FixedNewton, Dogleg or Retry, got {solver!r}")
 
 
 def _retry(robot, lengths, y0, robust, first):
-    """The robust solve from the same start; kept under `status.retry_wins` (it converged)."""
+    """The robust stage from the same start (the engine's retry pass, in one jitted solve); kept under
+    `status.retry_wins` (its step count is its own, as in the engine's retry pass)."""
     y, solved, steps = solve_unknowns(robot, lengths, y0, robust)
     ok = solved & jnp.all(jnp.isfinite(y))
     st = jnp.where(ok, Status.CONVERGED, Status.NOT_CONVERGED)
@@ -826,8 +841,9 @@ def direct_geometry(
     E: ArrayLike | None = None,
     guess: InverseGeometry | DirectGeometry | WarmStart | None = None,
     *,
-    solver: Solver = NEWTON,
+    solver: Solver = ONE,
     window_tol: float = 1e-2,
+    budget=None,
 ) -> DirectGeometry:
     """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium for unstrained total lengths
     `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
@@ -835,22 +851,29 @@ def direct_geometry(
     `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`), or the
     `DirectGeometry` of a nearby problem (continuation: e.g. the nominal moduli's equilibrium for a
     perturbed modulus). Three steps, each usable alone: `initial_unknowns` (the start), `solve_unknowns`
-    (the root of Eq. 20 with `solver`, a `cdpr_jax.solvers` object: `Newton` (fast, 4-6 steps from the
-    inverse model; can diverge where a cable nearly slackens), `Dogleg` (robust) or `NewtonThenDogleg`;
-    batch drivers use `cdpr_jax.engine` instead of the latter) and `equilibrium` (forces, checks, status).
+    (the root of Eq. 20 with `solver`, a `cdpr_jax.solvers` object; default `solvers.ONE`: Newton, then
+    Dogleg from the same start where it failed, under `lax.cond`, so that a single pose gets the batch's
+    retry; `Newton`, `FixedNewton`, `Dogleg` or any `Retry` chain such as `solvers.MAPS` too)
+    and `equilibrium` (forces, checks, status). An `InverseGeometry` guess starts from its elastic
+    prediction (`elastic_start`: fewer Newton steps), as the batch does.
     Gradients by the implicit function theorem whatever the solver. `status` (a `cdpr_jax.status.Status`)
     flags non-convergence (then every float field but `residual` is NaN: `p` is no position), a platform
     position outside the robot's frame box, slack useful segments, tensions outside the window by more
     than `window_tol` (relative) and pulley angles beyond `alpha_max`, the first that applies in
-    `status.CHECK_ORDER`; check it before using `p`.
+    `status.CHECK_ORDER`; check it before using `p`. `budget`: the step budget of a looped `FixedNewton`
+    as a traced value (one compiled program for every budget: `solvers.program_of`).
     """
     lengths = jnp.asarray(check_lengths(robot, lengths), dtype=float)
     if E is not None:
         robot = robot.with_modulus(E)
     if guess is None:
         guess = rigid_guess(robot, lengths)
+    if isinstance(guess, InverseGeometry):
+        guess = elastic_start(robot, jax.lax.stop_gradient(guess))
     y0 = initial_unknowns(robot, jax.lax.stop_gradient(guess))
     # derivatives: the implicit function theorem with the block-arrow Jacobian (`cdpr_jax.implicit`)
-    y, solved, steps = implicit_root(lambda r, L, y: solve_unknowns(r, L, y, solver), block_jacobian, y0,
-                                     robot, lengths, residual=residual)
+    def solve(r, L, y):
+        return solve_unknowns(r, L, y, solver, budget)
+
+    y, solved, steps = implicit_root(solve, block_jacobian, y0, robot, lengths, residual=residual)
     return equilibrium(robot, lengths, y, solved, steps, window_tol=window_tol)

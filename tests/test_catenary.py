@@ -457,3 +457,19 @@ def test_forces_am15_cables():
     sol = forces_v(*c.T)
     assert_matches_mpmath(c, sol, ref)
     assert int(np.max(sol.iterations)) <= 12, np.asarray(sol.iterations)
+
+
+@pytest.mark.parametrize("bad", [dict(EA=-1e5), dict(w=-0.29), dict(L=0.0), dict(X=-3.0), dict(EA=np.nan)])
+def test_forces_refuses_non_physical_inputs(bad):
+    """A negative stiffness or weight, a zero length or a negative span has no catenary: a clear error
+    when the inputs have values (the audit's `forces(3, 4, 5.1, -1e5, 0.29)` returned converged=True)."""
+    args = dict(X=3.0, Z=4.0, L=5.1, EA=1e5, w=0.29) | bad
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        forces(**args)
+
+
+def test_forces_flags_non_physical_traced_inputs():
+    """Under `jit` the inputs have no value: the solution is then flagged, never converged."""
+    sol = jax.jit(forces)(3.0, 4.0, 5.1, -1e5, 0.29)
+    assert not bool(sol.converged)
+    assert bool(jax.jit(forces)(3.0, 4.0, 5.1, 1e5, 0.29).converged)

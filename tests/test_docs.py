@@ -122,3 +122,15 @@ def test_mkdocs_builds_strict(tmp_path: Path):
     print(f"\nmkdocs build --strict: {took:.1f} s")
     assert (tmp_path / "site" / "api" / "statics" / "index.html").is_file()
     assert took < BUILD_LIMIT_S, f"the docs build took {took:.1f} s (limit {BUILD_LIMIT_S} s)"
+
+
+def test_cli_page_is_the_parsers():
+    """`docs/cli.md` is what the parsers print (regenerate with `python -m cdpr_jax.cli.reference >
+    docs/cli.md`): every subcommand is documented with its current options."""
+    from cdpr_jax.cli import HANDLERS
+    from cdpr_jax.cli.reference import markdown
+
+    page = (ROOT / "docs" / "cli.md").read_text()
+    for name in HANDLERS:
+        assert f"## `cdpr-jax {name}`" in page, name
+    assert page == markdown(), "docs/cli.md is stale: python -m cdpr_jax.cli.reference > docs/cli.md"

@@ -86,26 +86,32 @@ def toy_rows(n, seed=0):
 # ---------------------------------------------------------------------------------------- rows, buckets
 
 
-def test_bucket_size_small_rule():
-    """At most `SMALL` rows per call: one bucket, the cap (rounded up to a multiple of the devices)."""
-    assert engine.SMALL == 256
-    for cap in (1, 8, 16, 100, 256):
-        assert {engine.bucket_size(n, cap) for n in range(1, cap + 1)} == {cap}
-    assert engine.bucket_size(5, 16, n_dev=3) == 18
-    assert engine.bucket_size(1, 256, n_dev=4) == 256
+@pytest.mark.parametrize("cap", [1, 16, 256, 1000, 4096, 10**12])
+def test_padding_follows_the_rows_not_the_call_size(cap):
+    """Properties of the padding, whatever the ladder: a call holds its rows, never exceeds its call size
+    (a multiple of the devices), pads a few rows to no more than `SMALL` (a 4-pose map in chunks of 1e12
+    must not allocate 1e12 rows: the audit's 931 GiB), at most doubles a larger batch, and meets few
+    distinct shapes over every row count."""
+    sizes = set()
+    for n in sorted({1, 2, 4, 7, 100, 255, 256, 257, 600, 999, 1000, 4000, 4096, 30000} | {cap}):
+        if n > cap:
+            continue
+        b = engine.bucket_size(n, cap)
+        sizes.add(b)
+        assert n <= b <= cap
+        assert b <= max(engine.SMALL, 2 * n)
+        for n_dev in (3, 4):
+            assert engine.bucket_size(n, cap, n_dev=n_dev) % n_dev == 0
+            assert engine.bucket_size(n, cap, n_dev=n_dev) >= n
+    assert len(sizes) <= 10
 
 
-def test_bucket_size_ladder():
-    """Above `SMALL`: the smallest of `cap, cap/2, cap/4, cap/8` holding the rows."""
-    assert [engine.bucket_size(n, 4096) for n in (1, 512, 513, 1024, 1025, 2048, 2049, 4096)] == [
-        512, 512, 1024, 1024, 2048, 2048, 4096, 4096]
-    for cap in (512, 1024, 4096):
-        ladder = [cap // 8, cap // 4, cap // 2, cap]
-        for n in range(1, cap + 1, 7):
-            assert engine.bucket_size(n, cap) == min(b for b in ladder if b >= n), (n, cap)
-    for n in (1, 300, 1000, 4000):
-        assert engine.bucket_size(n, 4096, n_dev=3) % 3 == 0
-        assert engine.bucket_size(n, 4096, n_dev=3) >= n
+def test_padding_is_shared_across_call_sizes():
+    """A small batch pads to the same shape whatever the call size above it (one program for a single pose,
+    a small map and a chunk of any size)."""
+    assert len({engine.bucket_size(4, cap) for cap in (256, 1000, 4096, 10**12)}) == 1
+    with pytest.raises(ValueError, match="rows"):
+        engine.bucket_size(10, 4)
 
 
 def test_pad_take_put_concat():
@@ -148,7 +154,7 @@ def poly():
 
 @pytest.mark.parametrize("n, cap, buckets", [
     (1, 16, [16]), (5, 16, [16]), (16, 16, [16]), (17, 16, [16, 16]), (37, 16, [16, 16, 16]),
-    (100, 1024, [128]), (1100, 1024, [1024, 128]),
+    (100, 1024, [256]), (1100, 1024, [1024, 256]),
 ])
 def test_map_rows_equals_per_row(poly, n, cap, buckets):
     fn, shapes = poly

@@ -328,7 +328,7 @@ def test_map_estimate_and_library_refusal(am15, monkeypatch):
     assert est.fits and est.memory >= n * per_pose and est.seconds > 0
     assert ws.map_estimate(am15, n, objectives=3, available=2**40).memory > est.memory
     assert not ws.map_estimate(am15, 5 * 10**7, available=16 * 10**9).fits  # the old cap: ~30 GB
-    monkeypatch.setattr(engine, "available_memory", lambda: 10**6)
+    monkeypatch.setattr(engine.resources, "available_memory", lambda: 10**6)
     with pytest.raises(ValueError, match="refused before starting"):
         ws.statics_map(am15, np.zeros((10, 3)), chunk=CHUNK, progress=False)
 

@@ -290,7 +290,3 @@ def test_retry_chain_compacts_the_batch():
     np.testing.assert_array_equal(out.status[~solved], Status.NOT_CONVERGED)
     np.testing.assert_array_equal(out.id, rows["id"])
     assert Retry(fast, Retry(more, last)).stages == (fast, more, last)
-    assert engine.retry_cap(more, cap, 300) == cap and engine.retry_cap(last, cap, 300) == engine.RETRY_ROWS
-    assert engine.retry_cap(more, 4096, 100) == engine.SMALL == engine.retry_cap(FixedNewton(), 4096, 256)
-    small = engine.RETRY_SMALL
-    assert engine.retry_cap(more, 4096, 6) == small == engine.retry_cap(more, 4096, small)

@@ -27,7 +27,7 @@ from scipy.spatial import ConvexHull, Delaunay
 
 from cdpr_jax import batch, search, statics
 from cdpr_jax import uncertainty as unc
-from cdpr_jax.engine import SMALL, retry_cap
+from cdpr_jax.engine import SMALL, retry_call
 from cdpr_jax.solvers import MAPS, Newton, Retry
 from cdpr_jax.status import Status
 
@@ -216,7 +216,7 @@ def test_direct_batch_reruns_failed_rows_with_dogleg(am15, reference, ebox_verti
     # every row, in calls of the retry's size: the same compiled solves)
     np.testing.assert_array_equal(maps.p[~bad], first.p[~bad])
     rest = MAPS.robust if isinstance(MAPS.robust, Retry) else Retry(MAPS.robust, None)
-    again = reference(p, E, strategy=rest, cap=retry_cap(rest.fast, SMALL, int(bad.sum())))
+    again = reference(p, E, strategy=rest, cap=retry_call(rest.fast, SMALL)[0])
     np.testing.assert_allclose(maps.p[bad], again.p[bad], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(maps.status[bad], again.status[bad])
     # independent check: every row is an equilibrium of the platform and closes the commanded lengths

@@ -50,6 +50,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
@@ -331,6 +332,28 @@ def _initial_guess(X, Z, L, EA, w):
     return H0, V_A0
 
 
+_SPAN_RULES = {"X": ("> 0", lambda a: a > 0), "L": ("> 0", lambda a: a > 0), "EA": ("> 0", lambda a: a > 0),
+               "w": (">= 0", lambda a: a >= 0)}
+
+
+def _check_span_inputs(**values) -> None:
+    """`ValueError` naming the first input of `forces` that has a value (not a tracer) and breaks its rule
+    (`X`, `L`, `EA` > 0 and finite, `w` >= 0 and finite); traced inputs are checked in the result instead
+    (`converged` False)."""
+    for key, value in values.items():
+        if isinstance(value, jax.core.Tracer):
+            continue
+        try:
+            a = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            continue
+        rule, ok = _SPAN_RULES[key]
+        bad = ~(np.isfinite(a) & ok(a))
+        if np.any(bad):
+            got = a[bad].ravel()[:4].tolist()
+            raise ValueError(f"catenary.forces: {key} must be {rule} and finite, got {got}")
+
+
 def forces(
     X: ArrayLike,
     Z: ArrayLike,
@@ -358,6 +381,7 @@ def forces(
     `residual <= 1e-9 L`.
     Check `converged`: with `w = 0` and a chord shorter than `L` there is no solution.
     """
+    _check_span_inputs(X=X, L=L, EA=EA, w=w)
     X, Z, L, EA, w = (jnp.asarray(a, dtype=float) for a in (X, Z, L, EA, w))
     H0, V_A0 = _initial_guess(X, Z, L, EA, w)
     H0 = jax.lax.stop_gradient(H0)
@@ -393,7 +417,9 @@ def forces(
     # as converged when the span is reproduced to round-off
     stalled_at_roundoff = residual <= 64 * jnp.finfo(float).eps * jnp.maximum(L, jnp.abs(X) + jnp.abs(Z))
     successful = (sol.result == optx.RESULTS.successful) | stalled_at_roundoff
-    ok = successful & (residual <= 1e-9 * L) & finite
+    # traced inputs are not checked before the solve: a non-physical segment is never converged
+    physical = (EA > 0) & (w >= 0) & (L > 0) & (X > 0)
+    ok = successful & (residual <= 1e-9 * L) & finite & physical
     return CatenarySolution(
         H=H,
         V_A=V_A,

@@ -1,5 +1,5 @@
 """Command line: `cdpr-jax run | simulate | statics | worst-case | compensate | calibrate | design | map |
-robots`.
+robots | cache`.
 
 This module builds the parser with the standard library only: building it, `--help` (of the program and
 of every subcommand) and an argument error (exit status 2) import neither JAX nor numpy, scipy or
@@ -32,8 +32,16 @@ HANDLERS = {
     "design": "design",
     "map": "map_grid",  # not `map`: a submodule of that name would shadow the builtin in this package
     "robots": "robots",
+    "cache": "cache",
 }
 """Subcommand -> handler module of this package (each defines `handle(args) -> int`)."""
+
+DESCRIPTION = ("cdpr-jax: cable-driven parallel robots with sagging, elastic cables on JAX (the dynamics "
+               "and accuracy papers' models, worst cases over modulus boxes, maps, compensation, "
+               "calibration and design).")
+EPILOG = ("Exit status: 0 when the command has an answer (warnings on stderr and in the JSON status); 1 "
+          "when it has none (a solve did not converge, the inverse model found no tensions), or on a "
+          "warning with --strict; 2 for bad input. Run `cdpr-jax COMMAND --help` for a command's options.")
 
 LOGGER = "cdpr_jax"
 LOG_FORMAT = "cdpr-jax: %(message)s"
@@ -126,7 +134,7 @@ def _global_options(p: argparse.ArgumentParser, *, top: bool) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The `cdpr-jax` parser (standard library only)."""
-    p = _Parser(prog="cdpr-jax", description=__doc__.splitlines()[0], formatter_class=_HelpFormatter)
+    p = _Parser(prog="cdpr-jax", description=DESCRIPTION, epilog=EPILOG, formatter_class=_HelpFormatter)
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     _global_options(p, top=True)
     sub = p.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
@@ -134,6 +142,13 @@ def build_parser() -> argparse.ArgumentParser:
     def command(name: str, help: str) -> argparse.ArgumentParser:
         c = sub.add_parser(name, help=help, description=help, formatter_class=_HelpFormatter)
         _global_options(c, top=False)
+        c.add_argument(
+            "--strict",
+            action="store_true",
+            help="exit 1 on warnings too (a converged answer whose platform leaves the frame, a slack cable, "
+            "a tension outside the window, a pulley beyond its range, solves that failed in a sweep); "
+            "without it the exit status is 1 only where there is no answer (see docs/cli.md)",
+        )
         return c
 
     r = command("run", "the built-in default study (writes figures and summary.json)")
@@ -162,7 +177,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _figure_args(r)
 
-    command("robots", "list the built-in robot presets")
+    rb = command("robots", "list the built-in robot presets")
+    rb.add_argument("--json", action="store_true", help="print the presets as JSON")
+    from . import cache as cache_cmd
+
+    cache_cmd.add_parser(command)
 
     s = command("simulate", "simulate tension laws on a robot along a trajectory")
     s.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")

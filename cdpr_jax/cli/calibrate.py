@@ -238,7 +238,7 @@ def handle(args) -> int:
         print(f"cdpr-jax: warning: calibration: the measurements do not determine "
               f"{', '.join(rep['unidentifiable'])} (std reported as null/inf; measure at more varied poses, "
               "see --suggest)", file=sys.stderr)
-    return report_failures(checks)
+    return report_failures(checks, args.strict)
 
 
 def _print(rep: dict) -> None:

@@ -140,31 +140,41 @@ def json_text(obj) -> str:
     return json.dumps(json_safe(obj), indent=2, allow_nan=False)
 
 
-WARN_ONLY = ("tension_window", "pulley_limit")
-"""Checks of a direct model that are warnings, not failures, at a pose the inverse model finds accessible
-(`check(..., warn=True)`): the platform settles where a tension leaves the window or a pulley its range,
-which the accessible workspace (the inverse model's) does not exclude."""
+NO_ANSWER = ("not_converged", "not_computed")
+"""The statuses that leave no answer: the solver did not converge, or the model was not computed (the
+inverse model found no tensions in the window). Every other failed check (the platform outside the frame,
+a slack cable, a tension outside the window, a pulley beyond its range) is a warning about an answer."""
 
 
-def check(model: str, code, *, warn: bool = False) -> dict | None:
+def check(model: str, code, *, warn: bool = True) -> dict | None:
     """`{"model", "status", "message", "severity"}` of a failed check (`code` not `CONVERGED`), else None.
-    `severity` is "warning" when `warn` and the status is one of `WARN_ONLY`, else "error"."""
+
+    The package's one exit-code rule (`docs/cli.md`): `severity` is "error" where there is no answer
+    (`NO_ANSWER`, or any failed check with `warn=False`: the inverse model at a pose it finds inaccessible
+    has no tensions), else "warning" (the answer exists and its status says what is wrong with it)."""
     from .. import status
 
     if status.is_ok(int(code)):
         return None
     name = status.name(code)
-    severity = "warning" if warn and name in WARN_ONLY else "error"
+    severity = "warning" if warn and name not in NO_ANSWER else "error"
     return {"model": model, "status": name, "message": status.message(code), "severity": severity}
 
 
-def report_failures(failures: list[dict | None]) -> int:
-    """Print each failed check on stderr; the exit status: 1 when any is an error, else 0."""
+def problem(model: str, text: str, *, severity: str = "error") -> dict:
+    """A failed check that is not one solve's status (e.g. "3 poses of the map did not converge")."""
+    return {"model": model, "status": severity, "message": text, "severity": severity}
+
+
+def report_failures(failures: list[dict | None], strict: bool = False) -> int:
+    """Print each failed check on stderr; the exit status of the one rule: 1 when any is an error (no
+    answer), or with `strict` (`--strict`) when any is a warning; else 0."""
     failures = [f for f in failures if f is not None]
     for f in failures:
         tag = "warning: " if f.get("severity") == "warning" else ""
         print(f"cdpr-jax: {tag}{f['model']}: {f['status']}: {f['message']}", file=sys.stderr)
-    return 1 if any(f.get("severity", "error") == "error" for f in failures) else 0
+    errors = any(f.get("severity", "error") == "error" for f in failures)
+    return 1 if errors or (strict and failures) else 0
 
 
 def figure_options(args):

@@ -23,12 +23,11 @@ def handle(args) -> int:
 
     from ..batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
     from ..search import pose_accuracy
-    from ..solvers import ROBUST
 
     robot, p_d, box = pose_robot_box(args)
-    c = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], compensate_batch(robot, p_d[None], cap=1))
-    inv = inverse_batch(robot, p_d[None], cap=1)
-    d = direct_batch(robot, c.lengths[None], None, inv, strategy=ROBUST, cap=1)
+    c = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], compensate_batch(robot, p_d[None]))
+    inv = inverse_batch(robot, p_d[None])
+    d = direct_batch(robot, c.lengths[None], None, inv)
     residual = 1e3 * float(np.linalg.norm(np.asarray(d.p)[0] - p_d))
     after = pose_accuracy(robot, box, p_d, lengths=c.lengths, n_interior=0)
     before = pose_accuracy(robot, box, p_d, n_interior=0)
@@ -55,14 +54,14 @@ def handle(args) -> int:
         "status": status.name(c.status),
     }
     checks = [
-        check("inverse model at p_d (not accessible)", after["igm_status"]),
+        check("inverse model at p_d (not accessible)", after["igm_status"], warn=False),
         check("compensation", c.status),
-        check("direct model at the compensated lengths", np.asarray(d.status)[0], warn=True),
-        check("direct model at the worst-case moduli", after["status_star"], warn=True),
+        check("direct model at the compensated lengths", np.asarray(d.status)[0]),
+        check("direct model at the worst-case moduli", after["status_star"]),
     ]
     if args.robust:
         one = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], tree)  # noqa: E731
-        r = one(robust_compensate_batch(robot, box, p_d[None], c.lengths[None], cap=1))
+        r = one(robust_compensate_batch(robot, box, p_d[None], c.lengths[None]))
         ok = bool(np.all(np.isfinite(r.lengths)))
         acc = pose_accuracy(robot, box, p_d, lengths=r.lengths, n_interior=0) if ok else None
         dp = 1e3 * acc["dp_max"] if ok else float("nan")
@@ -79,11 +78,10 @@ def handle(args) -> int:
             "iterations": int(r.iterations),
             "status": status.name(r.status),
         }
-        checks.append(check("robust compensation (the direct model at its lengths, nominal moduli)", r.status,
-                            warn=True))
+        checks.append(check("robust compensation (the direct model at its lengths, nominal moduli)",
+                            r.status))
         if ok:
-            checks.append(check("direct model at the robust lengths' worst-case moduli", acc["status_star"],
-                                warn=True))
+            checks.append(check("direct model at the robust lengths' worst-case moduli", acc["status_star"]))
     rep["failed_checks"] = [x for x in checks if x is not None]
     if args.json:
         print(json_text(rep))
@@ -107,4 +105,4 @@ def handle(args) -> int:
                 f"over the nominal compensation); the nominal moduli put the platform {r['dp_n_mm']:.3f} mm "
                 f"off p_d{' (tension window active)' if r['window_active'] else ''}"
             )
-    return report_failures(rep["failed_checks"])
+    return report_failures(rep["failed_checks"], args.strict)

@@ -14,12 +14,11 @@ verification pose that is not accessible after is printed on stderr and the exit
 from __future__ import annotations
 
 import math
-import sys
 
 import numpy as np
 
 from .. import status
-from .common import box_from_args, json_text, parse_floats, robot_from_args
+from .common import box_from_args, check, json_text, parse_floats, problem, report_failures, robot_from_args
 
 
 def _counts(text: str, option: str) -> tuple[int, int, int]:
@@ -118,16 +117,18 @@ def handle(args) -> int:
             "failed_solves_after": after.n_failed,
         },
     }
-    failures = []
+    checks = []
     if res.status != status.Status.CONVERGED:
-        failures.append(f"the design: {status.name(res.status)}: {status.message(res.status)} "
-                        f"(largest relative violation {res.after.violation:.2e})")
+        c = check("the design", res.status)
+        c["message"] += f" (largest relative violation {res.after.violation:.2e})"
+        checks.append(c)
     if np.any(~after.accessible):
-        failures.append(f"verification: {int(np.sum(~after.accessible))} pose(s) of the denser grid are not "
-                        "accessible with the design after")
+        checks.append(problem("verification", f"{int(np.sum(~after.accessible))} pose(s) of the denser grid "
+                              "are not accessible with the design after", severity="warning"))
     if after.n_failed:
-        failures.append(f"verification: {after.n_failed} solve(s) of the search did not converge")
-    rep["failed_checks"] = failures
+        checks.append(problem("verification", f"{after.n_failed} solve(s) of the search did not converge",
+                              severity="warning"))
+    rep["failed_checks"] = checks
     if args.write_robot:
         from ..robot_file import write_robot
 
@@ -152,6 +153,4 @@ def handle(args) -> int:
               f"{v['after_mm']:.3f} mm")
         if "wrote" in rep:
             print(f"wrote {rep['wrote']}")
-    for line in failures:
-        print(f"cdpr-jax: {line}", file=sys.stderr)
-    return 1 if failures else 0
+    return report_failures(checks, args.strict)

@@ -23,13 +23,21 @@ from __future__ import annotations
 import json
 import logging
 import math
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .common import box_from_args, figure_options, json_safe, parse_floats, robot_from_args, use_agg
+from .common import (
+    box_from_args,
+    figure_options,
+    json_safe,
+    parse_floats,
+    problem,
+    report_failures,
+    robot_from_args,
+    use_agg,
+)
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -238,12 +246,15 @@ def handle(args) -> int:
         )
     figures = summary.get("figures")
     print(f"wrote {out}/map.npz, summary.json" + (f" and {len(figures)} figures" if figures else ""))
-    if summary["n_accessible"] == 0:
-        print(
-            f"cdpr-jax: no pose of the grid is accessible (tension window, pulley limits): nothing mapped "
-            f"in {out}",
-            file=sys.stderr,
-        )
-        return 1
     failures = summary["solver_failures"] + (c["compensation_failures"] if c is not None else 0)
-    return 0 if failures == 0 else 1
+    checks = []
+    if summary["n_accessible"] == 0:
+        checks.append(problem("map", f"no pose of the grid is accessible (tension window, pulley limits): "
+                                     f"nothing mapped in {out}"))
+    elif failures >= summary["n_accessible"] * (2 if c is not None else 1):
+        checks.append(problem("map", f"no solve converged ({failures} failures): no answer in {out}"))
+    elif failures:
+        checks.append(problem("map", f"{failures} solve(s) did not converge: those poses are NaN in map.npz, "
+                                     "flagged in dgm_status (see solver_failures in summary.json)",
+                              severity="warning"))
+    return report_failures(checks, args.strict)

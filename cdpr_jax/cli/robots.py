@@ -1,4 +1,5 @@
-"""`cdpr-jax robots`: list the built-in robot presets."""
+"""`cdpr-jax robots`: list the built-in robot presets (`--json`: with their cables, pulleys, dead-length
+model and frame)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,22 @@ from __future__ import annotations
 def handle(args) -> int:
     from ..robot_file import list_presets
 
-    for name, desc in list_presets():
-        print(f"{name:14s} {desc}")
+    presets = list_presets()
+    if not getattr(args, "json", False):
+        for name, desc in presets:
+            print(f"{name:14s} {desc}")
+        return 0
+    import numpy as np
+
+    from ..robot_file import load_robot
+    from .common import json_text
+
+    out = []
+    for name, desc in presets:
+        r = load_robot(name).robot
+        out.append({"name": name, "description": desc, "n_cables": r.n_cables, "pulley": r.pulley.kind,
+                    "dead_length": r.dead_length, "mass_kg": float(np.asarray(r.mass)),
+                    "frame_min_m": np.asarray(r.frame_min).tolist(),
+                    "frame_max_m": np.asarray(r.frame_max).tolist()})
+    print(json_text({"presets": out}))
     return 0

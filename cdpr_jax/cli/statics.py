@@ -39,19 +39,18 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     import jax
 
     from ..batch import direct_batch, inverse_batch
-    from ..solvers import ROBUST
 
-    # through the batch engine, one row per call (the unbatched programs: quicker to compile): Newton, and
-    # Dogleg compiled only if Newton fails
+    # through the batch engine and the maps' programs (one call of `engine.SMALL` rows, `solvers.MAPS`):
+    # the later stages of the chain compile only where the first leaves the pose unconverged
     first = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], tree)  # noqa: E731
-    inv_b = inverse_batch(robot, np.asarray(p_ini, dtype=float)[None], cap=1)
+    inv_b = inverse_batch(robot, np.asarray(p_ini, dtype=float)[None])
     E_b = None if E is None else np.asarray(E, dtype=float)[None]
-    dg_b = direct_batch(robot, inv_b.lengths, E_b, inv_b, strategy=ROBUST, cap=1)
+    dg_b = direct_batch(robot, inv_b.lengths, E_b, inv_b)
     inv, dg = first(inv_b), first(dg_b)
     dp = 1e3 * (np.asarray(dg.p) - np.asarray(p_ini, dtype=float))  # NaN where the solve failed
     checks = [
-        check("inverse model at p_ini (not accessible)", inv.status),
-        check("direct model", dg.status, warn=bool(inv.accessible)),
+        check("inverse model at p_ini (not accessible)", inv.status, warn=False),
+        check("direct model", dg.status),
     ]
     return {
         "robot": robot.name,
@@ -104,4 +103,4 @@ def handle(args) -> int:
         print(f"p           {f(dg['p_m'], 6)} m   status {dg['status']} ({dg['iterations']} Newton steps)")
         d = rep["dp_n_mm"]
         print(f"dp_n_mm     {f(d['vector'])}   norm {d['norm']:.3f}")
-    return report_failures(rep["failed_checks"])
+    return report_failures(rep["failed_checks"], args.strict)

@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from .. import status
-from .common import check, json_text, pose_robot_box, report_failures
+from .common import check, json_text, pose_robot_box, problem, report_failures
 
 
 def _finite(x: float) -> float:
@@ -49,14 +49,20 @@ def handle(args) -> int:
         "gap_mm": 1e3 * r["gap"] if "gap" in r else None,
         "iterations": r["iterations"],
         "failed_solves": r["n_failed"],
-        "status": status.name(r["status_star"]),
+        "status": status.name(r["status"]),
+        "status_star": status.name(r["status_star"]),
+        "search_problems": r["search_problems"],
         "status_nominal": status.name(r["dgm_status_nominal"]),
     }
     checks = [
-        check("inverse model at p_ini (not accessible)", r["igm_status"]),
-        check("nominal direct model", r["dgm_status_nominal"], warn=bool(r["accessible"])),
-        check("direct model at the worst-case moduli", r["status_star"], warn=bool(r["accessible"])),
+        check("inverse model at p_ini (not accessible)", r["igm_status"], warn=False),
+        check("nominal direct model", r["dgm_status_nominal"]),
+        check("direct model at the worst-case moduli", r["status_star"]),
     ]
+    checks += [problem("worst-case search", text) for text in r["search_problems"]]
+    if r["n_failed"] and not r["search_problems"]:
+        checks.append(problem("worst-case search", f"{r['n_failed']} of its solves did not converge (never "
+                              "taken as the maximum; the vertex check agrees)", severity="warning"))
     rep["failed_checks"] = [c for c in checks if c is not None]
     if args.json:
         print(json_text(rep))
@@ -83,4 +89,4 @@ def handle(args) -> int:
             f"omega_volume_m3 {rep['omega_volume_m3']:.4e}   iterations {rep['iterations']}   "
             f"failed solves {rep['failed_solves']}   status {rep['status']}"
         )
-    return report_failures(rep["failed_checks"])
+    return report_failures(rep["failed_checks"], args.strict)

@@ -1,28 +1,16 @@
-"""The batch engine: every batched solve of the package goes through here.
+"""Long sweeps on disk: atomic writes, the directory lock, chunks with their checksums in a manifest,
+resume, progress (`run_chunked`).
 
-Given a per-row solve (a jitted, vmapped function of shared arguments and a batch of rows), the engine
-
-1. cuts the rows into chunks and pads each to a shape bucket (`bucket_size`: few distinct shapes, so few
-   compiles), repeating a real row so that padding never feeds the solver garbage;
-2. shards each padded batch over every device (`batch_sharding`: a 1-D mesh over `jax.devices()`, all
-   processes under `jax.distributed`) and gathers the result to host numpy (`device_map`);
-3. runs the fast solver of a `cdpr_jax.solvers.Retry` on every row, then the robust one on the rows that
-   failed (`result.failures > 0`), and keeps a retried row under the package's one acceptance rule
-   `cdpr_jax.status.retry_wins` (`solve_rows`);
-4. runs a long sweep chunk by chunk with a progress bar, writing each chunk to disk as soon as it is done
-   (atomically, its checksum in the manifest), so that a rerun resumes, checking every chunk it loads and
-   computing again the ones that do not belong to the sweep; one run at a time writes a directory
-   (`dir_lock`) (`run_chunked`).
-
-Rows are any pytree of arrays with a leading batch axis (a pose is 3 numbers today, a position and an
-orientation for a 6-DOF platform tomorrow: the engine never looks inside). The numerical core never does
-I/O; only `run_chunked` touches the disk, and only where the caller gives it a directory.
+A sweep runs chunk by chunk with a progress bar, writing each chunk to disk as soon as it is done
+(atomically, its checksum in the manifest), so that a rerun resumes, checking every chunk it loads and
+computing again the ones that do not belong to the sweep; one run at a time writes a directory
+(`dir_lock`). `write_atomic` is the package's one atomic writer (robot files, exported programs, maps).
+Only this module of the engine touches the disk, and only where the caller gives it a directory.
 """
 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import io
 import json
@@ -33,199 +21,17 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import BinaryIO
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-
-from .solvers import Retry
-from .status import retry_wins
 
 try:
     import fcntl
 except ImportError:  # not POSIX: `dir_lock` locks nothing
     fcntl = None
 
-log = logging.getLogger(__name__)
-
-SMALL = 256
-"""Batches of at most this many rows are padded to one bucket (compiling a second shape costs more than
-the padding); larger ones to the smallest of `cap, cap/2, cap/4, cap/8` that holds them."""
-
-RETRY_ROWS = 16
-"""Rows per call of the robust solver in a retry pass: the failed rows are few, and a vmapped robust solve
-runs every row for the slowest one's steps, so small calls of one size (one compile)."""
-
-RETRY_SMALL = 32
-"""A Newton-type retry pass of at most this many rows runs in one call of this size, not of `SMALL`: a
-chunk of 1e3 am15 poses leaves ~6 to its second stage, and 12 steps on 256 padded rows took ~14 ms, more
-than the first pass over the 1e3 (2 cores)."""
-
-
-# ----------------------------------------------------------------------------------------------------------
-# rows: padding, gathering, scattering
-
-
-def n_rows(rows) -> int:
-    return int(np.shape(jax.tree_util.tree_leaves(rows)[0])[0])
-
-
-def take_rows(rows, idx):
-    """The rows `idx` of every leaf (host numpy)."""
-    return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], rows)
-
-
-def put_rows(rows, idx, values):
-    """A copy of `rows` with rows `idx` replaced by `values` (host numpy)."""
-
-    def put(a, b):
-        a = np.array(a)
-        a[idx] = np.asarray(b)
-        return a
-
-    return jax.tree_util.tree_map(put, rows, values)
-
-
-def pad_rows(rows, size: int):
-    """`rows` padded to `size` rows by repeating the first (a valid row: the solver sees no garbage)."""
-    n = n_rows(rows)
-    if size < n:
-        raise ValueError(f"pad_rows: size {size} < {n} rows")
-    take = np.concatenate([np.arange(n), np.zeros(size - n, dtype=int)])
-    return take_rows(rows, take)
-
-
-def concat_rows(parts):
-    return jax.tree_util.tree_map(lambda *xs: np.concatenate([np.asarray(x) for x in xs]), *parts)
-
-
-def bucket_size(n: int, cap: int, n_dev: int = 1) -> int:
-    """The padded size for `n` rows in calls of at most `cap` rows (a multiple of `n_dev`): `cap` when
-    `cap <= SMALL`, else the smallest of `cap, cap/2, cap/4, cap/8` holding `n`."""
-    size = max(cap, 1)
-    if size > SMALL:
-        while size // 2 >= n and size // 2 >= max(cap // 8, 1):
-            size //= 2
-    return -(-size // n_dev) * n_dev
-
-
-# ----------------------------------------------------------------------------------------------------------
-# devices
-
-
-def batch_sharding():
-    """`NamedSharding` of a 1-D mesh over every device (all processes), or None with a single device."""
-    devices = jax.devices()
-    if len(devices) == 1:
-        return None
-    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
-    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-
-
-def device_count(sharding) -> int:
-    return 1 if sharding is None else int(sharding.mesh.devices.size)
-
-
-def device_map(fn: Callable, shared, rows, *, sharding=None):
-    """`fn(shared, rows)` with the rows (leading axis a multiple of the device count) laid over the mesh;
-    the result gathered to host numpy."""
-    if sharding is None:
-        out = fn(shared, jax.tree_util.tree_map(jnp.asarray, rows))
-    else:
-        def put(a):
-            a = np.asarray(a)
-            return jax.make_array_from_callback(a.shape, sharding, lambda idx: a[idx])
-
-        rows = jax.tree_util.tree_map(put, rows)
-        out = fn(shared, rows)
-        if jax.process_count() > 1:
-            from jax.experimental import multihost_utils
-
-            out = multihost_utils.process_allgather(out, tiled=True)
-    return jax.tree_util.tree_map(np.asarray, out)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# solving rows
-
-
-def map_rows(fn: Callable, shared, rows, *, cap: int = 4096, sharding: Any = "auto"):
-    """`fn(shared, rows)` over any number of rows: chunks of at most `cap` rows, each padded to a bucket,
-    sharded, gathered; returns host numpy with the input's row count. `fn` is jitted and vmapped over the
-    rows (one compile per bucket size and shared-argument structure)."""
-    sharding = batch_sharding() if sharding == "auto" else sharding
-    n_dev = device_count(sharding)
-    n = n_rows(rows)
-    if n == 0:
-        raise ValueError("map_rows: no rows (the batch is empty)")
-    cap = -(-max(cap, 1) // n_dev) * n_dev
-    parts = []
-    for s in range(0, n, cap):
-        part = take_rows(rows, slice(s, min(s + cap, n)))
-        k = n_rows(part)
-        out = device_map(fn, shared, pad_rows(part, bucket_size(k, cap, n_dev)), sharding=sharding)
-        parts.append(take_rows(out, slice(0, k)))
-    return concat_rows(parts)
-
-
-def retry_cap(solver, cap: int, n: int) -> int:
-    """Rows per call of a retry pass of `n` rows with `solver`: `RETRY_ROWS` for a slow robust solver
-    (Dogleg: every row of a vmapped call runs the slowest one's steps); for Newton-type ones, whose retry
-    passes are compactions of the batch (a few more steps on the rows left unconverged), the normal `cap`
-    (bucketed), or one call of `RETRY_SMALL` or `SMALL` rows where that holds them all."""
-    from .solvers import FixedNewton, Newton
-
-    if not isinstance(solver, Newton | FixedNewton):
-        return min(cap, RETRY_ROWS)
-    for size in (RETRY_SMALL, SMALL):
-        if n <= size:
-            return min(cap, size)
-    return cap
-
-
-def solve_rows(
-    make_fn: Callable[[Any], Callable],
-    shared,
-    rows,
-    *,
-    strategy: Retry,
-    cap: int = 4096,
-    sharding: Any = "auto",
-    failures: Callable[[Any], np.ndarray] = lambda out: out.failures,
-    status: Callable[[Any], np.ndarray] = lambda out: out.status,
-):
-    """The fast solver on every row, then the robust one on the rows that failed, under one rule.
-
-    `make_fn(solver)` returns the jitted, vmapped `fn(shared, rows) -> result` for one
-    `cdpr_jax.solvers` object (cache it: the engine calls it once per solver). `failures(result)` counts
-    the failed solves of each row (> 0: rerun), `status(result)` is its `Status`; a retried row replaces
-    the first result where `status.retry_wins`. A `strategy.robust` that is itself a `Retry` is a chain:
-    its stages run in turn, each on the rows the previous ones left failed (compaction: the converged rows
-    leave the batch), in calls of `retry_cap` rows. Returns host numpy.
-    """
-    sharding = batch_sharding() if sharding == "auto" else sharding
-    out = map_rows(make_fn(strategy.fast), shared, rows, cap=cap, sharding=sharding)
-    robust = strategy.robust
-    if robust is None:
-        return out
-    first = np.asarray(failures(out))
-    again = np.flatnonzero(first > 0)
-    if len(again) == 0:
-        return out
-    nxt = robust.fast if isinstance(robust, Retry) else robust
-    log.info("%d of %d rows did not converge: solving them again with %s (first time: compiling)",
-             len(again), len(first), type(nxt).__name__)
-    sub = take_rows(rows, again)
-    call = retry_cap(nxt, cap, len(again))
-    if isinstance(robust, Retry):
-        retry = solve_rows(make_fn, shared, sub, strategy=robust, cap=call, sharding=sharding,
-                           failures=failures, status=status)
-    else:
-        retry = map_rows(make_fn(robust), shared, sub, cap=call, sharding=sharding)
-    wins = np.asarray(retry_wins(first[again], np.asarray(failures(retry)), np.asarray(status(retry))))
-    return put_rows(out, again[wins], take_rows(retry, wins))
-
+log = logging.getLogger("cdpr_jax.engine")
 
 # ----------------------------------------------------------------------------------------------------------
 # long sweeps: chunks on disk, resume, progress
@@ -555,103 +361,3 @@ def _compute(compute, k: int, pts: np.ndarray, points_field: str | None) -> dict
     if why is not None:
         raise ValueError(f"run_chunked: compute's result for chunk {k} is wrong: {why}")
     return part
-
-
-# ----------------------------------------------------------------------------------------------------------
-# what a sweep will need: memory and time, before it starts
-
-BASE_BYTES = 512 * 2**20
-"""Memory a sweep needs besides its rows (compiling, the runtime's buffers): rough."""
-
-DEFAULT_MEMORY = 4 * 2**30
-"""The memory assumed available where the system says nothing (conservative)."""
-
-
-def _read_int(path: str) -> int | None:
-    try:
-        text = Path(path).read_text().split()[0]
-    except (OSError, IndexError):
-        return None
-    return int(text) if text.isdigit() else None
-
-
-def available_memory() -> int:
-    """Bytes this process may still allocate, roughly: Linux's `MemAvailable` (else the physical memory,
-    `os.sysconf`), no more than what the cgroup's limit leaves (a container); `DEFAULT_MEMORY` where the
-    system tells none of these."""
-    avail = None
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                avail = int(line.split()[1]) * 1024
-                break
-    except (OSError, ValueError, IndexError):
-        pass
-    if avail is None:
-        try:
-            avail = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):
-            avail = None
-    for limit, usage in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
-                         ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
-                          "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
-        cap, used = _read_int(limit), _read_int(usage)
-        if cap is not None and cap < 2**60:  # cgroup v1 writes "no limit" as a huge number
-            left = max(cap - (used or 0), 0)
-            avail = left if avail is None else min(avail, left)
-            break
-    return int(avail) if avail and avail > 0 else DEFAULT_MEMORY
-
-
-def _bytes(b: float) -> str:
-    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
-        if b >= size:
-            return f"{b / size:.3g} {unit}"
-    return f"{b / 1e3:.3g} kB"
-
-
-def _duration(s: float) -> str:
-    for unit, size in (("days", 86400), ("h", 3600), ("min", 60)):
-        if s >= size:
-            return f"{s / size:.3g} {unit}"
-    return f"{s:.2g} s"
-
-
-@dataclasses.dataclass(frozen=True)
-class SweepEstimate:
-    """What a sweep of `rows` rows will need (`estimate_sweep`): peak `memory` (bytes), `seconds` (rough),
-    against the `available` memory."""
-
-    rows: int
-    memory: int
-    seconds: float
-    available: int
-    unit: str = "rows"
-
-    @property
-    def fits(self) -> bool:
-        return self.memory <= self.available
-
-    def __str__(self) -> str:
-        return (f"{self.rows} {self.unit}: about {_bytes(self.memory)} of memory ({_bytes(self.available)} "
-                f"available), about {_duration(self.seconds)} (rough)")
-
-
-def estimate_sweep(rows: int, *, bytes_per_row: float, chunk: int, work_bytes_per_row: float,
-                   rows_per_s: float, available: int | None = None, unit: str = "rows") -> SweepEstimate:
-    """Peak memory of a `run_chunked` sweep of `rows` rows: the assembled result (`bytes_per_row` each),
-    one chunk's working memory (`min(chunk, rows)` rows of `work_bytes_per_row`) and `BASE_BYTES`; time at
-    `rows_per_s`. `available` defaults to `available_memory()`."""
-    memory = rows * bytes_per_row + min(chunk, rows) * work_bytes_per_row + BASE_BYTES
-    return SweepEstimate(int(rows), int(memory), rows / rows_per_s,
-                         available_memory() if available is None else int(available), unit)
-
-
-def check_fits(estimate: SweepEstimate, what: str = "sweep") -> None:
-    """Raise `ValueError` when `estimate` needs more memory than is available."""
-    if not estimate.fits:
-        raise ValueError(
-            f"{what}: {estimate.rows} {estimate.unit} need about {_bytes(estimate.memory)} of memory, more "
-            f"than the {_bytes(estimate.available)} available: refused before starting (make it smaller, "
-            "or split it into several runs)"
-        )
