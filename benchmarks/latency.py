@@ -15,8 +15,9 @@ temporary working directory; `run` writes into a fresh temporary `--out` directo
 invoked as `python -m cdpr_jax.cli` (the interpreter running this script), or the `cdpr-jax` script next
 to it where the module cannot be run (`--cli`).
 
-Commands and targets (s, empty / warm): `--help` 0.5; `statics --robot am15 --at 0,0,13.25` 6 / 2;
-`worst-case --robot am15 --at 0,0,0` 15 / 4; `run` (the accuracy study) 45 / 15, skipped with `--quick`.
+Commands and targets (s, empty / warm; issue 18): `--help` 0.5; `statics --robot am15 --at 0,0,13.25`
+5 / 1.5; `worst-case --robot am15 --at 0,0,0` 10 / 2.5; the README's `design` example 40 (empty); `run`
+(the accuracy study) 45 / 10; `design` and `run` are skipped with `--quick`.
 `ratio` is measured / target (<= 1: on target). Results go to benchmarks/results/.
 
 Usage: python benchmarks/latency.py [--quick] [--json PATH] [--cli auto|module|script] [--timeout S]
@@ -49,9 +50,12 @@ STDERR_TAIL = 2000  # characters of a failed run's stderr kept in the JSON
 # name, CLI arguments ("{out}": a fresh temporary directory per run), target empty s, target warm s, quick
 COMMANDS = [
     ("help", ["--help"], 0.5, None, True),
-    ("statics", ["statics", "--robot", "am15", "--at", "0,0,13.25"], 6.0, 2.0, True),
-    ("worst-case", ["worst-case", "--robot", "am15", "--at", "0,0,0"], 15.0, 4.0, True),
-    ("run", ["run", "--out", "{out}"], 45.0, 15.0, False),
+    ("statics", ["statics", "--robot", "am15", "--at", "0,0,13.25"], 5.0, 1.5, True),
+    ("worst-case", ["worst-case", "--robot", "am15", "--at", "0,0,0"], 10.0, 2.5, True),
+    ("design", ["design", "--robot", "am15", "--vary", "winch_z_shared,cable_diameter", "--region",
+                "-2,2,-2,2,6,9", "--grid", "2,2,2", "--steps", "10", "--write-robot", "{out}/design.toml"],
+     40.0, None, False),
+    ("run", ["run", "--out", "{out}"], 45.0, 10.0, False),
 ]
 
 
@@ -124,7 +128,7 @@ def ratio(measured: float | None, target: float | None) -> float | None:
 def measure(name, args, t_empty, t_warm, prefix, workdir, timeout) -> dict:
     with tempfile.TemporaryDirectory(prefix=f"cdpr-latency-cache-{name}-") as tmp:
         cache = Path(tmp)
-        if t_warm is None:  # --help: the cache does not matter, median of a few runs
+        if args == ["--help"]:  # the cache does not matter, median of a few runs
             runs = [run_once(prefix, args, cache, workdir, timeout) for _ in range(HELP_REPEATS)]
             ok = all(r["exit_code"] == 0 for r in runs)
             empty = statistics.median(r["wall_s"] for r in runs)

@@ -26,7 +26,7 @@ _EXPORTS = {
     "cable.tension": (
         "CableState", "Hencky", "HenckyKelvinVoigt", "LinearCurrent", "LinearFrozen", "make_law",
     ),
-    "calibration": ("Calibration", "calibrate", "design_experiment"),
+    "calibration": ("Calibration", "calibrate", "calibrate_robust", "design_experiment"),
     "compensated_motion": ("Compensated", "compensated_inputs", "invert_static_tension"),
     "compensation": ("Compensation", "compensate"),
     "dynamics": (

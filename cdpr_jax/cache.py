@@ -166,3 +166,10 @@ def clear(path: Path | None = None) -> tuple[int, int]:
         else:
             child.unlink(missing_ok=True)
     return len(files), size
+
+
+def holds(name: str, path: Path | None = None) -> bool:
+    """Whether the cache holds an exported program called `name` (of any shape): a rough "compiled
+    already" for time estimates."""
+    path = cache_dir() if path is None else Path(path)
+    return path is not None and any((path / "exports").glob(f"{name}-*.bin"))

@@ -565,6 +565,44 @@ def calibrate(
     return eqx.tree_at(lambda c: c.rounds, cal, np.asarray(rounds))
 
 
+OUTLIER_K = 5.0
+"""`outliers`: a measurement whose residual exceeds this many robust standard deviations is an outlier."""
+
+
+def outliers(cal: Calibration, k: float = OUTLIER_K, *, floor: float = 1e-6) -> np.ndarray:
+    """`(N,)` bool: the measurements whose residual `|r_k|` (m) is more than `k` robust standard deviations
+    of the residuals (`1.4826 * MAD` per coordinate, the median absolute deviation's normal scale; never
+    below `floor` m, so that a noise-free fit flags nothing) times `sqrt(3)` (the norm of 3 coordinates).
+    The robust scale ignores the outliers themselves, unlike `cal.sigma` (the audit: one measurement
+    0.5 m off moved E by up to 2.2x, with a 428 mm residual and no warning)."""
+    r = np.asarray(cal.residuals, dtype=float)
+    finite = np.all(np.isfinite(r), axis=1)
+    if finite.sum() < 4:
+        return np.zeros(len(r), dtype=bool)
+    mad = np.median(np.abs(r[finite] - np.median(r[finite], axis=0)))
+    scale = max(1.4826 * mad, floor)
+    norm = np.where(finite, np.linalg.norm(np.where(finite[:, None], r, 0.0), axis=1), np.inf)
+    return norm > k * np.sqrt(3.0) * scale
+
+
+def calibrate_robust(robot: Robot, lengths, positions, params: Sequence[str] = ("E",), *,
+                     k: float = OUTLIER_K, max_rounds: int = 3, **kw) -> tuple[Calibration, np.ndarray]:
+    """`calibrate`, then again without the measurements `outliers` flags, until none is flagged among
+    the kept ones (at most `max_rounds` refits): `(calibration on the kept measurements, rejected (N,))`.
+    A trimmed least squares: the kept measurements' fit is an ordinary one, so its covariance holds."""
+    lengths, positions = np.asarray(lengths, dtype=float), np.asarray(positions, dtype=float)
+    keep = np.ones(len(lengths), dtype=bool)
+    cal = calibrate(robot, lengths, positions, params, **kw)
+    for _ in range(max_rounds):
+        bad = outliers(cal, k)
+        if not bad.any() or keep.sum() - bad.sum() < 2:
+            break
+        idx = np.flatnonzero(keep)
+        keep[idx[bad]] = False
+        cal = calibrate(robot, lengths[keep], positions[keep], params, **kw)
+    return cal, ~keep
+
+
 def status_ok(cal: Calibration) -> bool:
     return int(np.asarray(cal.status)) == Status.CONVERGED
 

@@ -22,6 +22,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from . import cache
 from . import uncertainty as unc
 from .batch import compensate_batch, direct_batch, inverse_batch
 from .engine import SweepEstimate, check_fits, digest, estimate_sweep, run_chunked, take_rows
@@ -234,8 +235,16 @@ def map_estimate(robot: Robot, n_poses: int, *, chunk: int = 4096, objectives: i
     objectives *= len(readings)
     work = STATICS_WORK_BYTES + objectives * WORST_CASE_WORK_BYTES
     rate = 1.0 / ((1.0 + comp) / STATICS_POSES_PER_S + objectives / WORST_CASE_ROWS_PER_S)
+    programs = ("inverse", "direct") + (("evaluate",) if objectives else ())
+    programs += ("compensate",) if comp else ()
+    compile_s = sum(COMPILE_S[name] for name in programs if not cache.holds(name))
     return estimate_sweep(n_poses, bytes_per_row=per_pose, chunk=chunk, work_bytes_per_row=work,
-                          rows_per_s=rate, available=available, unit="poses")
+                          rows_per_s=rate, available=available, unit="poses", compile_s=compile_s)
+
+
+COMPILE_S = {"inverse": 6.0, "direct": 12.0, "evaluate": 25.0, "compensate": 10.0}
+"""Rough first-time compile seconds of a map's programs on 2 CPU cores (`cdpr-jax cache info` lists the
+measured ones): `map_estimate` adds those the persistent cache does not hold yet."""
 
 
 def summarise_map(res: dict[str, np.ndarray]) -> dict:

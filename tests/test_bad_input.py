@@ -121,17 +121,20 @@ def test_wrong_shapes_of_lengths_moduli_and_points(am15):
 # ------------------------------------------------------------------------------------ the commands
 
 
-def test_direct_model_window_at_an_accessible_pose_is_a_warning():
-    """The accessible workspace is the inverse model's: a direct-model tension outside the window there is
-    reported as a warning, a direct solve that fails or leaves the frame as an error."""
+def test_one_exit_code_rule():
+    """Issue 18's rule: a converged answer with a failed check (outside the frame, slack, tension window,
+    pulley limit) is a warning (exit 0; `--strict`: 1); no answer (not converged, or the inverse model at a
+    pose it finds inaccessible: `warn=False`) is an error (exit 1)."""
     from cdpr_jax.cli.common import check, report_failures
 
-    window = check("direct model", Status.TENSION_WINDOW, warn=True)
-    assert window["severity"] == "warning" and report_failures([window]) == 0
-    assert check("direct model", Status.TENSION_WINDOW)["severity"] == "error"
-    for code in (Status.NOT_CONVERGED, Status.OUTSIDE_FRAME, Status.SLACK):
-        assert report_failures([check("direct model", code, warn=True)]) == 1
-    assert check("direct model", Status.CONVERGED) is None and report_failures([None]) == 0
+    for code in (Status.OUTSIDE_FRAME, Status.SLACK, Status.TENSION_WINDOW, Status.PULLEY_LIMIT):
+        c = check("direct model", code)
+        assert c["severity"] == "warning" and report_failures([c]) == 0
+        assert report_failures([c], strict=True) == 1
+        assert report_failures([check("inverse model", code, warn=False)]) == 1
+    for code in (Status.NOT_CONVERGED, Status.NOT_COMPUTED):
+        assert report_failures([check("direct model", code)]) == 1
+    assert check("direct model", Status.CONVERGED) is None and report_failures([None], strict=True) == 0
 
 
 def test_cli_statics_not_accessible_exits_1_and_names_the_check(capsys):
@@ -164,6 +167,8 @@ def test_cli_worst_case_reports_failed_checks_and_writes_nulls(monkeypatch, caps
         "dp_max": -np.inf, "dp_max_vector": nan3, "dp_n": nan3, "delta_p": nan3, "delta_p_max": np.nan,
         "theta_star": {"E": np.full(4, 1e11)}, "omega_volume": np.nan, "vertex_max": np.nan, "gap": np.nan,
         "iterations": 15, "n_failed": 42, "status_star": int(Status.NOT_CONVERGED),
+        "status": int(Status.NOT_CONVERGED),
+        "search_problems": ["no solve of the search converged (42 failed)"],
     }
     monkeypatch.setattr(search, "pose_accuracy", lambda robot, box, p_ini: fake)
     assert main(["-q", "worst-case", "--robot", "am15", "--at", "0,0,13.25", "--json"]) == 1
@@ -172,7 +177,9 @@ def test_cli_worst_case_reports_failed_checks_and_writes_nulls(monkeypatch, caps
     assert rep["dp_max_mm"] is None and rep["dp_n_mm"] is None and rep["dp_n_vector_mm"] == [None] * 3
     assert rep["omega_volume_m3"] is None and rep["gap_mm"] is None and rep["failed_solves"] == 42
     assert [c["model"] for c in rep["failed_checks"]] == ["nominal direct model",
-                                                          "direct model at the worst-case moduli"]
+                                                          "direct model at the worst-case moduli",
+                                                          "worst-case search"]
+    assert rep["status"] == "not_converged" and all(c["severity"] == "error" for c in rep["failed_checks"])
     assert cap.err.count("not_converged: " + Status.NOT_CONVERGED.message) == 2
     assert main(["-q", "worst-case", "--robot", "am15", "--at", "0,0,13.25"]) == 1  # the text output too
     assert "dp_max_mm   nan" in capsys.readouterr().out

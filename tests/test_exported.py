@@ -32,7 +32,13 @@ def test_second_instance_does_not_trace(disk):
     calls, f = _counting(2.0)
     shared, rows = {"a": jnp.asarray(3.0)}, {"x": np.linspace(-1, 1, 7)}
     first = exported.Exported("toy", f)(shared, rows)
-    assert calls["n"] == 1 and len(list((disk / "exports").iterdir())) == 1
+    assert calls["n"] == 1 and len(list((disk / "exports").glob("*.bin"))) == 1
+    # its record for `cdpr-jax cache info`: name, rows, the seconds of its first (compiling) call
+    import json
+
+    (meta,) = (disk / "exports").glob("*.json")
+    rec = json.loads(meta.read_text())
+    assert rec["name"] == "toy" and rec["rows"] == 7 and rec["compile_s"] > 0 and rec["trace_s"] > 0
     def boom(shared, rows):
         raise AssertionError("traced again")
 
@@ -50,13 +56,13 @@ def test_new_shape_or_static_is_a_new_program(disk):
     e({"a": 1.0}, {"x": np.ones(4)})
     e({"a": 1.0}, {"x": np.ones(5)})
     exported.Exported("toy", f, static=Dogleg())({"a": 1.0}, {"x": np.ones(4)})
-    assert len(list((disk / "exports").iterdir())) == 3
+    assert len(list((disk / "exports").glob("*.bin"))) == 3
 
 
 def test_corrupt_file_is_exported_again(disk):
     calls, f = _counting(1.0)
     exported.Exported("toy", f)({"a": 1.0}, {"x": np.ones(4)})
-    (path,) = (disk / "exports").iterdir()
+    (path,) = (disk / "exports").glob("*.bin")
     path.write_bytes(b"not a program")
     calls2, f2 = _counting(1.0)
     out = exported.Exported("toy", f2)({"a": 2.0}, {"x": np.ones(4)})

@@ -154,11 +154,23 @@ def test_compute_result_is_checked(tmp_path):
         engine.run_chunked(lambda p: {"p": p + 1}, PTS, chunk=4, progress=False, points_field="p")
 
 
-def test_unreadable_manifest_is_refused(tmp_path):
+def test_corrupt_manifest_is_set_aside_and_every_chunk_computed_again(tmp_path, caplog):
+    """A corrupt `manifest.json` (the audit: the run asked the user to delete the directory) is set aside
+    with a warning and the map computed again, equal to the uninterrupted one; the next run resumes."""
+    kw = dict(out_dir=tmp_path, key={"t": 1}, chunk=4, progress=False)
     compute, calls = toy()
+    ref = engine.run_chunked(compute, PTS, **kw)
+    every = list(calls)
     (tmp_path / "manifest.json").write_text('{"key": ')
-    with pytest.raises(ValueError, match="unreadable"):
-        engine.run_chunked(compute, PTS, out_dir=tmp_path, chunk=4, progress=False)
+    calls.clear()
+    with caplog.at_level(logging.WARNING, logger="cdpr_jax"):
+        res = engine.run_chunked(compute, PTS, **kw)
+    assert "manifest.json: unreadable" in caplog.text and (tmp_path / "manifest.json.bad").exists()
+    assert calls == every
+    for k in ref:
+        np.testing.assert_array_equal(res[k], ref[k])
+    calls.clear()
+    engine.run_chunked(compute, PTS, **kw)
     assert calls == []
 
 
@@ -399,3 +411,24 @@ def test_cli_map_with_no_accessible_pose(tmp_path, capsys):
     assert not list(out.glob("*.png"))
     with np.load(out / "map.npz") as z:
         assert not z["accessible"].any() and np.isnan(z["dp_n_mm"]).all()
+
+
+def test_write_errors_name_the_file_not_the_temporary(tmp_path, monkeypatch):
+    """A full disk or a too-large file ("[Errno 27] File too large" in the audit, without a path) and a
+    directory that cannot be written name the file asked for, never the temporary file beside it."""
+    import errno
+    import os
+
+    target = tmp_path / "robot.toml"
+
+    def full(fd):
+        raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match="cannot write .*robot.toml: File too large") as e:
+        engine.write_atomic(target, b"x")
+    assert engine.TMP_MARK not in str(e.value) and not list(tmp_path.iterdir())
+    monkeypatch.undo()
+    with pytest.raises(OSError, match="cannot write .*missing.*robot.toml") as e:
+        engine.write_atomic(tmp_path / "missing" / "robot.toml", b"x")
+    assert engine.TMP_MARK not in str(e.value)

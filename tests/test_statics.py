@@ -457,7 +457,7 @@ def test_dgm_continuation_from_an_equilibrium(robots, poses):
     ig = igm(robot, f64(p))
     d0 = dgm(robot, ig.lengths, robot.E, ig)
     E = 0.75 * np.asarray(robot.E) * np.array([1.0, 0.9, 1.1, 1.0])
-    cold = dgm(robot, ig.lengths, E, ig)
+    cold = dgm(robot, ig.lengths, E, st.rigid_start(robot.with_modulus(E), ig))  # the rigid start itself
     warm = dgm(robot, ig.lengths, E, d0)
     assert not status.failed(cold.status) and not status.failed(warm.status)
     np.testing.assert_allclose(np.asarray(warm.p), np.asarray(cold.p), rtol=0, atol=1e-9)
@@ -584,6 +584,7 @@ def hard_case(robots):
 def test_newton_then_dogleg_recovers_where_newton_fails(newton, hard_case):
     robot, ig = hard_case
     L = ig.lengths
+    ig = st.rigid_start(robot, ig)  # the rigid start (an `InverseGeometry` guess starts from the elastic one)
     fast = jax.jit(functools.partial(st.direct_geometry, solver=newton))(robot, L, robot.E, ig)
     assert not bool(fast.converged) and status.failed(fast.status)
     assert int(fast.iterations) == newton.max_steps
@@ -783,14 +784,21 @@ def test_status_slack_converged(robots):
 
 
 def test_status_not_converged_unreachable_lengths(robots, poses):
-    """L_1 + L_3 shorter than |A_1 - A_3|: no equilibrium exists, the solver must say so."""
+    """L_1 + L_3 shorter than |A_1 - A_3|: no equilibrium within the cables' strength. Newton finds none and
+    says so (NaN, never its start); the default solve's Dogleg stage finds the equations' root, the cables
+    stretched ~170 % by MN tensions, and flags it (tension window), never as a plain equilibrium."""
     robot = robots["elastic"]
     A = np.asarray(robot.exits)
     L = np.full(4, 0.45 * np.linalg.norm(A[0] - A[2]))
     ig = igm(robot, f64(poses["universal"][0]))
+    newton = jax.jit(functools.partial(st.direct_geometry, solver=Newton()))(robot, f64(L), robot.E, ig)
+    assert not bool(newton.converged) and status.failed(newton.status)
+    assert np.all(np.isnan(np.asarray(newton.p))) and np.all(np.isnan(np.asarray(newton.tension)))
     dg = dgm(robot, f64(L), robot.E, ig)
-    assert not bool(dg.converged) and status.failed(dg.status)
-    assert np.all(np.isnan(np.asarray(dg.p))) and np.all(np.isnan(np.asarray(dg.tension)))
+    assert int(dg.status) != Status.CONVERGED
+    if bool(dg.converged):
+        assert status.name(dg.status) == "tension_window"
+        assert np.all(np.asarray(dg.tension) > np.asarray(robot.breaking_load))
 
 
 P_TOP = np.array([0.0, 0.0, 13.25])  # the accuracy paper's Table 1 height
@@ -959,7 +967,7 @@ def test_dead_length_readings_share_programs_and_agree_with_the_static_model(am1
         r = dataclasses.replace(am15, dead_length=reading)
         inv = inverse_batch(r, p)
         d = direct_batch(r, inv.lengths, None, inv)
-        sizes.append(batch._inverse_fn(False).fn._cache_size())
+        sizes.append(batch._inverse_fn().fn._cache_size())
         for k in range(len(p)):
             inv1 = st.inverse_geometry(r, p[k])
             d1 = st.direct_geometry(r, inv1.lengths, r.E, inv1)

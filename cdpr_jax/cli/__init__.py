@@ -340,6 +340,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="--accuracy-at: command each robot's compensated lengths (as compensate) instead of the rigid "
         "inverse model's, so that only the uncertainty over its box is left",
     )
+    cb.add_argument(
+        "--reject-outliers",
+        action="store_true",
+        help="fit again without the measurements whose residuals exceed 5 robust standard deviations "
+        "(trimmed least squares, until none is left); without it they are only flagged (a warning)",
+    )
     cb.add_argument("--json", action="store_true", help="print the result as JSON")
     cb.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the calibrated robot file")
     # --- end calibrate ---

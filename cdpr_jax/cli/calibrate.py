@@ -29,6 +29,7 @@ from .common import (
     check,
     json_text,
     parse_floats,
+    problem,
     report_failures,
     robot_from_args,
 )
@@ -191,8 +192,32 @@ def _write(args, spec, robot, cal, rep: dict, n: int) -> dict | None:
     return None
 
 
+def _outlier_check(cal, rejected, rep: dict) -> dict | None:
+    """The measurements whose residuals stand out (`calibration.outliers`): a warning naming their rows
+    (1-based, as in the CSV after its header) and residuals; with `--reject-outliers`, the ones left out."""
+    from ..calibration import OUTLIER_K, outliers
+
+    r = 1e3 * np.linalg.norm(np.asarray(cal.residuals), axis=1)
+    if rejected is not None:
+        rows = (np.flatnonzero(rejected) + 1).tolist()
+        rep["rejected_rows"] = rows
+        if not rows:
+            return None
+        return problem("calibration", f"{len(rows)} measurement(s) left out as outliers (rows {rows}); the "
+                       "fit is on the others", severity="warning")
+    bad = outliers(cal)
+    rows = (np.flatnonzero(bad) + 1).tolist()
+    rep["outlier_rows"] = rows
+    if not rows:
+        return None
+    worst = ", ".join(f"row {i}: {r[i - 1]:.1f} mm" for i in rows[:5])
+    return problem("calibration", f"{len(rows)} measurement(s) have residuals above {OUTLIER_K:g} robust "
+                   f"standard deviations ({worst}): the estimate is pulled by them; check those rows or "
+                   "rerun with --reject-outliers", severity="warning")
+
+
 def handle(args) -> int:
-    from ..calibration import calibrate, labels
+    from ..calibration import calibrate, calibrate_robust, labels
 
     spec, robot, E = robot_from_args(args)
     if E is not None:
@@ -223,9 +248,13 @@ def handle(args) -> int:
     if args.data is not None:
         lengths, positions = read_measurements(args.data, robot.n_cables, min_rows=-(-k // 3))
         noise = None if args.noise_mm is None else 1e-3 * args.noise_mm
-        cal = calibrate(robot, lengths, positions, params, noise=noise)
-        rep.update(_report(robot, cal, len(lengths)))
+        if args.reject_outliers:
+            cal, rejected = calibrate_robust(robot, lengths, positions, params, noise=noise)
+        else:
+            cal, rejected = calibrate(robot, lengths, positions, params, noise=noise), None
+        rep.update(_report(robot, cal, int(len(lengths) - (0 if rejected is None else rejected.sum()))))
         checks.append(check("calibration (least squares through the direct model)", cal.status))
+        checks.append(_outlier_check(cal, rejected, rep))
         if args.accuracy_at:
             rep["accuracy"] = _before_after(robot, cal, args)
         if args.write_robot is not None:

@@ -191,6 +191,18 @@ def out_dir(args, command: str) -> Path:
     return Path(args.out if args.out is not None else DEFAULT_OUT[command])
 
 
+def _run_verdict(run: dict) -> str:
+    """What succeeded and what did not, in words: the integration, then the cables (a run can integrate
+    well and still have slack cables: the bilateral law then pushes)."""
+    solver = "integration ok" if run["solver"]["ok"] else f"FAILED ({run['solver']['status']})"
+    if not run["slack"]:
+        return f"{solver}, no cable slack"
+    cables = sorted({i["cable"] for i in run.get("slack_intervals", [])})
+    law = ("clipped to 0 (unilateral)" if run.get("unilateral")
+           else "pushing (bilateral law: see --unilateral)")
+    return f"{solver}, but cable(s) {', '.join(map(str, cables))} went slack, {law}"
+
+
 def finish_dynamics(summary: dict, out: Path, *, figures: bool = True) -> int:
     """Print the summary of dynamics runs: the path check, the modulus and damping of each run with where
     they came from, every note (`studies.dynamics.report_lines`) and a table of the runs. Exit status 1
@@ -207,7 +219,7 @@ def finish_dynamics(summary: dict, out: Path, *, figures: bool = True) -> int:
             f"(x {e['x']:.2f}, y {e['y']:.2f}, z {e['z']:.2f})  max elong "
             f"{max(run['max_elongation_mm']):7.2f} mm  Tmin {run['min_tension_N']:9.1f} N  "
             f"f {run['natural_frequency_hz']['min']:.2f}-{run['natural_frequency_hz']['max']:.2f} Hz  "
-            f"slack {run['slack']}  ok {run['solver']['ok']}"
+            f"{_run_verdict(run)}"
         )
     for c in summary.get("comparisons", []):
         print(

@@ -52,6 +52,12 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
         check("inverse model at p_ini (not accessible)", inv.status, warn=False),
         check("direct model", dg.status),
     ]
+    if bool(inv.accessible) and status.name(dg.status) == "slack":
+        checks[-1]["message"] += (
+            ": the inverse model's lengths L_T are the geometric ones, stretched by the distributed "
+            "tensions; cables that pull against others (from below, fully constrained) carry no "
+            "pretension at those lengths and go slack. `cdpr-jax compensate --at ...` gives the lengths "
+            "that carry the distributed tensions (as `simulate` starts from them)")
     return {
         "robot": robot.name,
         "dead_length": robot.dead_length,

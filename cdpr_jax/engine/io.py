@@ -68,7 +68,10 @@ def write_atomic(path: Path | str, data: bytes | Callable[[BinaryIO], None]) -> 
     one, never a part of it. `data`: the bytes, or a function writing them to a binary file."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}{TMP_MARK}{secrets.token_hex(4)}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except OSError as e:
+        raise OSError(e.errno, f"cannot write {path}: {e.strerror}") from None
     try:
         with os.fdopen(fd, "wb") as f:
             if callable(data):
@@ -78,6 +81,10 @@ def write_atomic(path: Path | str, data: bytes | Callable[[BinaryIO], None]) -> 
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+    except OSError as e:  # a full disk, a file too large, a directory that became read-only: name the target
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise OSError(e.errno, f"cannot write {path}: {e.strerror}") from None
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
@@ -177,14 +184,8 @@ class _Chunks:
             self.dir.mkdir(parents=True, exist_ok=True)
             remove_stale_temps(self.dir)
             remove_stale_temps(out_dir)
-        if self.manifest.exists():
-            try:
-                old = json.loads(self.manifest.read_text())
-                if not isinstance(old, dict):
-                    raise ValueError("not a JSON object")
-            except (OSError, ValueError) as e:
-                raise ValueError(f"{self.manifest}: unreadable ({e}); use another directory or delete that "
-                                 "one") from None
+        old = self._read_manifest() if self.manifest.exists() else None
+        if old is not None:
             sums, self.fields = old.pop("chunks", {}), old.pop("fields", None)
             if old != params:
                 raise ValueError(
@@ -195,6 +196,26 @@ class _Chunks:
                 self.sums = {k: v for k, v in sums.items() if isinstance(v, str)}
         else:
             self.flush()
+
+    def _read_manifest(self) -> dict | None:
+        """The manifest, or None where it is unreadable: a writer then sets it aside (`manifest.json.bad`)
+        and computes every chunk again (its checksums and arguments are lost, so no chunk on disk can be
+        shown to belong to this sweep); a reader (no directory to write) refuses."""
+        try:
+            old = json.loads(self.manifest.read_text())
+            if not isinstance(old, dict):
+                raise ValueError("not a JSON object")
+            return old
+        except (OSError, ValueError) as e:
+            if not self.writer:
+                raise ValueError(f"{self.manifest}: unreadable ({e})") from None
+            aside = self.manifest.with_name("manifest.json.bad")
+            log.warning("%s: unreadable (%s): set aside as %s; every chunk is computed again (without its "
+                        "checksums no chunk on disk can be shown to belong to this sweep)", self.manifest, e,
+                        aside.name)
+            os.replace(self.manifest, aside)
+            self.flush()
+            return None
 
     def path(self, k: int) -> Path:
         return self.dir / f"chunk_{k:05d}.npz"

@@ -77,24 +77,32 @@ class SweepEstimate:
     seconds: float
     available: int
     unit: str = "rows"
+    compile_s: float = 0.0  # included in `seconds`: the programs not compiled yet
 
     @property
     def fits(self) -> bool:
         return self.memory <= self.available
 
     def __str__(self) -> str:
+        first = f", of which ~{_duration(self.compile_s)} compiling (first run)" if self.compile_s else ""
         return (f"{self.rows} {self.unit}: about {_bytes(self.memory)} of memory ({_bytes(self.available)} "
-                f"available), about {_duration(self.seconds)} (rough)")
+                f"available), about {_duration(self.seconds)}{first} (rough)")
 
 
 def estimate_sweep(rows: int, *, bytes_per_row: float, chunk: int, work_bytes_per_row: float,
-                   rows_per_s: float, available: int | None = None, unit: str = "rows") -> SweepEstimate:
+                   rows_per_s: float, available: int | None = None, unit: str = "rows",
+                   compile_s: float = 0.0) -> SweepEstimate:
     """Peak memory of a `run_chunked` sweep of `rows` rows: the assembled result (`bytes_per_row` each),
     one chunk's working memory (`min(chunk, rows)` rows of `work_bytes_per_row`) and `BASE_BYTES`; time at
-    `rows_per_s`. `available` defaults to `available_memory()`."""
-    memory = rows * bytes_per_row + min(chunk, rows) * work_bytes_per_row + BASE_BYTES
-    return SweepEstimate(int(rows), int(memory), rows / rows_per_s,
-                         available_memory() if available is None else int(available), unit)
+    `rows_per_s`, plus `compile_s` for the programs not compiled yet. `available` defaults to
+    `available_memory()`. The working rows are the padded call (`rows.bucket_size`), not the chunk size: a
+    4-row sweep in chunks of 1e12 pads to a few hundred rows."""
+    from .rows import bucket_size
+
+    call = bucket_size(min(chunk, rows), chunk) if rows > 0 else 0
+    memory = rows * bytes_per_row + call * work_bytes_per_row + BASE_BYTES
+    return SweepEstimate(int(rows), int(memory), rows / rows_per_s + compile_s,
+                         available_memory() if available is None else int(available), unit, float(compile_s))
 
 
 def check_fits(estimate: SweepEstimate, what: str = "sweep") -> None:

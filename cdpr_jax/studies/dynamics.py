@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..cable import material
-from ..cable.tension import LAWS, make_law
+from ..cable.tension import LAWS, law_name, make_law
 from ..compensated_motion import Compensated
 from ..dynamics import PathCheck, SimulationResult, check_path, simulate
 from ..robot import Robot, check_positive
@@ -404,11 +404,22 @@ def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensate
     """One compiled simulation and its wall time; `compensated`: the inputs to use instead of `traj`'s
     (`compensated_motion.Compensated`, whose `desired_residual` is the inversion's residual)."""
     inputs = traj if compensated is None else compensated
-
+    key = (jax.tree_util.tree_structure((robot, inputs, law, ts)), rtol, atol)
+    first = key not in _SEEN
+    _SEEN.add(key)
+    log.info("simulating %s%s%s ...", law_name(law),
+             " with compensated inputs" if compensated is not None else "",
+             " (first time here: tracing, and compiling unless the cache holds it)" if first else "")
     t0 = time.perf_counter()
+    # the trajectory stays a constant of the program: a trapezoid's switching times are Python floats
     run = jax.jit(lambda rob: simulate(rob, inputs, law, ts, rtol=rtol, atol=atol))
     res = jax.block_until_ready(run(robot))
-    return res, time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    log.info("simulated %s in %.1f s", law_name(law), wall)
+    return res, wall
+
+
+_SEEN: set = set()
 
 
 def slack_intervals(ts: np.ndarray, slack: np.ndarray) -> list[dict]:
