@@ -863,7 +863,10 @@ def direct_geometry(
     `status.CHECK_ORDER`; check it before using `p`. `budget`: the step budget of a looped `FixedNewton`
     as a traced value (one compiled program for every budget: `solvers.program_of`).
     """
-    lengths = jnp.asarray(check_lengths(robot, lengths), dtype=float)
+    lengths = check_lengths(robot, lengths)
+    if isinstance(solver, Retry) and budget is None and not _traced((robot, lengths, E, guess)):
+        return _staged(robot, lengths, E, guess, solver, window_tol)
+    lengths = jnp.asarray(lengths, dtype=float)
     if E is not None:
         robot = robot.with_modulus(E)
     if guess is None:
@@ -877,3 +880,40 @@ def direct_geometry(
 
     y, solved, steps = implicit_root(solve, block_jacobian, y0, robot, lengths, residual=residual)
     return equilibrium(robot, lengths, y, solved, steps, window_tol=window_tol)
+
+
+def _traced(tree) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+_STAGE_CACHE: dict = {}
+
+
+def _stage_fn(solver, window_tol: float):
+    """`direct_geometry` with one solver stage, jitted once per (stage, tolerance) in this process."""
+    key = (solver, window_tol)
+    if key not in _STAGE_CACHE:
+        _STAGE_CACHE[key] = jax.jit(
+            lambda robot, lengths, E, guess: direct_geometry(robot, lengths, E, guess, solver=solver,
+                                                             window_tol=window_tol))
+    return _STAGE_CACHE[key]
+
+
+def _staged(robot, lengths, E, guess, solver: Retry, window_tol: float) -> DirectGeometry:
+    """A `Retry` chain on concrete inputs, stage by stage as the batch engine runs it: each stage is its own
+    jitted solve, the next compiled and run only where the previous one did not converge, a retried result
+    kept under `status.retry_wins`. The same result as the chain under `lax.cond` (traced inputs), without
+    compiling the stages a pose never needs (Dogleg, most of the time)."""
+    if guess is None:
+        robot_e = robot if E is None else robot.with_modulus(E)
+        guess = rigid_guess(robot_e, jnp.asarray(lengths, dtype=float))
+    stages = solver.stages
+    out = _stage_fn(stages[0], window_tol)(robot, lengths, E, guess)
+    for stage in stages[1:]:
+        if int(out.status) != Status.NOT_CONVERGED:
+            break
+        again = _stage_fn(stage, window_tol)(robot, lengths, E, guess)
+        failed_again = int(again.status == Status.NOT_CONVERGED)
+        if bool(retry_wins(1, failed_again, int(again.status))):
+            out = again
+    return out

@@ -19,6 +19,7 @@ import pytest
 from cdpr_jax import batch, implicit, statics
 from cdpr_jax import uncertainty as unc
 from cdpr_jax.block_arrow import BlockArrow
+from cdpr_jax.solvers import ONE
 from cdpr_jax.status import Status
 
 POSE = (1.0, -1.0, 8.0)
@@ -69,7 +70,7 @@ def pose_case(am15):
         return eqx.tree_at(lambda r: (r.mass, r.exits), am15, (mass, exits)).with_modulus(E)
 
     def p_new(E, L, mass, exits):
-        d = statics.direct_geometry(robot_at(E, mass, exits), L, None, inv)
+        d = statics.direct_geometry(robot_at(E, mass, exits), L, None, inv, solver=ONE.fast)
         return d.p, jax.lax.stop_gradient(d)
 
     @jax.jit

@@ -26,7 +26,7 @@ from scipy.optimize import linprog
 import cdpr_jax
 from cdpr_jax import statics as st
 from cdpr_jax import status
-from cdpr_jax.solvers import Dogleg, Newton, NewtonThenDogleg
+from cdpr_jax.solvers import ONE, Dogleg, Newton, NewtonThenDogleg
 from cdpr_jax.status import Status
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,9 +35,9 @@ ref = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(ref)
 
 igm = jax.jit(st.inverse_geometry)
-dgm = jax.jit(st.direct_geometry)
+dgm = st.direct_geometry  # concrete inputs: each stage of the default `Retry` is its own jitted solve
 igm_v = jax.jit(jax.vmap(st.inverse_geometry, in_axes=(None, 0)))
-dgm_v = jax.jit(jax.vmap(st.direct_geometry, in_axes=(None, 0, 0, 0)))
+dgm_v = jax.jit(jax.vmap(functools.partial(st.direct_geometry, solver=ONE.fast), in_axes=(None, 0, 0, 0)))
 
 EZ = np.array([0.0, 0.0, 1.0])
 E_SPREAD = np.array([1.0, 0.9, 1.1, 0.95])  # per-cable moduli of the second pose of each variant
@@ -636,7 +636,7 @@ def grad_case(robots, poses):
 
     def p_of(E, L, mass, exits, wp):
         r = eqx.tree_at(lambda r: (r.mass, r.exits, r.pulley.weight), robot, (mass, exits, wp))
-        return dgm(r, L, E, ig).p
+        return st.direct_geometry(r, L, E, ig, solver=ONE.fast).p  # the derivative is any solver's
 
     args = tuple(leaves.values())
     fwd = jax.jit(jax.jacfwd(p_of, argnums=(0, 1, 2, 3, 4)))(*args)
