@@ -50,7 +50,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .batch import compensate_batch, direct_batch, inverse_batch
-from .engine import SMALL, map_rows, take_rows
+from .engine import RETRY_SMALL, SMALL, bucket_size, map_rows, take_rows
 from .exported import Exported
 from .robot import Robot, concrete
 from .search import pose_accuracy
@@ -440,8 +440,10 @@ def solve(problem: Problem, settings: LeastSquares = LEAST_SQUARES) -> Calibrati
 
 
 def bucket(n: int) -> int:
-    """Padded row count for `n` measurements: the next power of two, at least 8 (few compiles)."""
-    return max(8, 1 << (max(n, 1) - 1).bit_length())
+    """Padded row count for `n` measurements: the engine's ladder (`engine.bucket_size`) from
+    `engine.RETRY_SMALL` (32) rows, so that every calibration of up to 32 measurements (the README's 17,
+    a plan's 8 or 12, the same minus a rejected outlier) runs one compiled program per robot structure."""
+    return bucket_size(max(n, 1), 1 << 40, floor=RETRY_SMALL)
 
 
 def _blank(robot: Robot) -> Robot:

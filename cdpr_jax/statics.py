@@ -8,8 +8,10 @@ This file owns the two static models of a point-mass CDPR with universal-joint (
   (`optimistix.fixed_point`).
 - `direct_geometry(robot, lengths, E)`: the platform position for given `L_T` and moduli, every segment an
   Irvine elastic catenary (Eq. 14-19), solved as the square root-finding problem of the unknowns of Eq. 20
-  with `optimistix.Newton`, warm-started from the inverse model; derivatives with respect to `lengths`, `E`
-  and any robot leaf come from the implicit function theorem (`optimistix.ImplicitAdjoint`).
+  with Newton's method on the closed-form block-arrow Jacobian (`solvers.FixedNewton`, optimistix `Newton`
+  or `Dogleg`, or a `solvers.Retry` chain of them), warm-started from the inverse model's elastic
+  prediction; derivatives with respect to `lengths`, `E` and any robot leaf come from the implicit function
+  theorem through the same block-arrow Jacobian (`cdpr_jax.implicit.implicit_root`).
 
 The equations, unknowns and sign conventions are in `docs/statics-model.md`. Both functions take one pose
 and are `jit`/`vmap`-able over poses, lengths and moduli; batch drivers live in `cdpr_jax.workspace`.

@@ -144,7 +144,9 @@ def test_out_path_that_is_a_file_is_a_clean_error(tmp_path, capsys):
     f = tmp_path / "afile"
     f.write_text("x")
     assert main(["simulate", "--robot", "caroca3", "--no-figures", "--out", str(f)]) == 2
-    assert capsys.readouterr().err.startswith("cdpr-jax: error:")
+    err = capsys.readouterr().err
+    assert err.startswith("cdpr-jax: error: --out:") and "not a directory" in err
+    assert "simulating" not in err  # refused before anything ran
 
 
 def test_unreachable_trapezoid_is_flagged_not_ok(tmp_path):

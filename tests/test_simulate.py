@@ -96,17 +96,19 @@ def test_csv_trajectory_matches_the_robot_files_helix(tmp_path):
     np.testing.assert_allclose(np.asarray(check.p_d), np.asarray(a.p_d), rtol=0, atol=1e-7)
 
 
-def test_path_outside_the_tension_window_exits_1(tmp_path, capsys):
+def test_path_outside_the_tension_window_is_a_warning(tmp_path, capsys):
     """caroca3 with its tension window cut to 0..700 N: the start pose is fine (its static tensions are
-    below 590 N), the helix is not (up to 775 N). The whole path is checked, flagged and exits 1."""
+    below 590 N), the helix is not (up to 775 N). The whole path is checked and flagged; the simulation is
+    an answer, so exit 0 with the warning (the one rule), 1 with `--strict`."""
     d = tomllib.loads(resources.files("cdpr_jax").joinpath("presets/caroca3.toml").read_text())
     text = resources.files("cdpr_jax").joinpath("presets/caroca3.toml").read_text()
     assert d["cable"]["tension_max_n"] == 10290.0
     robot_file = tmp_path / "caroca3_700.toml"
     robot_file.write_text(text.replace("tension_max_n = 10290.0", "tension_max_n = 700.0"))
     out = tmp_path / "s"
-    assert main(["simulate", "--robot", str(robot_file), "--law", "log", "--n-out", "101", "--no-figures",
-                 "--out", str(out)]) == 1
+    args = ["simulate", "--robot", str(robot_file), "--law", "log", "--n-out", "101", "--no-figures",
+            "--out", str(out)]
+    assert main(args) == 0
     io = capsys.readouterr()
     s = _summary(out)
     path = s["path"]
@@ -116,7 +118,8 @@ def test_path_outside_the_tension_window_exits_1(tmp_path, capsys):
     (problem,) = path["problems"]
     assert problem["check"] == "static_tensions_in_window" and 0.0 < problem["t_start_s"] < 4.0
     assert any("leave the tension window 0..700 N" in n for n in s["notes"])
-    assert "the desired path is not ok" in io.err and "tension window" in io.out
+    assert "warning: desired path: not ok" in io.err and "tension window" in io.out
+    assert main([*args, "--strict"]) == 1
 
 
 def test_path_outside_the_frame_and_undefined_path(caplog):

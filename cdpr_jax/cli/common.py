@@ -163,7 +163,7 @@ def check(model: str, code, *, warn: bool = True) -> dict | None:
 
 def problem(model: str, text: str, *, severity: str = "error") -> dict:
     """A failed check that is not one solve's status (e.g. "3 poses of the map did not converge")."""
-    return {"model": model, "status": severity, "message": text, "severity": severity}
+    return {"model": model, "status": None, "message": text, "severity": severity}
 
 
 def report_failures(failures: list[dict | None], strict: bool = False) -> int:
@@ -172,7 +172,8 @@ def report_failures(failures: list[dict | None], strict: bool = False) -> int:
     failures = [f for f in failures if f is not None]
     for f in failures:
         tag = "warning: " if f.get("severity") == "warning" else ""
-        print(f"cdpr-jax: {tag}{f['model']}: {f['status']}: {f['message']}", file=sys.stderr)
+        what = f"{f['status']}: " if f.get("status") else ""
+        print(f"cdpr-jax: {tag}{f['model']}: {what}{f['message']}", file=sys.stderr)
     errors = any(f.get("severity", "error") == "error" for f in failures)
     return 1 if errors or (strict and failures) else 0
 
@@ -185,10 +186,14 @@ def figure_options(args):
 
 
 def out_dir(args, command: str) -> Path:
-    """`--out`, else the command's default output directory (`cli.DEFAULT_OUT`)."""
+    """`--out`, else the command's default output directory (`cli.DEFAULT_OUT`), checked before anything
+    runs: a path that exists and is not a directory is bad input (exit 2), not an error after the work."""
     from . import DEFAULT_OUT
 
-    return Path(args.out if args.out is not None else DEFAULT_OUT[command])
+    path = Path(args.out if args.out is not None else DEFAULT_OUT[command])
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out: {path} exists and is not a directory")
+    return path
 
 
 def _run_verdict(run: dict) -> str:
@@ -203,11 +208,12 @@ def _run_verdict(run: dict) -> str:
     return f"{solver}, but cable(s) {', '.join(map(str, cables))} went slack, {law}"
 
 
-def finish_dynamics(summary: dict, out: Path, *, figures: bool = True) -> int:
+def finish_dynamics(summary: dict, out: Path, *, figures: bool = True, strict: bool = False) -> int:
     """Print the summary of dynamics runs: the path check, the modulus and damping of each run with where
-    they came from, every note (`studies.dynamics.report_lines`) and a table of the runs. Exit status 1
-    when a run failed or the desired path is not ok (unreachable, outside the frame, static tensions
-    outside the window), else 0."""
+    they came from, every note (`studies.dynamics.report_lines`) and a table of the runs. The one exit
+    rule: 1 when a run failed (no answer: the solver, the initial equilibrium or the inputs); a desired
+    path that is not ok (outside the frame, static tensions outside the window) is a warning (`strict`:
+    1)."""
     from ..studies.dynamics import report_lines
 
     for line in report_lines(summary):
@@ -227,19 +233,13 @@ def finish_dynamics(summary: dict, out: Path, *, figures: bool = True) -> int:
             + json.dumps({k: [round(x, 3) for x in v] for k, v in c.items() if isinstance(v, list)})
         )
     print(f"wrote {out}/summary.json, timeseries.npz" + (" and figures" if figures else ""))
-    rc = 0
+    checks = []
     failed = [r["law"] for r in summary["runs"] if not r["solver"]["ok"]]
     if failed:
-        print(
-            f"cdpr-jax: {len(failed)} run(s) failed ({', '.join(failed)}): see solver in summary.json",
-            file=sys.stderr,
-        )
-        rc = 1
+        checks.append(problem("simulation", f"{len(failed)} run(s) failed ({', '.join(failed)}): see solver "
+                              "in summary.json"))
     path = summary.get("path")
     if path is not None and not path["ok"]:
-        print(
-            f"cdpr-jax: the desired path is not ok: {path['status']} (see path in summary.json)",
-            file=sys.stderr,
-        )
-        rc = 1
-    return rc
+        checks.append(problem("desired path", f"not ok: {path['status']} (see path in summary.json)",
+                              severity="warning"))
+    return report_failures(checks, strict)

@@ -27,4 +27,4 @@ def handle(args) -> int:
     from ..studies.dynamics import default_study
 
     out = out_dir(args, "run-dynamics")
-    return finish_dynamics(default_study(out, options=options), out)
+    return finish_dynamics(default_study(out, options=options), out, strict=args.strict)

@@ -1,8 +1,8 @@
 """`cdpr-jax simulate`: tension laws on a robot along a trajectory (`studies.dynamics.run_laws`).
 
 `finish_dynamics` prints the path check, the modulus and damping of each run with where they came from,
-every note and the table of runs. Exit status 1 when a run failed or when the desired path is not ok
-(unreachable, outside the frame, static tensions outside the window).
+every note and the table of runs. Exit status (the one rule, docs/cli.md): 1 when a run failed; a desired
+path that is not ok is a warning (`--strict`: 1).
 
 `--compensate` (issue 11, sec. 1): each law runs again with compensated winch inputs
 (`compensated_motion.Compensated`), and the summary puts both tracking errors side by side
@@ -58,7 +58,7 @@ def handle(args) -> int:
         path_lengths = along_trajectory(robot, traj, runs[0].result.ts)
     summary = write_outputs(out, spec, kind, runs, figures=not args.no_figures, options=options,
                             path_lengths=path_lengths)
-    rc = finish_dynamics(summary, out, figures=not args.no_figures)
+    rc = finish_dynamics(summary, out, figures=not args.no_figures, strict=args.strict)
     failed = [r["law"] for r in summary.get("compensated_runs", []) if not r["solver"]["ok"]]
     if failed:
         print(f"cdpr-jax: {len(failed)} run(s) with compensated inputs failed ({', '.join(failed)}): see "
