@@ -138,3 +138,27 @@ _LONG_FIRST = ("test_notebooks.py", "test_readme.py", "test_statics.py", "test_c
 def pytest_collection_modifyitems(session, config, items):
     rank = {name: i for i, name in enumerate(_LONG_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+def _compile_log():
+    """`CDPR_JAX_COMPILE_LOG=PATH`: append one JSON line per XLA compile of 0.5 s or more in this process
+    (the test running it, the jitted function's name, seconds), to find what the suite compiles. Off by
+    default; timings are for `benchmarks/`, this only counts."""
+    import json
+    import os
+
+    path = os.environ.get("CDPR_JAX_COMPILE_LOG")
+    if not path:
+        return
+    import jax
+
+    def listener(event, duration, **kw):
+        if event == "/jax/core/compile/backend_compile_duration" and duration >= 0.5:
+            test = os.environ.get("PYTEST_CURRENT_TEST", "").split(" ")[0]
+            with open(path, "a") as f:
+                f.write(json.dumps({"test": test, "fun": kw.get("fun_name"), "s": round(duration, 2)}) + "\n")
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+
+
+_compile_log()
