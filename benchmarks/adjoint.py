@@ -53,10 +53,26 @@ def _search(robot, box, inv, repeat: int) -> int:
     """The worst-case search over the poses of `inv`, new and optimistix adjoints alternating."""
     import functools
 
-    from cdpr_jax import batch, search, statics
+    import jax
 
-    factories = {name: functools.lru_cache(maxsize=16)(batch._evaluate_fn.__wrapped__)
-                 for name in ("new", "optimistix")}
+    from cdpr_jax import batch, search, statics
+    from cdpr_jax import uncertainty as unc
+    from cdpr_jax.exported import Exported
+
+    def factory_for(name):
+        @functools.lru_cache(maxsize=16)
+        def make(solver, grad=True):  # batch's "evaluate" program, under its own name per adjoint
+            def one(args, row):
+                robot, box = args
+                return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"],
+                                    row["w"], solver=solver, grad=grad)
+
+            fn = jax.jit(jax.vmap(one, in_axes=(None, 0)))
+            return Exported(f"evaluate-{name}", fn, static=(solver, grad))
+
+        return make
+
+    factories = {name: factory_for(name) for name in ("new", "optimistix")}
     best, out = {}, {}
     load0 = os.getloadavg()[0]
     for r in range(repeat + 1):  # round 0 compiles

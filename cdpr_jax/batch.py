@@ -12,8 +12,8 @@ Calls are of `cap` rows (default `engine.SMALL`, one bucket: a single pose and a
 share one compile). Each compiled function is made once per solver (and, by `jax.jit`, per robot
 structure and bucket size) and takes the robot as an argument, so one compile serves every robot with the
 same structure; through `cdpr_jax.exported.Exported`, a later process calls it without tracing it again.
-The robot's `name` (a static field, so part of the compiled program's key) is blanked before each call,
-and a rigid dead length is passed as the elastic one with the leaf `dead_rigid = 1` (`_structure`): a
+Every program is the catalogue's (`engine.programs`), called with `robot.for_programs()` (the one
+normalisation: no name, the rigid dead length as the elastic one with the leaf `dead_rigid = 1`): a
 user's robot of a preset's structure reuses the preset's programs, and both dead-length readings share
 theirs.
 """
@@ -21,7 +21,6 @@ theirs.
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache
 
 import jax
 import numpy as np
@@ -29,7 +28,7 @@ import numpy as np
 from . import uncertainty as unc
 from .compensation import Compensation, compensate
 from .engine import SMALL, map_rows, solve_rows
-from .exported import Exported
+from .engine.programs import program
 from .robot import Robot, check_positive
 from .robust import DEFAULT as ROBUST_SETTINGS
 from .robust import RobustCompensation, RobustSettings, check_box, robust_compensate
@@ -45,29 +44,18 @@ from .statics import (
 )
 
 
-def _structure(robot: Robot) -> Robot:
-    """What the compiled programs see: `robot` without its name (it changes nothing they compute), and
-    the rigid dead-length reading as the elastic one with `dead_rigid = 1` (a leaf, not a static field),
-    so that a user's robot of a preset's structure, and both readings of the dead length, share programs."""
-    rigid = robot.dead_length == "rigid" or float(np.asarray(robot.dead_rigid)) > 0
-    dead_length = "elastic" if robot.dead_length in ("elastic", "rigid") else robot.dead_length
-    return dataclasses.replace(robot, name="", dead_length=dead_length, dead_rigid=np.asarray(float(rigid)))
-
-
 def _rowwise(one):
     """`one(shared, row)` vmapped over a batch of rows (every call, a single pose included, runs the batch
     program: no unbatched twin to compile)."""
     return jax.vmap(one, in_axes=(None, 0))
 
 
-@lru_cache(maxsize=1)
 def _inverse_fn():
-    return Exported("inverse", jax.jit(_rowwise(inverse_geometry)))
+    return program("inverse", lambda: jax.jit(_rowwise(inverse_geometry)))
 
 
-@lru_cache(maxsize=1)
 def _compensate_fn():
-    return Exported("compensate", jax.jit(_rowwise(compensate)))
+    return program("compensate", lambda: jax.jit(_rowwise(compensate)))
 
 
 def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> Compensation:
@@ -75,26 +63,24 @@ def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shar
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
-    return map_rows(_compensate_fn(), _structure(robot), points, cap=cap, sharding=sharding)
+    return map_rows(_compensate_fn(), robot.for_programs(), points, cap=cap, sharding=sharding)
 
 
-@lru_cache(maxsize=4)
 def _rigid_start_fn():
-    return Exported("rigid_start", jax.jit(jax.vmap(rigid_start, in_axes=(None, 0))))
+    return program("rigid_start", lambda: jax.jit(_rowwise(rigid_start)))
 
 
 def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = SMALL, sharding="auto") -> WarmStart:
     """`statics.rigid_start` of every row of `inv` for `robot`'s moduli (host arrays)."""
-    return map_rows(_rigid_start_fn(), _structure(robot), inv, cap=cap, sharding=sharding)
+    return map_rows(_rigid_start_fn(), robot.for_programs(), inv, cap=cap, sharding=sharding)
 
 
-@lru_cache(maxsize=16)
 def _direct_program(solver):
     def one(args, row):  # an `InverseGeometry` guess: `direct_geometry` starts from its elastic prediction
         robot, budget = args
         return direct_geometry(robot, row["lengths"], row["E"], row["guess"], solver=solver, budget=budget)
 
-    return Exported("direct", jax.jit(_rowwise(one)), static=solver)
+    return program("direct", lambda: jax.jit(_rowwise(one)), static=solver)
 
 
 def _direct_fn(solver):
@@ -105,14 +91,13 @@ def _direct_fn(solver):
     return lambda robot, rows: program((robot, budget), rows)
 
 
-@lru_cache(maxsize=16)
 def _evaluate_fn(solver, grad: bool = True):
     def one(args, row):
         robot, box = args
         return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
                             solver=solver, grad=grad)
 
-    return Exported("evaluate", jax.jit(jax.vmap(one, in_axes=(None, 0))), static=(solver, grad))
+    return program("evaluate", lambda: jax.jit(_rowwise(one)), static=(solver, grad))
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:
@@ -120,7 +105,7 @@ def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shardin
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
-    return map_rows(_inverse_fn(), _structure(robot), points, cap=cap, sharding=sharding)
+    return map_rows(_inverse_fn(), robot.for_programs(), points, cap=cap, sharding=sharding)
 
 
 def direct_batch(
@@ -147,7 +132,7 @@ def direct_batch(
         raise ValueError(f"E: expected a shape that broadcasts to (rows, cables) = {(n, m)}, got "
                          f"{np.shape(E)}") from None
     rows = {"lengths": lengths, "E": E, "guess": guess}
-    return solve_rows(_direct_fn, _structure(robot), rows, strategy=strategy, cap=cap, sharding=sharding)
+    return solve_rows(_direct_fn, robot.for_programs(), rows, strategy=strategy, cap=cap, sharding=sharding)
 
 
 EVALUATE = Retry(Newton(), None)
@@ -174,7 +159,7 @@ def evaluate_batch(
     def make(solver):
         return _evaluate_fn(solver, grad if solver == strategy.fast else retry_grad)
 
-    return solve_rows(make, (_structure(robot), box), rows, strategy=strategy, cap=cap, sharding=sharding)
+    return solve_rows(make, (robot.for_programs(), box), rows, strategy=strategy, cap=cap, sharding=sharding)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -185,13 +170,12 @@ ROBUST_RETRY = Dogleg()
 """The direct solves of `robust_compensate_batch`'s retry pass (the rows where Newton failed)."""
 
 
-@lru_cache(maxsize=8)
 def _robust_fn(settings: RobustSettings):
     def one(args, row):
         robot, box = args
         return robust_compensate(robot, box, row["p"], row["lengths"], settings=settings)
 
-    return Exported("robust", jax.jit(_rowwise(one)), static=settings)
+    return program("robust", lambda: jax.jit(_rowwise(one)), static=settings)
 
 
 def robust_compensate_batch(
@@ -222,5 +206,5 @@ def robust_compensate_batch(
     def make(solver):
         return _robust_fn(dataclasses.replace(settings, solver=solver))
 
-    return solve_rows(make, (_structure(robot), box), rows, strategy=Retry(settings.solver, robust), cap=cap,
-                      sharding=sharding)
+    return solve_rows(make, (robot.for_programs(), box), rows, strategy=Retry(settings.solver, robust),
+                      cap=cap, sharding=sharding)

@@ -36,9 +36,7 @@ here reads or writes files (the CSV edge is `cdpr_jax.cli.calibrate`).
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping, Sequence
-from functools import lru_cache
 from typing import NamedTuple
 
 import equinox as eqx
@@ -51,7 +49,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .batch import compensate_batch, direct_batch, inverse_batch
 from .engine import RETRY_SMALL, SMALL, bucket_size, map_rows, take_rows
-from .exported import Exported
+from .engine.programs import program
 from .robot import Robot, concrete
 from .search import pose_accuracy
 from .solvers import ROBUST, Dogleg, Newton, Retry
@@ -267,7 +265,7 @@ def parametrisation(robot: Robot, params: Sequence[str]) -> tuple[Parametrisatio
     params = check_params(params)
     scale = _scales(robot, params)
     x0 = _flatten(params, {k: get_param(robot, k) for k in params}) / scale
-    return Parametrisation(robot=_blank(robot), scale=jnp.asarray(scale), names=params), x0
+    return Parametrisation(robot=robot.for_programs(), scale=jnp.asarray(scale), names=params), x0
 
 
 class Problem(eqx.Module):
@@ -446,11 +444,6 @@ def bucket(n: int) -> int:
     return bucket_size(max(n, 1), 1 << 40, floor=RETRY_SMALL)
 
 
-def _blank(robot: Robot) -> Robot:
-    """The robot without its name (a static field: part of the compiled program's key)."""
-    return dataclasses.replace(robot, name="")
-
-
 def _check_measurements(robot: Robot, lengths, positions, k: int):
     lengths = np.asarray(check_lengths(robot, np.asarray(lengths, dtype=float), batch=True), dtype=float)
     positions = np.asarray(positions, dtype=float)
@@ -517,11 +510,10 @@ def problem(
     )
 
 
-@lru_cache(maxsize=8)
 def solve_compiled(settings: LeastSquares = LEAST_SQUARES):
-    """`solve` jitted for `settings` (an `exported.Exported` program: a later process loads it without
-    tracing)."""
-    return Exported("calibrate", jax.jit(lambda pb: solve(pb, settings)), static=settings)
+    """`solve` jitted for `settings` (the catalogue's "calibrate" program: a later process loads it
+    without tracing)."""
+    return program("calibrate", lambda: jax.jit(lambda pb: solve(pb, settings)), static=settings)
 
 
 def trim(cal: Calibration, n: int) -> Calibration:
@@ -657,7 +649,6 @@ class Design(eqx.Module):
     eps: float
 
 
-@lru_cache(maxsize=16)
 def _sensitivity_fn(solver: Newton):
     def one(shared, row):
         par, x0 = shared
@@ -669,7 +660,7 @@ def _sensitivity_fn(solver: Newton):
         J, ok = jax.jacfwd(pos, has_aux=True)(x0)
         return {"J": J, "ok": ok}
 
-    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+    return program("sensitivities", lambda: jax.jit(jax.vmap(one, in_axes=(None, 0))), static=solver)
 
 
 class Sensitivities(NamedTuple):

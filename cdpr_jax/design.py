@@ -35,10 +35,8 @@ The per-pose terms are one batched program (`engine.map_rows`) exported like the
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Callable, Mapping, Sequence
-from functools import lru_cache
 from typing import NamedTuple
 
 import equinox as eqx
@@ -51,7 +49,7 @@ from jaxtyping import Array, Float, Int
 from . import uncertainty as unc
 from .batch import compensate_batch, direct_batch, inverse_batch
 from .engine import SMALL, map_rows, put_rows, take_rows
-from .exported import Exported
+from .engine.programs import program
 from .robot import Robot
 from .search import DEFAULT as SEARCH
 from .search import SearchSettings, worst_case_batch
@@ -483,13 +481,12 @@ def pose_terms(robot: Robot, space: DesignSpace, u: Float[Array, " k"], row: dic
                      row["n_failed"], jax.lax.stop_gradient(L))
 
 
-@lru_cache(maxsize=1)
 def _terms_fn():
     def one(shared, row):
         robot, space, u = shared
         return pose_terms(robot, space, u, row)
 
-    return Exported("design_terms", jax.jit(jax.vmap(one, in_axes=(None, 0))))
+    return program("design_terms", lambda: jax.jit(jax.vmap(one, in_axes=(None, 0))))
 
 
 def check_box(box: unc.Box) -> unc.Box:
@@ -555,8 +552,7 @@ def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
 def terms_from_roots(robot: Robot, space: DesignSpace, u, rows: dict, *, sharding="auto") -> PoseTerms:
     """`pose_terms` at every row of `rows` (`solve_roots`), through one batched program (`engine.map_rows`,
     calls of `engine.SMALL` rows; host arrays out)."""
-    structure = dataclasses.replace(robot, name="")  # the name changes nothing computed: one program
-    shared = (structure, space, jnp.asarray(u, dtype=float))
+    shared = (robot.for_programs(), space, jnp.asarray(u, dtype=float))
     return map_rows(_terms_fn(), shared, rows, cap=SMALL, sharding=sharding)
 
 

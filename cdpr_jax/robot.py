@@ -15,6 +15,8 @@ Symbols follow the papers: `b_i` exit points of the dynamics paper (Eq. 6) are t
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -202,6 +204,16 @@ class Robot(eqx.Module):
     def EA(self) -> Float[Array, " m"]:
         """Axial rigidity `E S` of each cable (N)."""
         return self.E * self.area
+
+    def for_programs(self) -> Robot:
+        """The robot as compiled programs see it (the one normalisation, `engine.programs`): without its
+        `name` (it changes nothing they compute), and the rigid dead-length reading as the elastic one
+        with `dead_rigid = 1` (a leaf, not a static field), so that a user's robot of a preset's
+        structure, and both readings of the dead length, share programs."""
+        rigid = self.dead_length == "rigid" or float(np.asarray(self.dead_rigid)) > 0
+        dead_length = "elastic" if self.dead_length in ("elastic", "rigid") else self.dead_length
+        return dataclasses.replace(self, name="", dead_length=dead_length,
+                                   dead_rigid=np.asarray(float(rigid)))
 
     def with_modulus(self, E) -> Robot:
         """The same robot with Young's modulus `E` (scalar or one per cable)."""

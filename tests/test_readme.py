@@ -97,3 +97,52 @@ def test_readme_command_runs(argv, tmp_path, monkeypatch, capsys):
             assert run["solver"]["ok"] and run["unilateral"] == args.unilateral
             if args.unilateral:
                 assert run["min_tension_N"] >= 0.0
+    _check_outputs(argv, tmp_path, captured)
+
+
+def _check_outputs(argv: list[str], tmp_path: Path, captured) -> None:
+    """What each command wrote, checked against what it must mean (issue 18: not only its exit code)."""
+    import numpy as np
+
+    from cdpr_jax import load_robot
+
+    args = build_parser().parse_args(argv)
+    cmd = argv[0]
+    if cmd == "robots":
+        names = {ln.split()[0] for ln in captured.out.splitlines() if ln.strip()}
+        assert {"am15", "illustrative3", "caroca3", "fast6"} <= names
+    elif cmd == "cache":
+        assert "exported programs" in captured.out
+    elif cmd == "statics" and args.json:
+        rep = json.loads(captured.out)
+        p, p_ini = np.asarray(rep["direct"]["p_m"]), np.asarray(rep["p_ini_m"])
+        assert np.isclose(rep["dp_n_mm"]["norm"], 1e3 * np.linalg.norm(p - p_ini), rtol=1e-9)
+        assert rep["dead_length"] == "rigid" and rep["E_pa"] == [9e10, 1e11, 1.1e11, 1.2e11]
+    elif cmd == "statics":
+        assert "dp_n_mm" in captured.out and "status converged" in captured.out
+    elif cmd == "worst-case" and args.json:
+        rep = json.loads(captured.out)  # E_nom lies in the box: the worst case is at least Delta p_n
+        assert rep["dp_max_mm"] >= rep["dp_n_mm"] * (1 - 1e-3)
+        assert rep["dp_max_mm"] >= rep["vertex_max_mm"] * (1 - 1e-3) and rep["status"] != "not_converged"
+        E_star = rep["E_star_pa"]
+        assert min(E_star) >= 71.5e9 * (1 - 1e-12) and max(E_star) <= 132.8e9 * (1 + 1e-12)
+    elif cmd == "map":
+        out = tmp_path / (args.out or DEFAULT_OUT["map"])
+        summary = json.loads((out / "summary.json").read_text())
+        fields = np.load(out / "map.npz")
+        n = int(np.prod([int(v) for v in _small(argv)[_small(argv).index("--grid") + 1].split(",")]))
+        assert summary["n_poses"] == n == len(fields["accessible"])
+        assert summary["n_accessible"] == int(fields["accessible"].sum())
+        acc = fields["accessible"]
+        np.testing.assert_allclose(fields["dp_n_mm"][acc],
+                                   1e3 * np.linalg.norm(fields["p"][acc] - fields["p_ini"][acc], axis=1),
+                                   rtol=1e-9, atol=1e-9)
+        if args.worst_case:  # the worst case over the box is at least the nominal error at each pose
+            ok = acc & np.isfinite(fields["dp_max_mm"])
+            assert ok.any() and np.all(fields["dp_max_mm"][ok] >= fields["dp_n_mm"][ok] * (1 - 1e-3))
+    elif cmd in ("calibrate", "design"):
+        written = load_robot(tmp_path / args.write_robot).robot
+        base = load_robot(args.robot).robot
+        assert written.n_cables == base.n_cables
+        if cmd == "calibrate":  # the moduli moved, and stayed physical
+            assert np.all(np.asarray(written.E) > 0) and not np.allclose(written.E, base.E)

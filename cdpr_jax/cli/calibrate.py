@@ -270,6 +270,27 @@ def handle(args) -> int:
     return report_failures(checks, args.strict)
 
 
+_TEXT_UNITS = {"E": "Pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m"}
+
+
+def _pm(value: float, std) -> str:
+    """`1.1490e+11 ± 3.3e+08` (the value to the digits its std supports, at least 5 significant)."""
+    if std is None or not np.isfinite(std):
+        return f"{value:.5g} ± (not determined)"
+    return f"{value:.4e} ± {std:.1e}"
+
+
+def _with_std(values, stds, unit: str) -> str:
+    """A parameter with its standard deviation, for people (full precision stays in the JSON)."""
+    v, sd = np.asarray(values, dtype=float), np.asarray([np.nan if x is None else x for x in np.ravel(stds)])
+    sd = sd.reshape(v.shape)
+    if v.ndim == 0:
+        return f"{_pm(float(v), float(sd))} {unit}"
+    rows = [", ".join(_pm(float(a), float(b)) for a, b in zip(np.ravel(r), np.ravel(e), strict=True))
+            for r, e in zip(np.atleast_2d(v), np.atleast_2d(sd), strict=True)]
+    return ("[" + "; ".join(rows) + "] " + unit) if v.ndim == 2 else (rows[0] + " " + unit)
+
+
 def _print(rep: dict) -> None:
     if "suggest" in rep:
         s = rep["suggest"]
@@ -285,7 +306,7 @@ def _print(rep: dict) -> None:
           f"params {','.join(rep['params'])}: status {rep['status']}, {rep['iterations']} iterations")
     for k in rep["params"]:
         unit = _JSON_UNITS[k]
-        print(f"  {k}_{unit}: {rep[f'{k}_{unit}']}\n    std: {rep[f'{k}_std_{unit}']}")
+        print(f"  {k}: " + _with_std(rep[f"{k}_{unit}"], rep[f"{k}_std_{unit}"], _TEXT_UNITS[k]))
     print(f"  rms_residual_mm  {rep['rms_residual_mm']:.4g}  sigma_mm {rep['sigma_mm']:.4g}")
     print(f"  singular_values  {np.array2string(np.asarray(rep['singular_values']), precision=3)}")
     for pt in rep.get("accuracy", {}).get("points", []):
