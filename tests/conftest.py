@@ -42,6 +42,18 @@ def build_robot(exits=ILLUSTRATIVE_EXITS, *, mass=300.0, g=9.8, E=E_NOM, area=AR
     )
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs():
+    """After each test file, drop the compiled programs this process holds (`jax.clear_caches`). XLA's CPU
+    executables each hold memory mappings; a worker that kept the ~1000 programs of half the suite reached
+    Linux's `vm.max_map_count` (65530): 61604 mappings, then a segmentation fault or an abort inside an
+    XLA compile. The next file loads what it needs from the persistent cache."""
+    yield
+    import jax
+
+    jax.clear_caches()
+
+
 @pytest.fixture(scope="session")
 def make_robot():
     """Factory: `make_robot(**overrides)` builds a variant of the illustrative robot."""
