@@ -27,7 +27,7 @@ import numpy as np
 
 from . import uncertainty as unc
 from .compensation import Compensation, compensate
-from .engine import SMALL, map_rows, solve_rows
+from .engine import SMALL, map_rows, n_rows, solve_rows
 from .engine.programs import program
 from .robot import Robot, check_positive
 from .robust import DEFAULT as ROBUST_SETTINGS
@@ -154,12 +154,23 @@ def evaluate_batch(
     """`uncertainty.evaluate` over rows `{"lengths" (n, m), "warm" (WarmStart, n), "p_ref" (n, 3),
     "u" (n, k), "w" (n, 4)}` (host arrays out). The fast pass computes gradients when `grad`; the robust
     pass does not (the rows it replaced have `grad = 0`) unless `retry_grad`: its callers (the box
-    centre, Omega) use positions only, and the value-only program compiles in a third of the time."""
+    centre, Omega) use positions only, and the value-only program compiles in a third of the time. With
+    `grad=False`, a pass of at most `SMALL` rows runs the gradient program and returns `grad = 0`: one
+    program fewer to compile for a single pose (`cdpr-jax worst-case`: 2.5 s of its first run)."""
+
+    # the call policy for the value-only program: it saves run time only where a pass is large; a pass
+    # of at most `SMALL` rows (a single pose's search, Omega, a small map) runs the gradient program it
+    # needs anyway and drops the gradient, so that no second program is compiled for it
+    small = n_rows(rows) <= SMALL
+    fast_grad = grad or small
 
     def make(solver):
-        return _evaluate_fn(solver, grad if solver == strategy.fast else retry_grad)
+        return _evaluate_fn(solver, fast_grad if solver == strategy.fast else retry_grad)
 
-    return solve_rows(make, (robot.for_programs(), box), rows, strategy=strategy, cap=cap, sharding=sharding)
+    out = solve_rows(make, (robot.for_programs(), box), rows, strategy=strategy, cap=cap, sharding=sharding)
+    if fast_grad and not grad:
+        out = dataclasses.replace(out, grad=np.zeros_like(np.asarray(out.grad)))
+    return out
 
 
 # ----------------------------------------------------------------------------------------------------------
