@@ -15,11 +15,15 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.colors import Normalize
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from .maps import LABELS, cell_extent, map_figures
 from .style import LEGEND_FONTSIZE, FigureOptions, save_counted
+
+DELTA_CMAP = "plasma"
+"""The colour map of `|delta p|` in the Omega figure (acc. Fig. 10 colours Omega's points by it)."""
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +46,8 @@ def omega_figure(out: Path, omegas: dict, *, title: str = "", options: FigureOpt
     """Omega at each point (acc. Fig. 10): one row per point, the 3-D convex hull of the positions over
     the modulus box (vertex images and interior samples) drawn as a surface, and its projections on the
     x-y plane (Fig. 10 c/d) and the x-z plane with the 2-D hull outline; coordinates relative to the
-    nominal position `p_n` (mm), the maximiser `p*` of `Delta p_max` marked.
+    nominal position `p_n` (mm), every position coloured by `|delta p| = |p - p_n|` as in Fig. 10 (one
+    colour bar per point), the maximiser `p*` of `Delta p_max` marked.
 
     `omegas[tag]`: `points (n, 3)` (m, converged solves only), `p_n`, `p_star`, `volume` (m^3),
     `p_ini`."""
@@ -60,11 +65,14 @@ def omega_figure(out: Path, omegas: dict, *, title: str = "", options: FigureOpt
         d = 1e3 * (np.asarray(o["points"]) - np.asarray(o["p_n"]))
         star = 1e3 * (np.asarray(o["p_star"]) - np.asarray(o["p_n"]))
         ax = fig.add_subplot(gs[r, 0], projection="3d", label=f"{tag} 3-D")
+        row = [ax]
         hull = _hull(d)
         if hull is not None:
             ax.add_collection3d(Poly3DCollection(d[hull.simplices], facecolor="tab:cyan", edgecolor="0.3",
                                                  linewidth=0.3, alpha=0.35))
-        ax.scatter(d[:, 0], d[:, 1], d[:, 2], s=5, color="0.25", depthshade=False)
+        dp = np.linalg.norm(d, axis=1)  # |delta p| = |p - p_n| (mm), the colour of every point (Fig. 10)
+        norm = Normalize(0.0, max(float(np.max(dp)), 1e-12))
+        sc = ax.scatter(d[:, 0], d[:, 1], d[:, 2], s=6, c=dp, cmap=DELTA_CMAP, norm=norm, depthshade=False)
         ax.scatter(*star, color="red", marker="*", s=90, depthshade=False)
         ax.scatter(0, 0, 0, color="black", marker="+", s=80, depthshade=False)
         ax.set_xlabel(r"$x - x_n$ (mm)")
@@ -84,16 +92,19 @@ def omega_figure(out: Path, omegas: dict, *, title: str = "", options: FigureOpt
                 ax2.fill(v[:, 0], v[:, 1], color="tab:cyan", alpha=0.3, lw=0)
                 v = np.vstack([v, v[:1]])
                 ax2.plot(v[:, 0], v[:, 1], "-", color="tab:blue", lw=1.2)
-            ax2.plot(d[:, i], d[:, j], ".", ms=3, color="0.25")
+            ax2.scatter(d[:, i], d[:, j], s=6, c=dp, cmap=DELTA_CMAP, norm=norm)
             ax2.plot(star[i], star[j], "*", color="red", ms=10)
             ax2.plot(0, 0, "+", color="black", ms=10, mew=1.5)
             ax2.set_xlabel(rf"${'xyz'[i]} - {'xyz'[i]}_n$ (mm)")
             ax2.set_ylabel(rf"${'xyz'[j]} - {'xyz'[j]}_n$ (mm)")
             ax2.set_aspect("equal", adjustable="datalim")
             ax2.set_title(f"{tag}: projection on the {plane} plane", fontsize=10)
+            row.append(ax2)
+        fig.colorbar(sc, ax=row, label=r"$|\delta p| = |p - p_n|$ (mm)", shrink=0.85)
     handles = [
         Patch(facecolor="tab:cyan", alpha=0.35, edgecolor="tab:blue", label="convex hull of Omega"),
-        Line2D([], [], ls="", marker=".", color="0.25", label="positions over the modulus box"),
+        Line2D([], [], ls="", marker="o", ms=4, color=plt.get_cmap(DELTA_CMAP)(0.6),
+               label=r"positions over the modulus box (colour: $|\delta p|$)"),
         Line2D([], [], ls="", marker="*", color="red", ms=10, label=r"maximiser of $\Delta p_{max}$"),
         Line2D([], [], ls="", marker="+", color="black", ms=10, label=r"nominal position $p_n$"),
     ]
@@ -202,7 +213,7 @@ def planes_figure(out: Path, parts: dict, planes: dict, *, title: str = "",
         ax.legend(handles=handles, loc="upper left", fontsize=LEGEND_FONTSIZE)
         ax2 = fig.add_subplot(2, len(names), len(names) + c + 1, label=f"z = {pl['z_m']:g} m min map")
         zmin = Z["dp_z_min_mm"]
-        im = ax2.imshow(zmin.T, origin="lower", extent=cell_extent(P), cmap="viridis_r",
+        im = ax2.imshow(zmin.T, origin="lower", extent=cell_extent(P), cmap="viridis",
                         interpolation="nearest")
         i = np.nanargmin(zmin)
         ax2.plot(*P.reshape(-1, 3)[i, :2], "r*", ms=11,
