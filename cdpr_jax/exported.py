@@ -127,7 +127,9 @@ class Exported:
             return out_leaves
 
         specs = [jax.ShapeDtypeStruct(np.shape(x), jnp.result_type(x)) for x in leaves]
-        rows = max((np.shape(x)[0] for x in leaves if np.ndim(x)), default=0)
+        # rows per call: the leading axis of the last argument (the rows; the shared arguments come first)
+        last = jax.tree_util.tree_leaves(jax.tree_util.tree_unflatten(tree, leaves)[-1])
+        rows = max((np.shape(x)[0] for x in last if np.ndim(x)), default=0)
         log.info("compiling %s (%d rows; first run with this cache only, then reused) ...", self.name, rows)
         start = time.perf_counter()
         try:

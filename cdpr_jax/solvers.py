@@ -108,7 +108,8 @@ class Retry(eqx.Module):
 def NewtonThenDogleg(newton: Newton | None = None, dogleg: Dogleg | None = None) -> Retry:  # noqa: N802
     """Newton, then Dogleg from the same start where Newton did not converge: `Retry(newton, dogleg)` (in
     one jitted call, `statics.solve_unknowns` runs the second stage under `lax.cond`; the batch engine
-    runs it on the failed rows only). Kept as a name for the README's `solver=cj.NewtonThenDogleg()`."""
+    runs it on the failed rows only, `statics.direct_geometry` on concrete inputs stage by stage). Kept
+    as a name for the README's `solver=cj.NewtonThenDogleg()`."""
     return Retry(Newton() if newton is None else newton, Dogleg() if dogleg is None else dogleg)
 
 
@@ -119,7 +120,7 @@ confirming the 3rd: the equations then hold to round-off (`statics.equilibrium` 
 1e-12 as converged), so 3 steps serve 99.4 % of 1e4 accessible am15 poses (positions within 3e-14 m of 4
 steps'), and the engine solves the rest again. A `while_loop` with a traced budget: on 2 cores (load 5)
 it compiled in 10.7 s against 20.0 s for the same steps written out, and ran 4096 poses in 75 against
-86 ms (issue 18; `benchmarks/compile.py`)."""
+86 ms (issue 18; docs/performance.md)."""
 
 MORE = FixedNewton(steps=8)
 """The second stage of `THROUGHPUT`: 8 Newton steps from the same start on the few poses `FIXED` left
@@ -138,10 +139,11 @@ MAPS = THROUGHPUT
 positions (8e-14 m)."""
 
 ONE = Retry(FixedNewton(steps=32), Dogleg())
-"""`statics.direct_geometry`'s default, one pose in one jitted call: Newton (the loop, which stops when it
-has converged) with the full budget, then Dogleg from the same start where it failed (under `lax.cond`:
-compiled in, run only then). The batch's retry for a single call, without the batch's compaction stages,
-which only pay where many poses wait for a few."""
+"""`statics.direct_geometry`'s default for one pose: Newton (the loop, which stops when it has converged)
+with the full budget, then Dogleg from the same start where it failed. On concrete inputs each stage is
+its own jitted solve and Dogleg is compiled only where it is needed; traced (under `jit`, `vmap`, `grad`)
+both stages sit under `lax.cond`. The batch's retry for a single call, without the batch's compaction
+stages, which only pay where many poses wait for a few."""
 
 ROBUST = Retry(Newton(), Dogleg())
 """Single poses and small batches: Newton with the full budget, then Dogleg on what failed."""

@@ -649,7 +649,6 @@ def rigid_guess(robot: Robot, lengths: ArrayLike, *, sweeps: int = 4) -> Inverse
 
 
 Solver = Newton | Dogleg | FixedNewton | Retry
-NEWTON = Newton()
 
 
 def fixed_newton(
@@ -663,7 +662,7 @@ def fixed_newton(
     optimistix's, to round-off. A step from a tiny pivot or a non-finite one is not taken, and the solve
     is not solved (its iterate would not move again: the engine's next stage takes the row).
     `budget` (the loop only): the step budget as a traced value, in place of `solver.steps`, so that one
-    compiled program serves every budget (`solvers.program_of`)."""
+    compiled program serves every budget (`FixedNewton.program()`)."""
 
     def body(i, carry):
         y, done, bad, steps = carry
@@ -678,7 +677,7 @@ def fixed_newton(
         return y, done | (small & ~bad), bad, steps
 
     carry = (y0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(0))
-    if solver.unroll:  # the steps written out: XLA fuses across them (measured 1.46x over the loop, 4 steps)
+    if solver.unroll:  # the steps written out (twice the loop's compile, no faster: docs/performance.md)
         if budget is not None:
             raise ValueError("fixed_newton: a traced budget needs the loop (FixedNewton(unroll=False))")
         for i in range(solver.steps):
@@ -854,8 +853,9 @@ def direct_geometry(
     `DirectGeometry` of a nearby problem (continuation: e.g. the nominal moduli's equilibrium for a
     perturbed modulus). Three steps, each usable alone: `initial_unknowns` (the start), `solve_unknowns`
     (the root of Eq. 20 with `solver`, a `cdpr_jax.solvers` object; default `solvers.ONE`: Newton, then
-    Dogleg from the same start where it failed, under `lax.cond`, so that a single pose gets the batch's
-    retry; `Newton`, `FixedNewton`, `Dogleg` or any `Retry` chain such as `solvers.MAPS` too)
+    Dogleg from the same start where it failed, so that a single pose gets the batch's retry: on
+    concrete inputs stage by stage, each stage its own jitted solve (`_staged`), traced under
+    `lax.cond`; `Newton`, `FixedNewton`, `Dogleg` or any `Retry` chain such as `solvers.MAPS` too)
     and `equilibrium` (forces, checks, status). An `InverseGeometry` guess starts from its elastic
     prediction (`elastic_start`: fewer Newton steps), as the batch does.
     Gradients by the implicit function theorem whatever the solver. `status` (a `cdpr_jax.status.Status`)
@@ -863,7 +863,7 @@ def direct_geometry(
     position outside the robot's frame box, slack useful segments, tensions outside the window by more
     than `window_tol` (relative) and pulley angles beyond `alpha_max`, the first that applies in
     `status.CHECK_ORDER`; check it before using `p`. `budget`: the step budget of a looped `FixedNewton`
-    as a traced value (one compiled program for every budget: `solvers.program_of`).
+    as a traced value (one compiled program for every budget: `FixedNewton.program()`).
     """
     lengths = check_lengths(robot, lengths)
     if isinstance(solver, Retry) and budget is None and not _traced((robot, lengths, E, guess)):

@@ -89,6 +89,11 @@ def frame_bounds(robot: Robot, margin: float = 0.0) -> np.ndarray:
     return np.stack([lo, hi], axis=-1)
 
 
+CHUNK = 4096
+"""Poses per call (and per saved chunk) of the maps by default (`--chunk`): a call of fewer poses pads to
+the engine's ladder (`engine.bucket_size`), never to its own pose count."""
+
+
 def statics_chunk(
     robot: Robot, pts: np.ndarray, E: np.ndarray | None = None, *, chunk: int | None = None,
     strategy: Retry = MAPS,
@@ -107,7 +112,7 @@ def statics_chunk_with_inverse(
     """`(statics_chunk(...), inv)`: also the `InverseGeometry` of every pose (host arrays), for callers that
     go on from the IGM (the worst-case search)."""
     n = len(pts)
-    cap = chunk or n  # the engine picks the bucket (bucketing here again would add shapes)
+    cap = chunk or CHUNK  # calls of at most `cap` rows: the engine picks the bucket from its ladder
     inv = inverse_batch(robot, pts, cap=cap)
     acc = np.asarray(inv.accessible)
     m = robot.n_cables
@@ -149,7 +154,7 @@ def statics_map(
     *,
     out_dir: Path | str | None = None,
     key: dict | None = None,
-    chunk: int = 4096,
+    chunk: int = CHUNK,
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
     """`Delta p_n` and the accessible static workspace over `points` (chunked, resumable, sharded)."""
@@ -221,7 +226,7 @@ def map_bytes_per_pose(n_cables: int, *, worst_case: bool = False, commanded="ri
     return sum(b * (fixed + per_cable * n_cables) for b, fixed, per_cable in fields.values())
 
 
-def map_estimate(robot: Robot, n_poses: int, *, chunk: int = 4096, objectives: int = 0,
+def map_estimate(robot: Robot, n_poses: int, *, chunk: int = CHUNK, objectives: int = 0,
                  available: int | None = None, commanded="rigid") -> SweepEstimate:
     """Memory and time of a map of `n_poses` poses in chunks of `chunk` (`objectives`: 0 for the statics
     map, 1 for the worst-case map, 3 with its `Delta p_z` range; each searched for every `commanded`
@@ -242,9 +247,11 @@ def map_estimate(robot: Robot, n_poses: int, *, chunk: int = 4096, objectives: i
                           rows_per_s=rate, available=available, unit="poses", compile_s=compile_s)
 
 
-COMPILE_S = {"inverse": 6.0, "direct": 12.0, "evaluate": 25.0, "compensate": 10.0}
-"""Rough first-time compile seconds of a map's programs on 2 CPU cores (`cdpr-jax cache info` lists the
-measured ones): `map_estimate` adds those the persistent cache does not hold yet."""
+COMPILE_S = {"inverse": 1.5, "direct": 4.0, "evaluate": 8.5, "compensate": 7.0}
+"""First-time trace and compile seconds of a map's programs, 256-row calls on 2 quiet CPU cores
+(`cdpr-jax cache info` after an empty-cache test run: inverse 1.5, direct 3.9, evaluate with and without
+the gradient 4.5 + 4.0, compensate 7; a loaded machine takes up to 3x): `map_estimate` adds those the
+persistent cache does not hold yet."""
 
 
 def summarise_map(res: dict[str, np.ndarray]) -> dict:
@@ -318,7 +325,7 @@ def compensated_commands(robot: Robot, pts: np.ndarray, inv, *, cap: int | None 
     (`NOT_CONVERGED`, or a warning such as `TENSION_WINDOW`), else `NOT_CONVERGED` where the check did not
     converge; where it is `failed`, every number is NaN."""
     n = len(pts)
-    cap = cap or max(n, 1)
+    cap = cap or CHUNK
     c = compensate_batch(robot, pts, cap=cap)
     status = np.asarray(c.status, dtype=np.int32).copy()
     lengths = np.asarray(c.lengths, dtype=float).copy()
@@ -422,7 +429,7 @@ def worst_case_map(
     settings: SearchSettings = DEFAULT,
     out_dir: Path | str | None = None,
     key: dict | None = None,
-    chunk: int = 4096,
+    chunk: int = CHUNK,
     progress: bool = True,
     commanded="rigid",
 ) -> dict[str, np.ndarray]:

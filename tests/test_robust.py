@@ -47,8 +47,9 @@ def solve_rows(robot, p, lengths, rel=REL):
 
 
 def robust_one(robot, box, p):
-    """`robust_compensate_batch` at one pose (the unbatched program), its fields as host arrays."""
-    out = robust_compensate_batch(robot, box, p[None], cap=1)
+    """`robust_compensate_batch` at one pose (the batch program, as the CLI runs it), its fields as host
+    arrays."""
+    out = robust_compensate_batch(robot, box, p[None])
     return jax.tree_util.tree_map(lambda x: np.asarray(x)[0], out)
 
 

@@ -404,12 +404,8 @@ def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensate
     """One compiled simulation and its wall time; `compensated`: the inputs to use instead of `traj`'s
     (`compensated_motion.Compensated`, whose `desired_residual` is the inversion's residual)."""
     inputs = traj if compensated is None else compensated
-    key = (jax.tree_util.tree_structure((robot, inputs, law, ts)), rtol, atol)
-    first = key not in _SEEN
-    _SEEN.add(key)
-    log.info("simulating %s%s%s ...", law_name(law),
-             " with compensated inputs" if compensated is not None else "",
-             " (first time here: tracing, and compiling unless the cache holds it)" if first else "")
+    log.info("simulating %s%s (tracing, and compiling unless the cache holds it) ...", law_name(law),
+             " with compensated inputs" if compensated is not None else "")
     t0 = time.perf_counter()
     # the trajectory stays a constant of the program: a trapezoid's switching times are Python floats
     run = jax.jit(lambda rob: simulate(rob, inputs, law, ts, rtol=rtol, atol=atol))
@@ -418,8 +414,6 @@ def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensate
     log.info("simulated %s in %.1f s", law_name(law), wall)
     return res, wall
 
-
-_SEEN: set = set()
 
 
 def slack_intervals(ts: np.ndarray, slack: np.ndarray) -> list[dict]:
