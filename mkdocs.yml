@@ -53,13 +53,14 @@ nav:
   - Performance: performance.md
   - API reference:
       - Overview: api/index.md
-      - Robots and robot files: api/robot.md
+      - The ground floor: api/core.md
+      - The engine: api/engine.md
+      - The robot: api/model.md
       - Cables: api/cable.md
-      - Geometry: api/geometry.md
       - Statics: api/statics.md
-      - Dynamics: api/dynamics.md
-      - Uncertainty and search: api/uncertainty.md
-      - Compensation, calibration, design: api/beyond.md
-      - Batches and maps: api/batch.md
-      - Settings: api/settings.md
+      - Dynamics, modes and compensated motions: api/dynamics.md
+      - Uncertainty at one pose and robust compensation: api/uncertainty.md
+      - The program catalogue: api/batch.md
+      - Accuracy: api/accuracy.md
+      - Calibration and design: api/beyond.md
       - Studies and figures: api/studies.md

@@ -2,7 +2,7 @@
 worst-case objective and its gradient in the 4 normalised moduli of am15's `E_nom +- 30 %` box) over
 `--rows` rows, vmapped in calls of `--cap` rows as `batch.evaluate_batch` makes them.
 
-- `new`: `statics.direct_geometry` as it is (`cdpr_jax.implicit.implicit_root`: one `jax.jvp` of the
+- `new`: `statics.direct_geometry` as it is (`cdpr_jax.core.implicit.implicit_root`: one `jax.jvp` of the
   residual, the closed-form block-arrow Jacobian at the root, `block_arrow.solve` and its transpose);
 - `optimistix`: the same program traced with `implicit_root` replaced by the bare solve, so that
   `jax.value_and_grad` goes through optimistix's `ImplicitAdjoint` (lineax materialises the dense
@@ -55,9 +55,11 @@ def _search(robot, box, inv, repeat: int) -> int:
 
     import jax
 
-    from cdpr_jax import batch, search, statics
-    from cdpr_jax import uncertainty as unc
-    from cdpr_jax.exported import Exported
+    from cdpr_jax import batch
+    from cdpr_jax.accuracy import search
+    from cdpr_jax.engine.exported import Exported
+    from cdpr_jax.statics.equilibrium import equilibrium as statics
+    from cdpr_jax.uncertainty.box import box as unc
 
     def factory_for(name):
         @functools.lru_cache(maxsize=16)
@@ -117,9 +119,10 @@ def main(argv=None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from cdpr_jax import search, statics
-    from cdpr_jax import uncertainty as unc
+    from cdpr_jax.accuracy import search
     from cdpr_jax.batch import inverse_batch
+    from cdpr_jax.statics.equilibrium import equilibrium as statics
+    from cdpr_jax.uncertainty.box import box as unc
 
     box = unc.modulus_box(robot, 0.3)
     rng = np.random.default_rng(0)

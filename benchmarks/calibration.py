@@ -1,4 +1,4 @@
-"""Calibration benchmark: `cdpr_jax.calibration.calibrate` (optimistix Levenberg-Marquardt through the
+"""Calibration benchmark: `cdpr_jax.beyond.calibration.calibrate` (optimistix Levenberg-Marquardt through the
 direct model, vmapped over the measurements, Jacobian by forward mode through the implicit adjoint)
 against what a user would write: `scipy.optimize.least_squares` with 2-point finite differences over the
 package's direct model called point by point (`jax.jit(direct_geometry)` on one pose with
@@ -62,7 +62,7 @@ EXIT_SIGMA_M = 0.02
 def _synthetic(robot, true_robot, P, noise, rng):
     """Commanded lengths (the nominal inverse model at P) and the true robot's noisy positions."""
     from cdpr_jax.batch import direct_batch, inverse_batch
-    from cdpr_jax.solvers import ROBUST
+    from cdpr_jax.core.solvers import ROBUST
 
     inv = inverse_batch(robot, P)
     L = np.asarray(inv.lengths)
@@ -75,11 +75,11 @@ def scipy_fit(robot, L, P, params, noise=None):
     """`least_squares` (trust-region reflective, 2-point differences, bounds) over the package's direct
     model called point by point, in the calibration's scaled parameters and from its warm starts."""
     import jax
+    from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry
     from scipy.optimize import least_squares
 
-    from cdpr_jax import calibration as cb
-    from cdpr_jax.solvers import NewtonThenDogleg
-    from cdpr_jax.statics import direct_geometry
+    from cdpr_jax.beyond import calibration as cb
+    from cdpr_jax.core.solvers import NewtonThenDogleg
 
     pb = cb.problem(robot, L, P, params)
     n = len(L)
@@ -104,8 +104,8 @@ def scipy_fit(robot, L, P, params, noise=None):
 def timing_case(robot, params, n, noise, rng) -> dict:
     from statics import _accessible_poses
 
-    from cdpr_jax import calibration as cb
-    from cdpr_jax import status as st
+    from cdpr_jax.beyond import calibration as cb
+    from cdpr_jax.core import status as st
 
     truth = {"E": np.asarray(robot.E) * E_FACTOR,
              "exits": np.asarray(robot.exits) + rng.normal(0.0, EXIT_SIGMA_M, (robot.n_cables, 3))}
@@ -145,15 +145,15 @@ def timing_case(robot, params, n, noise, rng) -> dict:
 
 
 def before_after(robot, n, noise, rng) -> dict:
+    from cdpr_jax.uncertainty.box.box import modulus_box
     from statics import _accessible_poses
 
-    from cdpr_jax import calibration as cb
-    from cdpr_jax import status as st
     from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch
+    from cdpr_jax.beyond import calibration as cb
     from cdpr_jax.cli.calibrate import candidate_grid
-    from cdpr_jax.solvers import ROBUST
+    from cdpr_jax.core import status as st
+    from cdpr_jax.core.solvers import ROBUST
     from cdpr_jax.studies.accuracy import PAPER
-    from cdpr_jax.uncertainty import modulus_box
 
     true_robot = robot.with_modulus(np.asarray(robot.E) * E_FACTOR)
     design = cb.design_experiment(robot, candidate_grid(robot, (5, 5, 5)), n, ("E",))

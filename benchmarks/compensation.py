@@ -1,5 +1,6 @@
 """Compensation benchmark: `cdpr_jax.batch.compensate_batch` (the elasto-geometrico-catenary inverse model,
-`cdpr_jax.compensation.compensate`, jit + vmap over poses) against scipy `root("hybr")` (fsolve) pose by
+`cdpr_jax.statics.compensation.compensate`, jit + vmap over poses) against scipy `root("hybr")` (fsolve) pose
+by
 pose on the same equations written in numpy.
 
 Robot `am15` (4 cables, universal-joint pulleys, elastic dead lengths, E = E_nom). Poses are drawn
@@ -86,8 +87,8 @@ def main(argv=None) -> int:
 
 
     import cdpr_jax as cj
-    from cdpr_jax import status as st
     from cdpr_jax.batch import compensate_batch
+    from cdpr_jax.core import status as st
 
     sizes = [256] if args.quick else [int(s) for s in (args.sizes or "1000,10000").split(",")]
     n_scipy = 10 if args.quick else args.scipy_poses

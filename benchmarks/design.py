@@ -1,4 +1,4 @@
-"""Design benchmark: one design iteration (the objective and its gradient, `cdpr_jax.design`) over a
+"""Design benchmark: one design iteration (the objective and its gradient, `cdpr_jax.beyond.design`) over a
 region of 1e3 poses, against finite differences with the same model.
 
 Robot `am15`, modulus box `E_nom +- 30 %` (16 vertices), compensated lengths, objective the largest worst
@@ -58,10 +58,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     load = load_average()
 
+    from cdpr_jax.uncertainty.box.box import modulus_box
+
     import cdpr_jax as cj
-    from cdpr_jax import design, status
-    from cdpr_jax.uncertainty import modulus_box
-    from cdpr_jax.workspace import box_grid
+    from cdpr_jax.accuracy.maps import box_grid
+    from cdpr_jax.beyond import design
+    from cdpr_jax.core import status
 
     grid = (4, 4, 4) if args.quick else tuple(int(v) for v in args.grid.split(","))
     repeat = 1 if args.quick else args.repeat

@@ -1,4 +1,4 @@
-"""Batched dynamics benchmark: `cdpr_jax.dynamics.simulate_batch` against scipy `solve_ivp` (RK45).
+"""Batched dynamics benchmark: `cdpr_jax.dynamics.ode.simulate_batch` against scipy `solve_ivp` (RK45).
 
 The illustrative 3-cable robot of the dynamics paper follows its helix (Eq. 13, t in [0, 50] s, outputs at
 501 times) with the logarithmic tension law (Eq. 3), for batches of Young's moduli E drawn uniformly in
@@ -209,13 +209,13 @@ def main(argv=None) -> int:
 
     import jax
     import jax.numpy as jnp
+    from cdpr_jax.dynamics.ode.ode import simulate_batch
 
     import cdpr_jax  # noqa: F401  (switches JAX to float64)
-    from cdpr_jax import dynamics
     from cdpr_jax.cable.tension import make_law
-    from cdpr_jax.dynamics import simulate_batch
-    from cdpr_jax.robot_file import load_robot
-    from cdpr_jax.trajectory import from_spec
+    from cdpr_jax.dynamics.ode import ode as dynamics
+    from cdpr_jax.model.robot_file import load_robot
+    from cdpr_jax.model.trajectory import from_spec
 
     spec = load_robot("illustrative3")
     robot = spec.robot

@@ -39,7 +39,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import add_json_argument, load_average, machine_info, write_results  # noqa: E402
 
-# Snapshot before anything here imports JAX or cdpr_jax (cdpr_jax.cache.configure writes to os.environ).
+# Snapshot before anything here imports JAX or cdpr_jax (cdpr_jax.engine.cache.configure writes to
+# os.environ).
 PARENT_ENV = dict(os.environ)
 CACHE_ENV = "CDPR_JAX_CACHE_DIR"
 DROPPED_ENV = ("CDPR_JAX_CACHE_DIR", "JAX_COMPILATION_CACHE_DIR")

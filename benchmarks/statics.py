@@ -1,4 +1,5 @@
-"""Direct geometrico-catenary model benchmark: `cdpr_jax.statics.direct_geometry` (jit + vmap) against
+"""Direct geometrico-catenary model benchmark: `cdpr_jax.statics.equilibrium.direct_geometry` (jit + vmap)
+against
 scipy `root("hybr")` (fsolve) pose by pose on the same equations written in numpy, from 1e3 to 1e6 poses
 (and more) in chunks of a fixed size, so that time and memory per pose can be seen to stay flat.
 
@@ -8,7 +9,8 @@ drawn uniformly in `[-6.5, 6.5]^2 x [3, 14]` m and kept where the inverse model 
 from the same warm start (the inverse model at p_ini: straight-cable tensions, unstrained lengths
 l / (1 + T / EA)):
 
-- cdpr_jax: `cdpr_jax.batch.direct_batch` with the maps' strategy `cdpr_jax.solvers.MAPS` (the fast solver
+- cdpr_jax: `cdpr_jax.batch.direct_batch` with the maps' strategy `cdpr_jax.core.solvers.MAPS` (the fast
+solver
   on every row, then the robust one on the rows that did not converge), sharded by the batch engine over
   every device, called on chunks of `w = min(cap, n)` poses (`--cap`; default 1e4 on a CPU, 1e5 on an
   accelerator). A case of n poses is a sweep of `ceil(n / w)` chunks, each drawn (with its inverse models,
@@ -113,10 +115,10 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
     `distinct` (> 0, < n): only the first `ceil(distinct / width)` chunks are drawn (before the sweep, and
     held), the later ones solve them again in turn (the inverse models cost more than the solves). Returns
     the case's figures and, under `"pick"`, `n_pick` poses picked at random with cdpr_jax's answers there."""
-    from cdpr_jax import status as st
     from cdpr_jax.batch import direct_batch
+    from cdpr_jax.core import status as st
+    from cdpr_jax.core.solvers import MAPS
     from cdpr_jax.engine import bucket_size, take_rows
-    from cdpr_jax.solvers import MAPS
 
     cap = min(cap or width, width)
     pick = np.sort(rng.choice(n, size=min(n_pick, n), replace=False))
@@ -186,7 +188,7 @@ def sweep(robot, n: int, width: int, rng, *, repeat: int, inverse_cap: int, n_pi
 def compare_scipy(par, P, p_jax, status) -> dict:
     """scipy `root("hybr")` pose by pose at `P` (inverse model as the warm start, untimed) against
     cdpr_jax's `p_jax` (`status` its statuses)."""
-    from cdpr_jax import status as st
+    from cdpr_jax.core import status as st
 
     guesses = [inverse_geometry_np(par, p) for p in P]
     t0 = time.perf_counter()
@@ -214,11 +216,11 @@ def resident(robot, n: int, rng, *, repeat: int, inverse_cap: int) -> dict:
     `direct_batch` starts from an inverse model), on inputs already on the device with the result left
     there (the kernel's rate)."""
     import jax
+    from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry, elastic_start
 
-    from cdpr_jax import status as st
     from cdpr_jax.batch import direct_batch
-    from cdpr_jax.solvers import MAPS, Retry
-    from cdpr_jax.statics import direct_geometry, elastic_start
+    from cdpr_jax.core import status as st
+    from cdpr_jax.core.solvers import MAPS, Retry
 
     inv = accessible_poses(robot, n, rng, cap=inverse_cap)
 
@@ -296,8 +298,8 @@ def main(argv=None) -> int:
     import jax
 
     import cdpr_jax as cj
+    from cdpr_jax.core.solvers import MAPS
     from cdpr_jax.engine import SMALL
-    from cdpr_jax.solvers import MAPS
 
     backend = jax.default_backend()
     cap = args.cap or CAP.get(backend, CAP_ACCELERATOR)

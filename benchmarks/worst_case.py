@@ -1,5 +1,6 @@
 """Worst-case position error under parameter uncertainty (accuracy paper, Eq. 25): `Delta p_max = max over a
-box of |p(theta) - p_ini|`, by `cdpr_jax.search.worst_case_batch` (staged search: linearisation, vertex
+box of |p(theta) - p_ini|`, by `cdpr_jax.accuracy.search.worst_case_batch` (staged search: linearisation,
+vertex
 screening, projected Adam ascent through the implicit adjoint of the direct model, vertex polish) against
 exhaustive vertex enumeration and a scipy SLSQP search (the fmincon analog).
 
@@ -8,7 +9,7 @@ Robot `am15`, poses drawn as in `benchmarks/statics.py` (`_accessible_poses`: un
 unstrained lengths and the warm start are the nominal inverse model at `p_ini`.
 
 1. Box of the 4 moduli, `E_nom +- 30 %` (`modulus_box`, Eq. 23), for n poses:
-   - `search`: `cdpr_jax.search.worst_case_batch` with the default `SearchSettings` (the box centre's
+   - `search`: `cdpr_jax.accuracy.search.worst_case_batch` with the default `SearchSettings` (the box centre's
      equilibrium by Newton, then Dogleg where it failed; every later solve Newton from it: centre +
      linearised vertex + 1 random start, 5 Adam steps, 4 vertices screened on the linearisation, 2 rounds
      of vertex polish), every stage one batch of one compiled solve (with and without the adjoint; the batch
@@ -61,19 +62,19 @@ TARGETS = {"frac_within": 0.999, "rel_gap_tol": TOL, "search_vs_enumeration_16":
 
 
 def _failed(st):
-    from cdpr_jax.status import failed
+    from cdpr_jax.core.status import failed
 
     return failed(np.asarray(st))
 
 
 def _status_counts(st) -> dict:
-    from cdpr_jax.status import counts
+    from cdpr_jax.core.status import counts
 
     return counts(st)
 
 
 def _settings(**kw):
-    from cdpr_jax.search import SearchSettings
+    from cdpr_jax.accuracy.search import SearchSettings
 
     return SearchSettings(**kw)
 
@@ -134,8 +135,8 @@ def _agreement(values, ok, vmax) -> dict:
 
 
 def _search_fn(robot, box, settings):
-    from cdpr_jax import search
-    from cdpr_jax.solvers import Retry
+    from cdpr_jax.accuracy import search
+    from cdpr_jax.core.solvers import Retry
 
     def fn(inv):
         w = search.worst_case_batch(robot, box, inv, inv.p, settings=settings)
@@ -159,10 +160,10 @@ def _search_fn(robot, box, settings):
 def _vertex_4(robot, box, inv, n: int, batch: int):
     """`|p - p_ini|` at the 16 vertices of the modulus box, via `direct_batch` on (pose, vertex) pairs."""
     import jax
+    from cdpr_jax.uncertainty.box.box import vertices
 
     from cdpr_jax.batch import direct_batch
-    from cdpr_jax.solvers import MAPS
-    from cdpr_jax.uncertainty import vertices
+    from cdpr_jax.core.solvers import MAPS
 
     V = vertices(box.size)
     lo, hi = np.asarray(box.lo["E"]), np.asarray(box.hi["E"])
@@ -216,7 +217,7 @@ def _scipy_search(par, box, p, maxiter: int = 100) -> dict:
 
 
 def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
-    from cdpr_jax.solvers import MAPS
+    from cdpr_jax.core.solvers import MAPS
 
     P, inv = _accessible_poses(robot, n, rng)
     ref, c_v, s_v = _vertex_4(robot, box, inv, n, args.vertex_batch)
@@ -303,7 +304,7 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
 
 
 def _vertices(k):
-    from cdpr_jax.uncertainty import vertices
+    from cdpr_jax.uncertainty.box.box import vertices
 
     return vertices(k)
 
@@ -311,10 +312,10 @@ def _vertices(k):
 def _box16_cases(robot, n, rng, cases) -> dict:
     import jax
     import jax.numpy as jnp
+    from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry
 
-    from cdpr_jax import search
-    from cdpr_jax import uncertainty as unc
-    from cdpr_jax.statics import direct_geometry
+    from cdpr_jax.accuracy import search
+    from cdpr_jax.uncertainty.box import box as unc
 
     E = np.asarray(robot.E, float)
     X = np.asarray(robot.exits, float)
@@ -456,8 +457,9 @@ def main(argv=None) -> int:
     args.t_start = time.perf_counter()
     load = load_average()
 
+    from cdpr_jax.uncertainty.box.box import modulus_box
+
     import cdpr_jax as cj
-    from cdpr_jax.uncertainty import modulus_box
 
     sizes = [100] if args.quick else [int(s) for s in (args.sizes or "1000,10000").split(",")]
     n_scipy = args.scipy_poses or (5 if args.quick else 20)

@@ -3,15 +3,16 @@
 - `inverse_batch`: the inverse geometric model (acc. Sec. 2.1) at many poses (padded, sharded);
 - `compensate_batch`: the compensated lengths (`compensation.compensate`) at many poses;
 - `direct_batch`: the direct geometrico-catenary model (acc. Sec. 2.2) on many (lengths, moduli, warm
-  start) rows, fast solver first and the robust one on the rows that failed (`cdpr_jax.solvers.MAPS`);
-- `evaluate_batch`: the worst-case objective and its gradient (`cdpr_jax.uncertainty.evaluate`) on many
+  start) rows, fast solver first and the robust one on the rows that failed (`cdpr_jax.core.solvers.MAPS`);
+- `evaluate_batch`: the worst-case objective and its gradient (`cdpr_jax.uncertainty.box.evaluate`) on many
   (pose, parameters, weights) rows: the one compiled solve that every stage of the worst-case search,
   the vertex certificate and the Omega samples share.
 
 Calls are of `cap` rows (default `engine.SMALL`, one bucket: a single pose and a map chunk of that size
 share one compile). Each compiled function is made once per solver (and, by `jax.jit`, per robot
 structure and bucket size) and takes the robot as an argument, so one compile serves every robot with the
-same structure; through `cdpr_jax.exported.Exported`, a later process calls it without tracing it again.
+same structure; through `cdpr_jax.engine.exported.Exported`, a later process calls it without tracing it
+again.
 Every program is the catalogue's (`engine.programs`), called with `robot.for_programs()` (the one
 normalisation: no name, the rigid dead length as the elastic one with the leaf `dead_rigid = 1`): a
 user's robot of a preset's structure reuses the preset's programs, and both dead-length readings share
@@ -25,15 +26,12 @@ import dataclasses
 import jax
 import numpy as np
 
-from . import uncertainty as unc
-from .compensation import Compensation, compensate
+from .core.solvers import MAPS, Dogleg, Newton, Retry
 from .engine import SMALL, map_rows, n_rows, solve_rows
 from .engine.programs import program
-from .robot import Robot, check_positive
-from .robust import DEFAULT as ROBUST_SETTINGS
-from .robust import RobustCompensation, RobustSettings, check_box, robust_compensate
-from .solvers import MAPS, Dogleg, Newton, Retry
-from .statics import (
+from .model.robot import Robot, check_positive
+from .statics.compensation import Compensation, compensate
+from .statics.equilibrium import (
     DirectGeometry,
     InverseGeometry,
     WarmStart,
@@ -42,6 +40,9 @@ from .statics import (
     inverse_geometry,
     rigid_start,
 )
+from .uncertainty import box as unc
+from .uncertainty.robust import DEFAULT as ROBUST_SETTINGS
+from .uncertainty.robust import RobustCompensation, RobustSettings, check_box, robust_compensate
 
 
 def _rowwise(one):
@@ -174,7 +175,7 @@ def evaluate_batch(
 
 
 # ----------------------------------------------------------------------------------------------------------
-# robust compensation (`cdpr_jax.robust`, issue 11 sec. 1): this block only
+# robust compensation (`cdpr_jax.uncertainty.robust`, issue 11 sec. 1): this block only
 
 
 ROBUST_RETRY = Dogleg()

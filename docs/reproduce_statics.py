@@ -10,8 +10,8 @@ prints markdown tables (`quantity | paper | ours | ratio ours/paper | reading/no
 only where the paper gives no number) and writes them to `DIR/statics_table.md`, with every number and
 the per-pose arrays of the vertical axis in `DIR/statics.json` (default DIR: `out/reproduction_statics`).
 
-What it computes, all through the package's API (`cdpr_jax.statics.inverse_geometry`,
-`direct_geometry`, `cdpr_jax.workspace.statics_map`, `box_grid`, `frame_bounds`):
+What it computes, all through the package's API (`cdpr_jax.statics.equilibrium.inverse_geometry`,
+`direct_geometry`, `cdpr_jax.accuracy.maps.statics_map`, `box_grid`, `frame_bounds`):
 
 1. `Delta p_n = p(L_T(p_ini), E_nom) - p_ini` at P1 = (0, 0, 0) and P2 = (0, 0, 13.25) for the three
    dead-length readings of the preset (`elastic`, as the paper's equations say and as `am15` ships;
@@ -49,11 +49,11 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry, inverse_geometry
 
 import cdpr_jax as cj
-from cdpr_jax import status
-from cdpr_jax import workspace as ws
-from cdpr_jax.statics import direct_geometry, inverse_geometry
+from cdpr_jax.accuracy import maps as ws
+from cdpr_jax.core import status
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reproduce_dynamics import cell, fmt  # noqa: E402  (the same table formatting as the dynamics tables)

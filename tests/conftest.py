@@ -18,7 +18,7 @@ import pytest
 
 import cdpr_jax  # noqa: F401  (first: float64 on, persistent compilation cache set before JAX loads)
 from cdpr_jax import Pulley, Robot
-from cdpr_jax.trajectory import Helix
+from cdpr_jax.model.trajectory import Helix
 
 ILLUSTRATIVE_EXITS = np.array([(0.0, 50.0, 50.0), (0.0, -50.0, 50.0), (86.60, 0.0, 50.0)])
 E_NOM = 102.2e9
@@ -96,7 +96,7 @@ def E_nom(am15):
 @pytest.fixture(scope="session")
 def ebox(am15):
     """The modulus box `E_nom (1 +- REL)` (4 parameters, 16 vertices)."""
-    from cdpr_jax import uncertainty as unc
+    from cdpr_jax.uncertainty.box import box as unc
 
     return unc.modulus_box(am15, REL)
 
@@ -120,8 +120,8 @@ def reference(am15):
     import jax
 
     from cdpr_jax import batch
+    from cdpr_jax.core.solvers import MAPS
     from cdpr_jax.engine import SMALL
-    from cdpr_jax.solvers import MAPS
 
     def call(p_ini, E, *, robot=None, strategy=MAPS, cap=SMALL):
         E = np.atleast_2d(np.asarray(E, dtype=float))

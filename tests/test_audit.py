@@ -22,13 +22,13 @@ import numpy as np
 import pytest
 
 import cdpr_jax as cj
-from cdpr_jax import calibration
-from cdpr_jax import statics as st
 from cdpr_jax.batch import direct_batch, inverse_batch
+from cdpr_jax.beyond import calibration
 from cdpr_jax.cli import main
 from cdpr_jax.cli.calibrate import read_measurements
-from cdpr_jax.solvers import Newton
-from cdpr_jax.status import Status
+from cdpr_jax.core.solvers import Newton
+from cdpr_jax.core.status import Status
+from cdpr_jax.statics.equilibrium import equilibrium as st
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 

@@ -20,10 +20,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cdpr_jax import Pulley, statics
+from cdpr_jax import Pulley
 from cdpr_jax.batch import direct_batch, inverse_batch
 from cdpr_jax.cli import main
-from cdpr_jax.status import Status
+from cdpr_jax.core.status import Status
+from cdpr_jax.statics.equilibrium import equilibrium as statics
 
 # ------------------------------------------------------------------------------------ the Python API
 
@@ -158,7 +159,7 @@ def test_cli_worst_case_reports_failed_checks_and_writes_nulls(monkeypatch, caps
     """The worst-case command on a result whose nominal solve did not converge and whose every search solve
     failed (values NaN and -inf, as `search.pose_accuracy` returns them): exit 1, each failed check named on
     stderr, `null` in the JSON (it used to stop with "Out of range float values are not JSON compliant")."""
-    from cdpr_jax import search
+    from cdpr_jax.accuracy import search
 
     nan3 = np.full(3, np.nan)
     fake = {
@@ -205,8 +206,9 @@ def test_cli_statics_not_converged_writes_nulls(capsys):
 def test_simulate_batch_refuses_bad_moduli_before_jit(robot, short_helix):
     """`simulate_batch` replaces moduli inside the vmap (`tree_at`, which the robot's own check does not
     see): its `params` are checked first."""
+    from cdpr_jax.dynamics.ode.ode import simulate_batch
+
     from cdpr_jax.cable.tension import LAWS
-    from cdpr_jax.dynamics import simulate_batch
 
     for bad in (np.array([1e11, -1e11]), np.array([1e11, np.nan])):
         with pytest.raises(ValueError, match=r"params\['E'\]: must be > 0 and finite"):

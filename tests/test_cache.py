@@ -41,7 +41,7 @@ def _env(**extra):
 
 
 def test_second_process_compiles_nothing(tmp_path):
-    from cdpr_jax.cache import cache_dir
+    from cdpr_jax.engine.cache import cache_dir
 
     cache = cache_dir() or tmp_path / "cache"
     env = _env(CDPR_JAX_CACHE_DIR=str(cache))
@@ -76,7 +76,7 @@ def test_default_is_per_user(tmp_path):
 
 
 def test_jax_imported_first_still_configured():
-    code = ("import jax; import cdpr_jax; import cdpr_jax.statics; "
+    code = ("import jax; import cdpr_jax; import cdpr_jax.statics.equilibrium; "
             "print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir is not None)")
     out = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "True"]

@@ -1,4 +1,4 @@
-"""Calibration (`cdpr_jax.calibration`, `cdpr-jax calibrate`): synthetic measurements from the batched
+"""Calibration (`cdpr_jax.beyond.calibration`, `cdpr-jax calibrate`): synthetic measurements from the batched
 direct model (`batch.direct_batch`) of a robot whose moduli and exits are known and differ from the
 nominal ones. Without noise the fit recovers them to round-off; with noise the reported standard
 deviations cover the truth at the stated rate over many seeds (and match the spread of the estimates);
@@ -15,13 +15,14 @@ import json
 
 import numpy as np
 import pytest
+from cdpr_jax.uncertainty.box.box import Box
 
-from cdpr_jax import Status, calibration, load_robot
+from cdpr_jax import Status, load_robot
 from cdpr_jax.batch import direct_batch, inverse_batch
+from cdpr_jax.beyond import calibration
 from cdpr_jax.cli import main
 from cdpr_jax.cli.calibrate import candidate_grid, read_measurements, write_measurements
-from cdpr_jax.solvers import ROBUST
-from cdpr_jax.uncertainty import Box
+from cdpr_jax.core.solvers import ROBUST
 
 PARAMS = ("E", "exits")
 N = 12

@@ -13,7 +13,7 @@ import pytest
 import cdpr_jax
 from cdpr_jax import cli
 from cdpr_jax.cli import build_parser, main
-from cdpr_jax.robot_file import load_robot
+from cdpr_jax.model.robot_file import load_robot
 
 KEYS = {"robot", "law", "E_pa", "T0_N", "max_error_mm", "max_elongation_mm", "min_tension_N", "slack",
         "natural_frequency_hz", "solver"}
@@ -158,8 +158,8 @@ def test_unreachable_trapezoid_is_flagged_not_ok(tmp_path):
     d = tomllib.loads(resources.files("cdpr_jax").joinpath("presets/illustrative3.toml").read_text())
     d["trajectory"]["trapezoid"]["t_move_s"] = 40.0
     import cdpr_jax as cj
-    from cdpr_jax.robot_file import load_robot_dict
-    from cdpr_jax.trajectory import from_spec
+    from cdpr_jax.model.robot_file import load_robot_dict
+    from cdpr_jax.model.trajectory import from_spec
 
     spec = load_robot_dict(d)
     traj = from_spec("trapezoid", spec.trajectories["trapezoid"])
@@ -173,8 +173,9 @@ COMMANDS = tuple(cli.HANDLERS)
 
 
 def test_help_and_argument_errors_import_no_jax():
-    """Building the parser, every `--help`, `--version` and an argument error (exit status 2) stay on the
-    standard library: `cdpr-jax --help` does not pay for importing JAX."""
+    """Building the parser, every `--help`, `--version` and an argument error (exit status 2) import no
+    JAX, scipy or matplotlib (the subcommand modules own their options and import numpy only): `cdpr-jax
+    --help` does not pay for importing JAX."""
     script = f"""
 import sys
 from cdpr_jax.cli import build_parser, main
@@ -187,7 +188,7 @@ for argv, code in cases + [([c, "--help"], 0) for c in {COMMANDS!r}]:
         assert e.code == code, (argv, e.code)
     else:
         raise AssertionError(f"{{argv}} did not exit")
-heavy = [m for m in ("jax", "jaxlib", "numpy", "scipy", "matplotlib", "equinox") if m in sys.modules]
+heavy = [m for m in ("jax", "jaxlib", "scipy", "matplotlib", "equinox") if m in sys.modules]
 assert not heavy, heavy
 print("ok")
 """

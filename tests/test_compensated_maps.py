@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from cdpr_jax import engine
-from cdpr_jax import workspace as ws
+from cdpr_jax.accuracy import maps as ws
 from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch
 from cdpr_jax.cli import main
-from cdpr_jax.status import Status
+from cdpr_jax.core.status import Status
 
 CHUNK = engine.SMALL
 PLANE = dict(z=8.0, bounds=np.array([[-2.0, 2.0], [-2.0, 2.0], [8.0, 8.0]]), shape=(2, 2))

@@ -15,12 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from cdpr_jax.dynamics.ode.compensated_motion import Compensated
+from cdpr_jax.dynamics.ode.ode import simulate
 
 from cdpr_jax.cable.tension import LAWS, make_law
-from cdpr_jax.compensated_motion import Compensated
-from cdpr_jax.dynamics import simulate
-from cdpr_jax.status import Status
-from cdpr_jax.trajectory import Helix
+from cdpr_jax.core.status import Status
+from cdpr_jax.model.trajectory import Helix
 
 # a slow vertical rise of 10 m in 60 s from the illustrative robot's P1 (a helix of radius 0, quintic
 # timing): peak acceleration 0.016 m/s^2, far below the ~1 Hz natural frequencies: quasi-static
@@ -91,7 +91,7 @@ def test_inputs_reproduce_the_static_tensions_through_every_law(robot, helix):
 def test_inputs_of_a_four_cable_robot_make_p_d_an_equilibrium(am15):
     """More cables than DOF: the target is the minimum-norm distribution in the window; the elastic
     tensions at `p_d` then balance the weight there (checked in numpy), inside the window."""
-    from cdpr_jax.dynamics import static_equilibrium
+    from cdpr_jax.dynamics.ode.ode import static_equilibrium
 
     helix = Helix(R=1.5, pitch=0.5, beta0=0.0, beta1=0.0, beta2=3.0, t_sim=10.0,
                   coeffs=(0.0, 0.0, 0.0, 40.0, -60.0, 24.0))
@@ -199,8 +199,8 @@ def test_outputs_put_both_inputs_side_by_side(tmp_path, robot, slow_runs, helix_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from cdpr_jax.model.robot_file import load_robot
     from cdpr_jax.plotting.style import FigureOptions, drawn_counts
-    from cdpr_jax.robot_file import load_robot
     from cdpr_jax.studies.dynamics import Run, report_lines, write_outputs
 
     E, c = np.asarray(robot.E), np.zeros(3)

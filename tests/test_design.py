@@ -1,4 +1,4 @@
-"""`cdpr_jax.design`: the worst case over a region of poses as a function of design parameters, its
+"""`cdpr_jax.beyond.design`: the worst case over a region of poses as a function of design parameters, its
 gradient, and the projected-Adam optimisation, on `am15` and a region of three poses.
 
 The references are independent of `design`: the robot of a design is built here in numpy (winch heights,
@@ -18,9 +18,9 @@ import json
 import numpy as np
 import pytest
 
-from cdpr_jax import design as dz
 from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch
-from cdpr_jax.status import Status
+from cdpr_jax.beyond import design as dz
+from cdpr_jax.core.status import Status
 
 POSES = np.array([[0.0, 0.0, 5.0], [1.0, -1.0, 8.0], [-1.5, 1.5, 10.0]])
 NAMES = ("winch_z_shared", "area", "mass")
@@ -62,7 +62,7 @@ def space(am15):
 
 @pytest.fixture(scope="module")
 def box(am15):
-    from cdpr_jax.uncertainty import modulus_box
+    from cdpr_jax.uncertainty.box.box import modulus_box
 
     return modulus_box(am15, 0.3)
 
@@ -163,7 +163,7 @@ def test_space_validation(am15):
     assert float(v["cable_diameter"]) == pytest.approx(1e3 * np.sqrt(4 * 7.1675e-6 / np.pi))
     assert float(v["pretension_shared"]) == pytest.approx(510.0 / 10290.0)
     with pytest.raises(ValueError, match="moduli E only"):
-        from cdpr_jax.uncertainty import make_box
+        from cdpr_jax.uncertainty.box.box import make_box
 
         dz.objective(am15, sp, POSES, make_box(am15, {"mass": (190.0, 210.0)}))
 

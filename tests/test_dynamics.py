@@ -5,11 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.optimize import curve_fit
-
-import cdpr_jax  # noqa: F401  (float64 on)
-from cdpr_jax.cable.tension import make_law
-from cdpr_jax.dynamics import (
+from cdpr_jax.dynamics.ode.ode import (
     check_path,
     mechanical_energy,
     simulate,
@@ -17,8 +13,12 @@ from cdpr_jax.dynamics import (
     static_equilibrium,
     with_params,
 )
-from cdpr_jax.kinematics import cable_lengths, forward_kinematics
-from cdpr_jax.trajectory import SampledPath, Stationary, Trapezoid, UserTrajectory
+from scipy.optimize import curve_fit
+
+import cdpr_jax  # noqa: F401  (float64 on)
+from cdpr_jax.cable.tension import make_law
+from cdpr_jax.model.kinematics import cable_lengths, forward_kinematics
+from cdpr_jax.model.trajectory import SampledPath, Stationary, Trapezoid, UserTrajectory
 
 S3 = 50.0 * np.sqrt(3.0)
 EQUILATERAL_EXITS = np.array([(0.0, 50.0, 50.0), (0.0, -50.0, 50.0), (S3, 0.0, 50.0)])

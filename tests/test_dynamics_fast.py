@@ -15,10 +15,7 @@ import jax.numpy as jnp
 import mpmath
 import numpy as np
 import pytest
-
-import cdpr_jax  # noqa: F401  (float64 on)
-from cdpr_jax.cable.tension import LOG_SERIES_MAX, log_ratio, make_law
-from cdpr_jax.dynamics import (
+from cdpr_jax.dynamics.ode.ode import (
     DOPRI5,
     FAST,
     point_acceleration,
@@ -27,8 +24,11 @@ from cdpr_jax.dynamics import (
     simulate_batch,
     static_equilibrium,
 )
-from cdpr_jax.explicit_rk import FusedRK, fused_rk
-from cdpr_jax.trajectory import Stationary, Trapezoid
+
+import cdpr_jax  # noqa: F401  (float64 on)
+from cdpr_jax.cable.tension import LOG_SERIES_MAX, log_ratio, make_law
+from cdpr_jax.core.explicit_rk import FusedRK, fused_rk
+from cdpr_jax.model.trajectory import Stationary, Trapezoid
 
 P1 = np.array([28.86, 0.0, 5.0])
 
@@ -182,8 +182,8 @@ def test_two_host_devices_equal_one():
         import jax, jax.numpy as jnp
         from conftest import build_robot
         from cdpr_jax.cable.tension import make_law
-        from cdpr_jax.dynamics import simulate_batch
-        from cdpr_jax.trajectory import Helix
+        from cdpr_jax.dynamics.ode.ode import simulate_batch
+        from cdpr_jax.model.trajectory import Helix
         assert len(jax.devices()) == 2
         helix = Helix(R=0.5, pitch=0.05, beta0=28.36, beta1=0.0, beta2=5.0, t_sim=5.0,
                       coeffs=(0.0, 0.0, 0.0, 20 * np.pi, -30 * np.pi, 12 * np.pi))

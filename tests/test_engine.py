@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from cdpr_jax import engine
-from cdpr_jax.solvers import Dogleg, Newton, Retry
-from cdpr_jax.status import Status
+from cdpr_jax.core.solvers import Dogleg, Newton, Retry
+from cdpr_jax.core.status import Status
 
 FAST, ROBUST = Newton(max_steps=3), Dogleg(max_steps=60)
 

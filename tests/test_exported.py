@@ -1,4 +1,4 @@
-"""`cdpr_jax.exported.Exported`: a program exported once is called by a later instance (a new process)
+"""`cdpr_jax.engine.exported.Exported`: a program exported once is called by a later instance (a new process)
 without tracing the Python function again, gives the same numbers, and is keyed by all it depends on."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cdpr_jax import exported
-from cdpr_jax.solvers import Dogleg, Newton
+from cdpr_jax.core.solvers import Dogleg, Newton
+from cdpr_jax.engine import exported
 
 
 @pytest.fixture

@@ -13,13 +13,13 @@ import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from cdpr_jax.dynamics.ode.ode import SimulationResult  # noqa: E402
 from matplotlib.layout_engine import ConstrainedLayoutEngine  # noqa: E402
 
 import cdpr_jax  # noqa: E402, F401  (float64 on)
-from cdpr_jax.dynamics import SimulationResult  # noqa: E402
+from cdpr_jax.model.robot_file import load_robot  # noqa: E402
 from cdpr_jax.plotting import FigureOptions, dynamics_figures  # noqa: E402
 from cdpr_jax.plotting.dynamics import dynamics_figure_objects, panel_counts  # noqa: E402
-from cdpr_jax.robot_file import load_robot  # noqa: E402
 from cdpr_jax.studies.dynamics import Run, slack_intervals, write_outputs  # noqa: E402
 
 STEMS = ("cables", "tracking_error", "natural_frequencies", "trajectory")

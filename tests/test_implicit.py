@@ -1,4 +1,4 @@
-"""The implicit adjoint of the direct model through the block-arrow Jacobian (`cdpr_jax.implicit`, wired
+"""The implicit adjoint of the direct model through the block-arrow Jacobian (`cdpr_jax.core.implicit`, wired
 into `statics.direct_geometry`).
 
 References, independent of the rule under test: the implicit function theorem with dense matrices (what
@@ -16,11 +16,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cdpr_jax import batch, implicit, statics
-from cdpr_jax import uncertainty as unc
-from cdpr_jax.block_arrow import BlockArrow
-from cdpr_jax.solvers import ONE
-from cdpr_jax.status import Status
+from cdpr_jax import batch
+from cdpr_jax.core import implicit
+from cdpr_jax.core.block_arrow import BlockArrow
+from cdpr_jax.core.solvers import ONE
+from cdpr_jax.core.status import Status
+from cdpr_jax.statics.equilibrium import equilibrium as statics
+from cdpr_jax.uncertainty.box import box as unc
 
 POSE = (1.0, -1.0, 8.0)
 POSES = [POSE, (2.0, 1.0, 11.0), (-3.0, 2.0, 5.0)]

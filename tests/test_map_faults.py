@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 from cdpr_jax import engine
-from cdpr_jax import workspace as ws
+from cdpr_jax.accuracy import maps as ws
 from cdpr_jax.cli import main
-from cdpr_jax.cli.common import json_safe
+from cdpr_jax.studies.report import json_safe
 
 CHUNK = engine.SMALL
 

@@ -1,4 +1,4 @@
-"""Universal-joint pulley geometry (`cdpr_jax.pulley`) against independent constructions.
+"""Universal-joint pulley geometry (`cdpr_jax.model.pulley`) against independent constructions.
 
 References (numpy only): tangent points as the intersection of the sheave with the Thales circle on `HQ`,
 polar angles of the contact points taken modulo 2 pi, the moment about `A_i` summed force by force, its
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import cdpr_jax
-from cdpr_jax import pulley as pl
+from cdpr_jax.model import pulley as pl
 
 tangent_exit = jax.jit(jax.vmap(lambda H, r, Q: pl.tangent_from(H, r, Q, True)))
 tangent_entry = jax.jit(jax.vmap(lambda H, r, Q: pl.tangent_from(H, r, Q, False)))

@@ -13,7 +13,7 @@ import pytest
 
 import cdpr_jax  # noqa: F401  (float64 on)
 from cdpr_jax import Robot
-from cdpr_jax.robot_file import (
+from cdpr_jax.model.robot_file import (
     RobotFileError,
     RobotSpec,
     build_robot,
@@ -793,7 +793,7 @@ def test_load_robot_dict_is_the_composition_of_the_steps(name):
 def test_write_robot_round_trip(name, tmp_path):
     """`write_robot` then `load_robot` gives back every leaf bit for bit (float64 repr), the trajectories,
     the static fields, and the added provenance; a changed leaf (as calibration writes) survives too."""
-    from cdpr_jax.robot_file import write_robot
+    from cdpr_jax.model.robot_file import write_robot
 
     spec = load_robot(name)
     changed = spec.robot.with_modulus(np.asarray(spec.robot.E) * (1 + 1e-3 * np.arange(spec.robot.n_cables)))
@@ -809,7 +809,7 @@ def test_write_robot_round_trip(name, tmp_path):
 
 
 def test_write_robot_refuses_a_batch_of_robots(tmp_path):
-    from cdpr_jax.robot_file import write_robot
+    from cdpr_jax.model.robot_file import write_robot
 
     r = load_robot("illustrative3").robot
     batch = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), r)

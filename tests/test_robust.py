@@ -1,4 +1,5 @@
-"""Robust compensation (`cdpr_jax.robust`): the lengths that minimise the worst case over the modulus box.
+"""Robust compensation (`cdpr_jax.uncertainty.robust`): the lengths that minimise the worst case over the
+modulus box.
 
 Every worst case here is recomputed independently: the batched direct model (`batch.direct_batch`, from
 the rigid inverse model's start, Newton then Dogleg) at every vertex of the box, the vertices written in
@@ -16,12 +17,12 @@ import itertools
 import jax
 import numpy as np
 import pytest
+from cdpr_jax.statics.equilibrium.equilibrium import inverse_geometry
+from cdpr_jax.uncertainty.box.robust import envelope_gradient, vertex_solves
 
 from cdpr_jax import Status
-from cdpr_jax import uncertainty as unc
 from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
-from cdpr_jax.robust import envelope_gradient, vertex_solves
-from cdpr_jax.statics import inverse_geometry
+from cdpr_jax.uncertainty.box import box as unc
 
 P = np.array([28.86, 0.0, 5.0])  # the 3-cable robot's P1
 REL = 0.3

@@ -1,4 +1,5 @@
-"""Statics (`cdpr_jax.statics`): the inverse geometric model and the direct geometrico-catenary model.
+"""Statics (`cdpr_jax.statics.equilibrium`): the inverse geometric model and the direct geometrico-catenary
+model.
 
 References, all independent of the code under test: the numpy/scipy re-implementation of the same model in
 `benchmarks/scipy_statics.py` (`scipy.optimize.root`), geometric identities recomputed in numpy from the
@@ -24,10 +25,10 @@ from scipy.integrate import quad
 from scipy.optimize import linprog
 
 import cdpr_jax
-from cdpr_jax import statics as st
-from cdpr_jax import status
-from cdpr_jax.solvers import ONE, Dogleg, Newton, NewtonThenDogleg
-from cdpr_jax.status import Status
+from cdpr_jax.core import status
+from cdpr_jax.core.solvers import ONE, Dogleg, Newton, NewtonThenDogleg
+from cdpr_jax.core.status import Status
+from cdpr_jax.statics.equilibrium import equilibrium as st
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("scipy_statics", ROOT / "benchmarks" / "scipy_statics.py")

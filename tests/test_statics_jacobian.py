@@ -1,5 +1,5 @@
 """The closed-form residual and block-arrow Jacobian of the direct model (`statics.block_jacobian`,
-`cdpr_jax.statics_jacobian`, `catenary.span_jacobian`) against forward mode: `statics.block_jacobian_forward`
+`cdpr_jax.statics.jacobian`, `catenary.span_jacobian`) against forward mode: `statics.block_jacobian_forward`
 and the dense `jax.jacfwd` of `statics.residual`, at perturbed rigid starts of every segment kind (universal
 and point pulleys; elastic, rigid (`dead_rigid` and `"rigid"`) and no dead length; taut and slack spans)."""
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from cdpr_jax import batch
-from cdpr_jax import statics as st
 from cdpr_jax.cable.catenary import span, span_jacobian
+from cdpr_jax.statics.equilibrium import equilibrium as st
 
 TOL = 1e-10  # per row, relative to the row's largest entry
 

@@ -1,4 +1,4 @@
-"""The one status type (`cdpr_jax.status`): codes, labels, messages, helpers and the retry rule."""
+"""The one status type (`cdpr_jax.core.status`): codes, labels, messages, helpers and the retry rule."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cdpr_jax import status as st
-from cdpr_jax.status import Status
+from cdpr_jax.core import status as st
+from cdpr_jax.core.status import Status
 
 CODES = {"not_computed": -1, "converged": 0, "not_converged": 1, "slack": 2, "tension_window": 3,
          "pulley_limit": 4, "outside_frame": 5}

@@ -1,4 +1,5 @@
-"""Parameter uncertainty (`cdpr_jax.uncertainty`, `cdpr_jax.search`; acc. Sec. 2.2.3-2.3, Eq. 21-25).
+"""Parameter uncertainty (`cdpr_jax.uncertainty.box`, `cdpr_jax.accuracy.search`; acc. Sec. 2.2.3-2.3, Eq.
+21-25).
 
 References, all independent of the code under test: the direct model solved by `batch.direct_batch` (the
 conftest's `reference`) on robots whose `E` / `mass` are written here in numpy (never through
@@ -25,11 +26,13 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, Delaunay
 
-from cdpr_jax import batch, search, statics
-from cdpr_jax import uncertainty as unc
+from cdpr_jax import batch
+from cdpr_jax.accuracy import search
+from cdpr_jax.core.solvers import MAPS, Newton, Retry
+from cdpr_jax.core.status import Status
 from cdpr_jax.engine import SMALL, retry_call
-from cdpr_jax.solvers import MAPS, Newton, Retry
-from cdpr_jax.status import Status
+from cdpr_jax.statics.equilibrium import equilibrium as statics
+from cdpr_jax.uncertainty.box import box as unc
 
 REL = 0.3  # acc. Eq. 23 (the conftest's `ebox`)
 POSE_A = (1.0, -1.0, 8.0)  # the pose of the full `pose_accuracy` run

@@ -1,4 +1,4 @@
-"""Workspace maps (`cdpr_jax.workspace`): pose grids, the statics map against per-pose calls, chunking and
+"""Workspace maps (`cdpr_jax.accuracy.maps`): pose grids, the statics map against per-pose calls, chunking and
 resume, sharding over devices, summaries, the worst-case map against vertex enumeration, and the `statics`
 / `map` CLI.
 
@@ -16,15 +16,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry, inverse_geometry
 
 import cdpr_jax as cj
 from cdpr_jax import engine
-from cdpr_jax import uncertainty as unc
-from cdpr_jax import workspace as ws
+from cdpr_jax.accuracy import maps as ws
 from cdpr_jax.cli import main
-from cdpr_jax.solvers import NewtonThenDogleg
-from cdpr_jax.statics import direct_geometry, inverse_geometry
-from cdpr_jax.status import Status
+from cdpr_jax.core.solvers import NewtonThenDogleg
+from cdpr_jax.core.status import Status
+from cdpr_jax.uncertainty.box import box as unc
 
 ROOT = Path(__file__).resolve().parents[1]
 CHUNK = engine.SMALL
@@ -246,7 +246,8 @@ def test_sharded_equals_unsharded(full, grid, tmp_path):
         import os, sys
         os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
         import cdpr_jax as cj, jax, numpy as np
-        from cdpr_jax import engine, workspace as ws
+        from cdpr_jax import engine
+        from cdpr_jax.accuracy import maps as ws
         assert jax.device_count() == 4 and engine.batch_sharding() is not None
         rob = cj.load_robot("am15").robot
         res = ws.statics_map(rob, np.load(sys.argv[1]), chunk=int(sys.argv[3]), progress=False)

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-AreaKind = Literal["metallic", "apparent"]  # same names as `cdpr_jax.robot.AREA_KINDS`
+AreaKind = Literal["metallic", "apparent"]  # same names as `cdpr_jax.model.robot.AREA_KINDS`
 
 # ----------------------------------------------------------------------------------------- validation
 

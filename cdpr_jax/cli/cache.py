@@ -3,24 +3,25 @@
 `info` lists the package's exported programs (name, rows per call, size, trace and compile seconds of the
 process that made them, the solver settings they were made for) and a summary of JAX's compiled programs
 by name; `--json` prints every entry. `clear` removes everything (always safe: a later run compiles
-again). The parser part (`add_parser`) uses the standard library only, as the rest of the parser.
+again).
 """
 
 from __future__ import annotations
 
 import argparse
 
+HELP = "list (info) or empty (clear) the persistent compilation cache"
+"""The one-line help of `cdpr-jax cache` (also its description)."""
 
-def add_parser(command) -> argparse.ArgumentParser:
-    """The `cache` subcommand, from the parser's `command(name, help)` factory."""
-    c = command("cache", "list (info) or empty (clear) the persistent compilation cache")
-    c.add_argument("action", choices=["info", "clear"], help="info: list the programs; clear: remove them")
-    c.add_argument("--json", action="store_true", help="info: every entry as JSON")
-    return c
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax cache`."""
+    p.add_argument("action", choices=["info", "clear"], help="info: list the programs; clear: remove them")
+    p.add_argument("--json", action="store_true", help="info: every entry as JSON")
 
 
 def handle(args) -> int:
-    from .. import cache
+    from ..engine import cache
     from .common import json_text
 
     path = cache.cache_dir()

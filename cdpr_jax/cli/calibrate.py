@@ -16,6 +16,7 @@ failed check (exit 1); unidentifiable parameters are a warning.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import math
 import sys
@@ -23,16 +24,83 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import status
-from .common import (
-    box_from_args,
-    check,
-    json_text,
-    parse_floats,
-    problem,
-    report_failures,
-    robot_from_args,
-)
+from ..core import status
+from .common import box_from_args, check, json_text, parse_floats, problem, report_failures, robot_from_args
+from .options import modulus_box_args, statics_args
+
+HELP = ("identify the moduli (and optionally exits, winch exits, mass, pulley centre of gravity) from "
+        "measured (cable lengths, platform position) pairs by least squares through the direct model")
+"""The one-line help of `cdpr-jax calibrate` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax calibrate` (no JAX: `--help` does not import it)."""
+    statics_args(p)
+    p.add_argument(
+        "--data",
+        default=None,
+        metavar="F.csv",
+        help="measurements: a CSV with a header row L1,...,Lm,x,y,z (m), one measurement a row (required "
+        "unless --suggest)",
+    )
+    p.add_argument(
+        "--params",
+        default="E",
+        metavar="NAME[,NAME..]",
+        help="parameters to identify: E, exits, winch_exits, mass, pulley_cog",
+    )
+    p.add_argument(
+        "--noise-mm",
+        type=float,
+        default=None,
+        help="known measurement noise per coordinate (mm) for the covariance (default: estimated from the "
+        "residuals)",
+    )
+    p.add_argument(
+        "--suggest",
+        type=int,
+        default=None,
+        metavar="N",
+        help="also choose the N poses that best determine the parameters (greedy D-optimal) among the "
+        "--candidates grid (default: off)",
+    )
+    p.add_argument(
+        "--candidates",
+        default="5,5,5",
+        metavar="NX,NY,NZ",
+        help="--suggest: candidate poses at the cell centres of this grid over the robot's frame",
+    )
+    p.add_argument(
+        "--plan-csv",
+        default=None,
+        metavar="OUT.csv",
+        help="--suggest: write the suggested poses as a measurement CSV (commanded lengths; x,y,z the "
+        "nominal model's prediction, to be replaced by the measured positions)",
+    )
+    p.add_argument(
+        "--accuracy-at",
+        action="append",
+        default=[],
+        metavar="X,Y,Z",
+        help="also the worst case and delta p at this pose (repeatable) before (the --rel/--E-bounds box) "
+        "and after calibration (E +- --k-sigma std inside it) (default: none)",
+    )
+    modulus_box_args(p)
+    p.add_argument("--k-sigma", type=float, default=2.0, help="--accuracy-at: the calibrated box E +- k std")
+    p.add_argument(
+        "--compensated",
+        action="store_true",
+        help="--accuracy-at: command each robot's compensated lengths (as compensate) instead of the rigid "
+        "inverse model's, so that only the uncertainty over its box is left",
+    )
+    p.add_argument(
+        "--reject-outliers",
+        action="store_true",
+        help="fit again without the measurements whose residuals exceed 5 robust standard deviations "
+        "(trimmed least squares, until none is left); without it they are only flagged (a warning)",
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the calibrated robot file")
 
 _JSON_UNITS = {"E": "pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m"}
 """The JSON key suffix of each parameter (`E_pa`, `exits_m`, ...)."""
@@ -93,7 +161,7 @@ def write_measurements(path, lengths, positions) -> Path:
 
 
 def _params(text: str) -> tuple[str, ...]:
-    from ..calibration import check_params
+    from ..beyond.calibration import check_params
 
     return check_params([t.strip() for t in text.split(",") if t.strip()])
 
@@ -108,7 +176,7 @@ def candidate_grid(robot, counts) -> np.ndarray:
 def _suggest(robot, params, args) -> dict:
     """`--suggest N` over the `--candidates` grid: the chosen poses, their commanded lengths and the
     nominal model's predicted positions (the plan's CSV, to be replaced by the measured ones)."""
-    from ..calibration import design_experiment
+    from ..beyond.calibration import design_experiment
 
     counts = [int(v) for v in parse_floats(args.candidates, "--candidates", 3)]
     if any(c < 1 or c != v for c, v in zip(counts, parse_floats(args.candidates, "--candidates", 3),
@@ -152,7 +220,7 @@ def _report(robot, cal, n: int) -> dict:
 
 
 def _before_after(robot, cal, args) -> dict:
-    from ..calibration import accuracy_before_after
+    from ..beyond.calibration import accuracy_before_after
 
     points = {}
     for i, text in enumerate(args.accuracy_at, start=1):
@@ -175,8 +243,8 @@ def _before_after(robot, cal, args) -> dict:
 def _write(args, spec, robot, cal, rep: dict, n: int) -> dict | None:
     """`--write-robot`: the calibrated robot file, only from a converged fit that determined every
     parameter (else a failed check: an arbitrary value must not land in a robot file)."""
-    from ..calibration import calibrated_robot
-    from ..robot_file import write_robot
+    from ..beyond.calibration import calibrated_robot
+    from ..model.robot_file import write_robot
 
     why = None
     if not status.is_ok(int(cal.status)):
@@ -195,7 +263,7 @@ def _write(args, spec, robot, cal, rep: dict, n: int) -> dict | None:
 def _outlier_check(cal, rejected, rep: dict) -> dict | None:
     """The measurements whose residuals stand out (`calibration.outliers`): a warning naming their rows
     (1-based, as in the CSV after its header) and residuals; with `--reject-outliers`, the ones left out."""
-    from ..calibration import OUTLIER_K, outliers
+    from ..beyond.calibration import OUTLIER_K, outliers
 
     r = 1e3 * np.linalg.norm(np.asarray(cal.residuals), axis=1)
     if rejected is not None:
@@ -217,7 +285,7 @@ def _outlier_check(cal, rejected, rep: dict) -> dict | None:
 
 
 def handle(args) -> int:
-    from ..calibration import calibrate, calibrate_robust, labels
+    from ..beyond.calibration import calibrate, calibrate_robust, labels
 
     spec, robot, E = robot_from_args(args)
     if E is not None:

@@ -16,9 +16,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..studies.report import json_text  # noqa: F401 (the handlers print JSON through it)
+
 if TYPE_CHECKING:
-    from ..robot import Robot
-    from ..robot_file import RobotSpec
+    from ..model.robot import Robot
+    from ..model.robot_file import RobotSpec
 
 ERRORS = (ValueError, OSError)
 """What a handler raises for bad input (`RobotFileError` is a `ValueError`): one line, exit status 2."""
@@ -55,7 +57,7 @@ def parse_floats(text: str, name: str, n: int | tuple[int, ...] | None = None) -
 
 def robot_from_args(args) -> tuple[RobotSpec, Robot, np.ndarray | None]:
     """The robot with the `--dead-length` override and the `--E` moduli (validated)."""
-    from ..robot_file import load_robot
+    from ..model.robot_file import load_robot
 
     spec = load_robot(args.robot)
     robot = spec.robot
@@ -105,7 +107,7 @@ def pose_robot_box(args):
 def box_from_args(robot: Robot, args, text: str | None = None):
     """The modulus box: `text` (or `args.bounds_E`, `--E-bounds`) as `EMIN,EMAX` in Pa, else
     `E_nom +- args.rel`."""
-    from ..uncertainty import make_box, modulus_box
+    from ..uncertainty.box import make_box, modulus_box
 
     text = text if text is not None else getattr(args, "bounds_E", None)
     if text is not None:
@@ -120,26 +122,6 @@ def box_from_args(robot: Robot, args, text: str | None = None):
     return modulus_box(robot, args.rel)
 
 
-def json_safe(obj):
-    """`obj` with every non-finite float as None (JSON null) and numpy scalars and arrays as Python's."""
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def json_text(obj) -> str:
-    """Standard JSON for `obj`, `null` where a number is NaN or infinite (never `NaN` / `Infinity`)."""
-    return json.dumps(json_safe(obj), indent=2, allow_nan=False)
-
-
 NO_ANSWER = ("not_converged", "not_computed")
 """The statuses that leave no answer: the solver did not converge, or the model was not computed (the
 inverse model found no tensions in the window). Every other failed check (the platform outside the frame,
@@ -152,7 +134,7 @@ def check(model: str, code, *, warn: bool = True) -> dict | None:
     The package's one exit-code rule (`docs/cli.md`): `severity` is "error" where there is no answer
     (`NO_ANSWER`, or any failed check with `warn=False`: the inverse model at a pose it finds inaccessible
     has no tensions), else "warning" (the answer exists and its status says what is wrong with it)."""
-    from .. import status
+    from ..core import status
 
     if status.is_ok(int(code)):
         return None
@@ -188,7 +170,7 @@ def figure_options(args):
 def out_dir(args, command: str) -> Path:
     """`--out`, else the command's default output directory (`cli.DEFAULT_OUT`), checked before anything
     runs: a path that exists and is not a directory is bad input (exit 2), not an error after the work."""
-    from . import DEFAULT_OUT
+    from .options import DEFAULT_OUT
 
     path = Path(args.out if args.out is not None else DEFAULT_OUT[command])
     if path.exists() and not path.is_dir():

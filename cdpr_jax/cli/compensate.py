@@ -12,17 +12,38 @@ stderr and the exit status is 1; JSON has `null` for every number that is not fi
 
 from __future__ import annotations
 
+import argparse
+
 import numpy as np
 
-from .. import status
+from ..core import status
 from .common import check, json_text, pose_robot_box, report_failures
+from .options import modulus_box_args, statics_args
+
+HELP = ("compensated cable lengths at one pose (the elasto-geometrico-catenary inverse model) and the "
+        "worst-case error that remains over a modulus box")
+"""The one-line help of `cdpr-jax compensate` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax compensate` (no JAX: `--help` does not import it)."""
+    statics_args(p)
+    p.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_d (m)")
+    modulus_box_args(p)
+    p.add_argument(
+        "--robust",
+        action="store_true",
+        help="also the robust compensation: the lengths that minimise the worst case over the modulus box "
+        "(not only the nominal moduli's), and what it gains over the nominal compensation",
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 def handle(args) -> int:
     import jax
 
+    from ..accuracy.search import pose_accuracy
     from ..batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
-    from ..search import pose_accuracy
 
     robot, p_d, box = pose_robot_box(args)
     c = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], compensate_batch(robot, p_d[None]))

@@ -13,12 +13,62 @@ verification pose that is not accessible after is printed on stderr and the exit
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
 
-from .. import status
+from ..core import status
 from .common import box_from_args, check, json_text, parse_floats, problem, report_failures, robot_from_args
+from .options import modulus_box_args, statics_args
+
+HELP = ("optimise design parameters (exits, winch exit heights, cable area, mass, pretension) for the "
+        "worst-case error over a region of poses, by gradients through the direct model")
+"""The one-line help of `cdpr-jax design` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax design` (no JAX: `--help` does not import it)."""
+    statics_args(p)
+    p.add_argument("--vary", required=True, metavar="NAME[,NAME..]", help="design parameters to vary")
+    p.add_argument(
+        "--region", required=True, metavar="X0,X1,Y0,Y1,Z0,Z1", help="box of poses (m) the objective covers"
+    )
+    modulus_box_args(p)
+    p.add_argument("--grid", default="3,3,3", metavar="NX,NY,NZ", help="poses of the region per axis")
+    p.add_argument(
+        "--verify-grid",
+        default=None,
+        metavar="NX,NY,NZ",
+        help="the denser grid of the region on which the worst-case search checks the design before and "
+        "after (default: 2 n - 1 per axis of --grid)",
+    )
+    p.add_argument(
+        "--objective",
+        choices=["max", "pnorm"],
+        default="max",
+        help="over the poses: the largest worst case, or the smooth p-norm (mean w^p)^(1/p)",
+    )
+    p.add_argument("--p", type=float, default=8.0, help="the p-norm's exponent (with --objective pnorm)")
+    p.add_argument(
+        "--uncompensated",
+        action="store_true",
+        help="command the rigid inverse model's lengths (the objective is Delta p_max) instead of the "
+        "compensated ones (the error left after compensation)",
+    )
+    p.add_argument("--steps", type=int, default=30, help="projected Adam steps")
+    p.add_argument(
+        "--learning-rate", type=float, default=0.1, help="Adam's step, a fraction of each parameter's range"
+    )
+    p.add_argument(
+        "--range",
+        action="append",
+        default=None,
+        metavar="NAME=LO,HI",
+        help="the allowed range of a varied parameter (repeat for several; default: the registry's)",
+    )
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the optimised robot file")
 
 
 def _counts(text: str, option: str) -> tuple[int, int, int]:
@@ -55,8 +105,8 @@ def _plain(params: dict) -> dict:
 
 
 def handle(args) -> int:
-    from .. import design
-    from ..workspace import box_grid
+    from ..accuracy.maps import box_grid
+    from ..beyond import design
 
     spec, robot, E = robot_from_args(args)
     if E is not None:
@@ -130,7 +180,7 @@ def handle(args) -> int:
                               severity="warning"))
     rep["failed_checks"] = checks
     if args.write_robot:
-        from ..robot_file import write_robot
+        from ..model.robot_file import write_robot
 
         how = (f"cdpr-jax design --vary {','.join(space.names)} --region {args.region} --objective "
                f"{rep['objective']}{' --uncompensated' if args.uncompensated else ''}: worst case "

@@ -20,7 +20,7 @@ writing, or a map too large for the memory.
 
 from __future__ import annotations
 
-import json
+import argparse
 import logging
 import math
 from pathlib import Path
@@ -31,16 +31,64 @@ import numpy as np
 from .common import (
     box_from_args,
     figure_options,
-    json_safe,
+    json_text,
     parse_floats,
     problem,
     report_failures,
     robot_from_args,
     use_agg,
 )
+from .options import DEFAULT_OUT, figure_args, modulus_box_args, statics_args
 
 if TYPE_CHECKING:
-    from ..robot import Robot
+    from ..model.robot import Robot
+
+
+HELP = "Delta p_n and the accessible static workspace over a grid"
+"""The one-line help of `cdpr-jax map` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax map` (no JAX: `--help` does not import it)."""
+    statics_args(p)
+    p.add_argument("--grid", required=True, metavar="NX,NY[,NZ]", help="grid points per axis")
+    p.add_argument(
+        "--bounds",
+        default=None,
+        metavar="X0,X1,Y0,Y1,Z0,Z1",
+        help="grid box (m) (default: the robot's frame)",
+    )
+    p.add_argument(
+        "--plane",
+        type=float,
+        default=None,
+        metavar="Z",
+        help="a horizontal plane at this height (m) (default: off, a 3-D grid)",
+    )
+    p.add_argument("--chunk", type=int, default=4096, help="poses per jitted call (and per saved chunk)")
+    p.add_argument(
+        "--worst-case",
+        action="store_true",
+        help="also Delta p_max and delta p over the modulus box (with --plane: Delta p_z min and max too)",
+    )
+    p.add_argument(
+        "--compensate",
+        action="store_true",
+        help="with --worst-case: also the worst case with the compensated cable lengths (the lengths that "
+        "put the platform at each pose under the nominal moduli, as `compensate`), beside the rigid inverse "
+        "model's: fields *_comp_mm, the compensation's check comp_residual_mm, its statistics in the "
+        "summary and figures of both side by side",
+    )
+    modulus_box_args(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    figure_args(p)
+    p.add_argument(
+        "--out",
+        default=DEFAULT_OUT["map"],
+        help="output directory (a map made there with the same arguments resumes)",
+    )
+
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +111,7 @@ def grid_counts(text: str, plane: bool) -> tuple[int, int, int]:
 
 def grid_box(robot: Robot, args) -> np.ndarray:
     """The grid box `[[x0, x1], [y0, y1], [z0, z1]]` from `--bounds` (default the frame) and `--plane`."""
-    from ..workspace import frame_bounds
+    from ..accuracy.maps import frame_bounds
 
     lo, hi = np.asarray(robot.frame_min), np.asarray(robot.frame_max)
     z = args.plane
@@ -90,7 +138,7 @@ def grid_box(robot: Robot, args) -> np.ndarray:
 def map_points(robot: Robot, args) -> tuple[np.ndarray, tuple[int, int, int], np.ndarray]:
     """The grid's poses, its shape and box, checked; refused (before the grid is built) where the map
     would not fit in memory."""
-    from ..workspace import box_grid, map_estimate
+    from ..accuracy.maps import box_grid, map_estimate
 
     shape = grid_counts(args.grid, args.plane is not None)
     bounds = grid_box(robot, args)
@@ -168,8 +216,8 @@ def _figures(out: Path, robot: Robot, res: dict, shape, worst_case: bool, option
 
 
 def handle(args) -> int:
+    from ..accuracy.maps import statics_map, summarise_map
     from ..engine import dir_lock, write_atomic
-    from ..workspace import statics_map, summarise_map
 
     use_agg()
     options = figure_options(args)
@@ -181,7 +229,7 @@ def handle(args) -> int:
     key = {"grid": list(shape), "bounds": bounds.tolist(), "command": "map"}
     with dir_lock(out):  # held until summary.json is written: one run writes the directory at a time
         if args.worst_case:
-            from ..workspace import worst_case_map
+            from ..accuracy.maps import worst_case_map
 
             box = box_from_args(robot, args, args.bounds_E)
             res = worst_case_map(
@@ -215,18 +263,18 @@ def handle(args) -> int:
             summary.update(summarise_fields(res, WORST_CASE_FIELDS))
         note = ""
         if args.compensate:
-            from ..workspace import summarise_compensation
+            from ..accuracy.maps import summarise_compensation
 
             summary.update(summarise_fields(res, COMPENSATED_FIELDS))
             summary["compensation"] = summarise_compensation(res)
             lo, hi = np.min(box.lo["E"]), np.max(box.hi["E"])
             note = f"dead length {robot.dead_length}, E in {lo / 1e9:.1f}..{hi / 1e9:.1f} GPa"
-        text = json.dumps(json_safe(summary), indent=2, allow_nan=False)  # before any file is written
+        text = json_text(summary)  # before any file is written
         write_atomic(out / "map.npz", lambda f: np.savez(f, shape=np.asarray(shape), bounds=bounds, **res))
         if not args.no_figures:
             figs = _figures(out, robot, res, shape, args.worst_case, options, note)
             summary["figures"] = [p.name for p in figs]
-            text = json.dumps(json_safe(summary), indent=2, allow_nan=False)
+            text = json_text(summary)
         write_atomic(out / "summary.json", text.encode())
     d = summary.get("dp_n_mm")
     print(

@@ -3,9 +3,19 @@ model and frame)."""
 
 from __future__ import annotations
 
+import argparse
+
+HELP = "list the built-in robot presets"
+"""The one-line help of `cdpr-jax robots` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax robots` (no JAX: `--help` does not import it)."""
+    p.add_argument("--json", action="store_true", help="print the presets as JSON")
+
 
 def handle(args) -> int:
-    from ..robot_file import list_presets
+    from ..model.robot_file import list_presets
 
     presets = list_presets()
     if not getattr(args, "json", False):
@@ -14,7 +24,7 @@ def handle(args) -> int:
         return 0
     import numpy as np
 
-    from ..robot_file import load_robot
+    from ..model.robot_file import load_robot
     from .common import json_text
 
     out = []

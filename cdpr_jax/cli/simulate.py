@@ -14,9 +14,82 @@ warning (the dynamics model has straight cables: that model's checks are the pat
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 from .common import figure_options, finish_dynamics, out_dir, use_agg
+from .options import DEFAULT_OUT, LAW_NAMES, figure_args
+
+HELP = "simulate tension laws on a robot along a trajectory"
+"""The one-line help of `cdpr-jax simulate` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax simulate` (no JAX: `--help` does not import it)."""
+    p.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--trajectory",
+        choices=["helix", "trapezoid"],
+        default=None,
+        help="trajectory of the robot file (default: its helix, else its first trajectory)",
+    )
+    g.add_argument(
+        "--trajectory-csv",
+        default=None,
+        metavar="PATH",
+        help="a trajectory from a CSV file with a header: columns t,x,y,z (platform positions, s and m) "
+        "or t,l1,...,lm (cable lengths, m) (default: off, the robot file's trajectory)",
+    )
+    p.add_argument(
+        "--law", nargs="+", default=["log"], metavar="LAW", help=f"one or more of {', '.join(LAW_NAMES)}"
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--E",
+        type=float,
+        default=None,
+        help="Young's modulus (Pa) on the robot's cable area (default: the robot file's modulus)",
+    )
+    g.add_argument(
+        "--E-dma",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="use E'(f) and c(f) from the DMA Table 1 at this frequency (default: off)",
+    )
+    p.add_argument(
+        "--damping-hz",
+        type=float,
+        default=2.0,
+        help="DMA frequency for c when log-damped is asked and the robot has no damping",
+    )
+    p.add_argument("--unilateral", action="store_true", help="cables cannot push: T = max(T, 0)")
+    p.add_argument(
+        "--compensate",
+        nargs="?",
+        const="dynamic",
+        default=None,
+        choices=["dynamic", "static"],
+        help="also run each law with compensated winch inputs and report both tracking errors: l_ref such "
+        "that the law's static tensions at p_d give the desired acceleration (dynamic, the default when "
+        "the option is given: inverse dynamics feedforward) or balance the weight only (static); also the "
+        "full catenary model's compensated lengths L_T along the path (default: off)",
+    )
+    p.add_argument(
+        "--compensate-E",
+        type=float,
+        default=None,
+        metavar="PA",
+        help="with --compensate: the modulus the compensation assumes (the simulation keeps the robot's or "
+        "--E's), to see the tracking error a modulus error leaves (default: the simulated modulus)",
+    )
+    p.add_argument("--n-out", type=int, default=501, help="number of output times")
+    p.add_argument("--rtol", type=float, default=1e-8, help="relative tolerance of the ODE solver")
+    p.add_argument("--atol", type=float, default=1e-10, help="absolute tolerance of the ODE solver")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    figure_args(p)
+    p.add_argument("--out", default=DEFAULT_OUT["simulate"], help="output directory")
 
 
 def handle(args) -> int:
@@ -27,7 +100,7 @@ def handle(args) -> int:
         raise ValueError(f"--law: unknown tension law(s) {unknown}; expected {list(LAWS)}")
     options = figure_options(args)
     use_agg()
-    from ..robot_file import load_robot
+    from ..model.robot_file import load_robot
     from ..studies.dynamics import run_laws, write_outputs
 
     out = out_dir(args, "simulate")

@@ -10,15 +10,28 @@ pose is a warning (exit 0: the accessible workspace is the inverse model's, acc.
 
 from __future__ import annotations
 
+import argparse
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import status
+from ..core import status
 from .common import check, check_inside, json_text, parse_floats, report_failures, robot_from_args
+from .options import statics_args
 
 if TYPE_CHECKING:
-    from ..robot import Robot
+    from ..model.robot import Robot
+
+
+HELP = "inverse and direct geometrico-catenary models at one pose"
+"""The one-line help of `cdpr-jax statics` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax statics` (no JAX: `--help` does not import it)."""
+    statics_args(p)
+    p.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 _UNITS = {"tension": "N", "tension_platform": "N"}

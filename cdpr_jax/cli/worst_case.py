@@ -9,12 +9,25 @@ direct models' tension window and pulley limit at an accessible pose, which are 
 
 from __future__ import annotations
 
+import argparse
 import math
 
 import numpy as np
 
-from .. import status
+from ..core import status
 from .common import check, json_text, pose_robot_box, problem, report_failures
+from .options import modulus_box_args, statics_args
+
+HELP = "worst-case error Delta p_max over a modulus box at one pose"
+"""The one-line help of `cdpr-jax worst-case` (also its description)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of `cdpr-jax worst-case` (no JAX: `--help` does not import it)."""
+    statics_args(p)
+    p.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    modulus_box_args(p)
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 def _finite(x: float) -> float:
@@ -24,7 +37,7 @@ def _finite(x: float) -> float:
 
 
 def handle(args) -> int:
-    from ..search import pose_accuracy
+    from ..accuracy.search import pose_accuracy
 
     robot, p_ini, box = pose_robot_box(args)
     r = pose_accuracy(robot, box, p_ini)

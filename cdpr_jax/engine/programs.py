@@ -1,7 +1,8 @@
 """The program catalogue: every compiled program of the package is declared here, once, by name.
 
 A program is a jitted, vmapped function of `(shared, rows)` (or of one problem) stored through
-`cdpr_jax.exported.Exported`: the first call with an argument structure exports and compiles it, a later
+`cdpr_jax.engine.exported.Exported`: the first call with an argument structure exports and compiles it, a
+later
 process loads it without tracing. Its key is the program's name and static settings (`static`: a solver
 object, search or least-squares settings), the structure of its arguments (the robot's structure, not its
 values: models pass `robot.for_programs()`, the one normalisation of a robot for compiled programs) and
@@ -18,7 +19,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 
-from ..exported import Exported
+from .exported import Exported
 
 CATALOGUE: dict[str, str] = {
     "inverse": "the inverse geometric model over rows of poses (acc. Sec. 2.1; `batch.inverse_batch`)",

@@ -7,9 +7,9 @@ Given a per-row solve (a jitted, vmapped function of shared arguments and a batc
    repeating a real row so that padding never feeds the solver garbage;
 2. shards each padded batch over every device (`batch_sharding`: a 1-D mesh over `jax.devices()`, all
    processes under `jax.distributed`) and gathers the result to host numpy (`device_map`);
-3. runs the fast solver of a `cdpr_jax.solvers.Retry` on every row, then the robust one on the rows that
+3. runs the fast solver of a `cdpr_jax.core.solvers.Retry` on every row, then the robust one on the rows that
    failed (`result.failures > 0`), in calls sized by the solver's own `retry_rows` attribute, and keeps a
-   retried row under the package's one acceptance rule `cdpr_jax.status.retry_wins` (`solve_rows`).
+   retried row under the package's one acceptance rule `cdpr_jax.core.status.retry_wins` (`solve_rows`).
 
 Rows are any pytree of arrays with a leading batch axis (a pose is 3 numbers today, a position and an
 orientation for a 6-DOF platform tomorrow: the engine never looks inside). No I/O here: long sweeps on
@@ -26,9 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import solvers
-from ..solvers import Retry
-from ..status import retry_wins
+from ..core import solvers
+from ..core.solvers import Retry
+from ..core.status import retry_wins
 
 log = logging.getLogger("cdpr_jax.engine")
 
@@ -181,7 +181,7 @@ def solve_rows(
     """The fast solver on every row, then the robust one on the rows that failed, under one rule.
 
     `make_fn(solver)` returns the jitted, vmapped `fn(shared, rows) -> result` for one
-    `cdpr_jax.solvers` object (cache it: the engine calls it once per solver). `failures(result)` counts
+    `cdpr_jax.core.solvers` object (cache it: the engine calls it once per solver). `failures(result)` counts
     the failed solves of each row (> 0: rerun), `status(result)` is its `Status`; a retried row replaces
     the first result where `status.retry_wins`. A `strategy.robust` that is itself a `Retry` is a chain:
     its stages run in turn, each on the rows the previous ones left failed (compaction: the converged rows

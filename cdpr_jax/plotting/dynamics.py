@@ -214,7 +214,7 @@ def path_lengths_figure(path, *, title: str = ""):
     """Compensated lengths along a path (`studies.compensation.PathLengths`): `L_T - L_rigid` (mm) and
     the platform-end tensions of the compensated equilibrium (N) per cable against the path parameter;
     shaded: the poses whose compensation is flagged, one colour per status."""
-    from ..status import name as status_name
+    from ..core.status import name as status_name
 
     s = np.asarray(path.s)
     d = 1e3 * np.asarray(path.delta)

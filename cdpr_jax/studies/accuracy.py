@@ -23,18 +23,18 @@ reconstruction: radius 2 m about the vertical axis, from 0.25 m to 13.25 m, 1 m 
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ..accuracy.maps import field_stats
+from ..core.status import failed
+from ..core.status import name as status_name
+from ..model.robot_file import load_robot
 from ..plotting.style import FigureOptions
-from ..robot_file import load_robot
-from ..status import failed
-from ..status import name as status_name
-from ..workspace import field_stats
+from .report import json_text
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ def helix_points(n: int) -> np.ndarray:
 
 def study_sets(robot, *, grid=(7, 7, 8), n_helix=120) -> dict[str, np.ndarray]:
     """The map pose sets besides the planes: a workspace grid over the frame and the helical print path."""
-    from ..workspace import box_grid, frame_bounds
+    from ..accuracy.maps import box_grid, frame_bounds
 
     return {"workspace": box_grid(frame_bounds(robot), grid), "helix": helix_points(n_helix)}
 
@@ -91,8 +91,8 @@ def accessible_extent(robot, z: float, *, n: int = COARSE[0], passes: int = COAR
     (`m = (n + 1) // 2`) over the band one step either side of it (and one step beyond the box along the
     side, clipped to the frame), which divides that step by `(m - 1) / 2`. None when no pose of the first
     grid is accessible."""
+    from ..accuracy.maps import frame_bounds, plane_grid
     from ..batch import inverse_batch
-    from ..workspace import frame_bounds, plane_grid
 
     def accessible_xy(b, k):
         pts = plane_grid(np.vstack([b, [z, z]]), (k, k), z)
@@ -125,7 +125,7 @@ def plane_sets(robot, shape=(9, 9), heights: dict[str, float] = PLANES) -> tuple
     """The planes of acc. Fig. 13: each an `nx x ny` grid over its accessible region (`accessible_extent`),
     else (no accessible pose found, with a warning) over the frame. Returns `(sets, planes)`: the poses and,
     per plane, `z_m`, `shape`, `bounds_m` (x, y) and `accessible_extent_found`."""
-    from ..workspace import frame_bounds, plane_grid
+    from ..accuracy.maps import frame_bounds, plane_grid
 
     sets, planes = {}, {}
     for name, z in heights.items():
@@ -144,8 +144,8 @@ def map_sets(robot, box, sets: dict, *, z_range=False, out_dir=None, key=None, p
              chunk=None) -> dict:
     """`workspace.worst_case_map` (with `z_range` the `Delta p_z` range) over all sets in one resumable
     pass, split back per set. `chunk` defaults to `engine.SMALL`, the package's one call size."""
+    from ..accuracy.maps import worst_case_map
     from ..engine import SMALL
-    from ..workspace import worst_case_map
 
     pts = np.concatenate(list(sets.values()))
     res = worst_case_map(robot, box, pts, z_range=z_range, out_dir=out_dir, key=key, chunk=chunk or SMALL,
@@ -159,7 +159,7 @@ def map_sets(robot, box, sets: dict, *, z_range=False, out_dir=None, key=None, p
 
 def table1(robot, box, *, n_interior=128) -> dict[str, dict]:
     """`search.pose_accuracy` (Delta p_n, Delta p_max, delta p, Omega, vertex certificate) at P1 and P2."""
-    from ..search import pose_accuracy
+    from ..accuracy.search import pose_accuracy
 
     return {tag: pose_accuracy(robot, box, PAPER[tag]["p"], n_interior=n_interior) for tag in ("P1", "P2")}
 
@@ -169,8 +169,8 @@ def compensated_points(robot, box) -> dict[str, dict]:
     both, `workspace.worst_case_chunk(commanded="compensated")`): per point `dp_max_mm`, `delta_p_mm`,
     `residual_mm` (the direct model at those lengths and the nominal moduli, from the pose: the check),
     `status` (the compensation's) and `status_star` (the direct model's at the maximiser)."""
+    from ..accuracy.maps import worst_case_chunk
     from ..engine import SMALL
-    from ..workspace import worst_case_chunk
 
     tags = ("P1", "P2")
     r = worst_case_chunk(robot, box, np.array([PAPER[t]["p"] for t in tags]), chunk=SMALL,
@@ -201,7 +201,7 @@ def accuracy_study(
     grid of each plane over its accessible region, `n_helix` poses along the helix, `n_interior` interior
     samples of Omega besides the box's vertices."""
     from ..plotting import accuracy_figures
-    from ..uncertainty import modulus_box
+    from ..uncertainty.box import modulus_box
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -247,7 +247,7 @@ def accuracy_study(
     summary["figures"] = [p.name for p in figs]
     summary["figure_panels"] = {p.name: c for p, c in figs.items()}
     summary["time_s"] = time.perf_counter() - t0
-    (out / "summary.json").write_text(_json(summary))
+    (out / "summary.json").write_text(json_text(summary))
     (out / "report.md").write_text(report({robot.dead_length: summary}, figure_dir={robot.dead_length: "."}))
     return summary
 
@@ -261,7 +261,7 @@ def default_study(out: Path, *, dead_length: str = "both", options: FigureOption
     differ), `table1` (per point: `paper` and, per reading, the single-reading row), `readings` (per
     reading: the single-reading summary without `table1`, and `dir`), `figures` (paths relative to
     `out`), `time_s`."""
-    from ..robot import DEAD_LENGTH_MODELS
+    from ..model.robot import DEAD_LENGTH_MODELS
 
     readings = READINGS if dead_length == "both" else (dead_length,)
     for r in readings:
@@ -291,14 +291,11 @@ def default_study(out: Path, *, dead_length: str = "both", options: FigureOption
         "figures": [f"{r}/{name}" for r, s in runs.items() for name in s["figures"]],
         "time_s": {r: s["time_s"] for r, s in runs.items()} | {"total": time.perf_counter() - t0},
     }
-    (out / "summary.json").write_text(_json(combined))
+    (out / "summary.json").write_text(json_text(combined))
     (out / "report.md").write_text(report(runs, figure_dir={r: r for r in readings}))
     return combined
 
 
-def _json(obj) -> str:
-    """JSON text of `obj` with every non-finite number written as null."""
-    return json.dumps(json.loads(json.dumps(obj), parse_constant=lambda _: None), indent=2, allow_nan=False)
 
 
 def _row(summary: dict, point: str) -> dict:
@@ -307,7 +304,7 @@ def _row(summary: dict, point: str) -> dict:
 
 
 def _setup(robot, box, rel, grid, n_helix, n_interior, planes) -> dict:
-    from ..workspace import frame_bounds
+    from ..accuracy.maps import frame_bounds
 
     return {
         "dead_length": robot.dead_length,

@@ -15,20 +15,20 @@ This is the I/O edge (host arrays, files); the numerical core is `compensation.c
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..status import Status
-from ..status import counts as status_counts
-from ..status import name as status_name
+from ..core.status import Status
+from ..core.status import counts as status_counts
+from ..core.status import name as status_name
+from .report import intervals, json_text
 
 if TYPE_CHECKING:
+    from ..model.robot import Robot
+    from ..model.trajectory import Trajectory
     from ..plotting.style import FigureOptions
-    from ..robot import Robot
-    from ..trajectory import Trajectory
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,7 +91,6 @@ def along_trajectory(robot: Robot, traj: Trajectory, ts) -> PathLengths:
 def summarise(path: PathLengths) -> dict:
     """JSON-ready: the largest `|L_T - L_rigid|` per cable (mm) and where, its range, the tensions, the
     status counts and the intervals of `s` where the compensation is flagged (`flagged`, one per status)."""
-    from .dynamics import intervals
 
     d = 1e3 * path.delta
     finite = np.all(np.isfinite(d), axis=1)
@@ -143,9 +142,8 @@ def write(out: Path, path: PathLengths, *, stem: str = "compensated_lengths", ti
 
         fig = path_lengths_figure(path, title=title)
         summary["figure"] = save(fig, out, stem, FigureOptions() if options is None else options).name
-    from .dynamics import json_finite
 
-    (out / f"{stem}.json").write_text(json.dumps(json_finite(summary), indent=2, allow_nan=False))
+    (out / f"{stem}.json").write_text(json_text(summary))
     return summary
 
 
@@ -154,7 +152,7 @@ def print_helix(out: Path | None = None, *, robot: str = "am15", n: int = 391, d
     """The accuracy study's print helix (`studies.accuracy.helix_points(n)`) on `robot`: compensated and
     rigid lengths with the parameter the helix height `z`; writes `write`'s files into `out` (if given).
     `dead_length` overrides the robot file's reading of the dead segment."""
-    from ..robot_file import load_robot
+    from ..model.robot_file import load_robot
     from .accuracy import helix_points
 
     if n < 2:

@@ -12,7 +12,6 @@ swapped modulus, a path leaving the frame) goes into the `notes` of the run or o
 from __future__ import annotations
 
 import csv
-import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -25,11 +24,12 @@ import numpy as np
 
 from ..cable import material
 from ..cable.tension import LAWS, law_name, make_law
-from ..compensated_motion import Compensated
-from ..dynamics import PathCheck, SimulationResult, check_path, simulate
-from ..robot import Robot, check_positive
-from ..robot_file import RobotSpec, load_robot
-from ..trajectory import REST_FRACTION, SampledLengths, SampledPath, Trajectory, at_rest, from_spec
+from ..dynamics.compensated_motion import Compensated
+from ..dynamics.ode import PathCheck, SimulationResult, check_path, simulate
+from ..model.robot import Robot, check_positive
+from ..model.robot_file import RobotSpec, load_robot
+from ..model.trajectory import REST_FRACTION, SampledLengths, SampledPath, Trajectory, at_rest, from_spec
+from .report import intervals, json_text
 
 if TYPE_CHECKING:
     from ..plotting.style import FigureOptions
@@ -152,12 +152,6 @@ def read_trajectory_csv(path, robot: Robot) -> tuple[Trajectory, list[str]]:
         return SampledPath.from_samples(t, y), notes
     guess = 0.5 * (np.asarray(robot.frame_min) + np.asarray(robot.frame_max))
     return SampledLengths.from_samples(t, y, guess), notes
-
-
-def intervals(ts: np.ndarray, bad: np.ndarray) -> list[tuple[int, int]]:
-    """Maximal runs `[a, b]` (sample indices, inclusive) where `bad` is true."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
-    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def _vec(x) -> str:
@@ -582,19 +576,8 @@ def write_outputs(
         summary["figures"] = [p.name for p in drawn]
         if path_lengths is not None:
             summary["figures"].append(summary["static_compensation"]["figure"])
-    (out / "summary.json").write_text(json.dumps(json_finite(summary), indent=2, allow_nan=False))
+    (out / "summary.json").write_text(json_text(summary))
     return summary
-
-
-def json_finite(x):
-    """JSON-safe copy: non-finite numbers (a failed run) become null; `solver.ok` says why."""
-    if isinstance(x, dict):
-        return {k: json_finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [json_finite(v) for v in x]
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
 
 
 def default_study(out: Path, *, options: FigureOptions | None = None) -> dict:

@@ -47,15 +47,15 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
-from .batch import compensate_batch, direct_batch, inverse_batch
-from .engine import RETRY_SMALL, SMALL, bucket_size, map_rows, take_rows
-from .engine.programs import program
-from .robot import Robot, concrete
-from .search import pose_accuracy
-from .solvers import ROBUST, Dogleg, Newton, Retry
-from .statics import WarmStart, check_lengths, direct_geometry, warm_start
-from .status import Status
-from .uncertainty import Box
+from ..accuracy.search import pose_accuracy
+from ..batch import compensate_batch, direct_batch, inverse_batch
+from ..core.solvers import ROBUST, Dogleg, Newton, Retry
+from ..core.status import Status
+from ..engine import RETRY_SMALL, SMALL, bucket_size, map_rows, take_rows
+from ..engine.programs import program
+from ..model.robot import Robot, concrete
+from ..statics.equilibrium import WarmStart, check_lengths, direct_geometry, warm_start
+from ..uncertainty.box import Box
 
 PARAMS = ("E", "exits", "winch_exits", "mass", "pulley_cog")
 """The parameters `calibrate` can identify (robot leaves; `pulley_cog` is `robot.pulley.cog`)."""

@@ -46,16 +46,16 @@ import numpy as np
 import optax
 from jaxtyping import Array, Float, Int
 
-from . import uncertainty as unc
-from .batch import compensate_batch, direct_batch, inverse_batch
-from .engine import SMALL, map_rows, put_rows, take_rows
-from .engine.programs import program
-from .robot import Robot
-from .search import DEFAULT as SEARCH
-from .search import SearchSettings, worst_case_batch
-from .solvers import MAPS, Retry
-from .statics import WarmStart, cable_equations, initial_unknowns, inverse_geometry, warm_start
-from .status import Status, failed, first_failed
+from ..accuracy.search import DEFAULT as SEARCH
+from ..accuracy.search import SearchSettings, worst_case_batch
+from ..batch import compensate_batch, direct_batch, inverse_batch
+from ..core.solvers import MAPS, Retry
+from ..core.status import Status, failed, first_failed
+from ..engine import SMALL, map_rows, put_rows, take_rows
+from ..engine.programs import program
+from ..model.robot import Robot
+from ..statics.equilibrium import WarmStart, cable_equations, initial_unknowns, inverse_geometry, warm_start
+from ..uncertainty import box as unc
 
 log = logging.getLogger(__name__)
 

@@ -693,7 +693,7 @@ def write_robot(path: str | os.PathLike, robot: Robot, like: RobotSpec | None = 
                 provenance: dict[str, str] | None = None) -> Path:
     """Write `robot_toml(robot, like, provenance=...)` to `path` (atomically); the file loads back with
     `load_robot` to `robot`'s parameters. Returns the path."""
-    from .engine.io import write_atomic
+    from ..engine.io import write_atomic
 
     text = robot_toml(robot, like, provenance=provenance)
     load_robot_dict(tomllib.loads(text), origin=os.fspath(path))  # what is written must load

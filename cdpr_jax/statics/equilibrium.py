@@ -11,10 +11,10 @@ This file owns the two static models of a point-mass CDPR with universal-joint (
   with Newton's method on the closed-form block-arrow Jacobian (`solvers.FixedNewton`, optimistix `Newton`
   or `Dogleg`, or a `solvers.Retry` chain of them), warm-started from the inverse model's elastic
   prediction; derivatives with respect to `lengths`, `E` and any robot leaf come from the implicit function
-  theorem through the same block-arrow Jacobian (`cdpr_jax.implicit.implicit_root`).
+  theorem through the same block-arrow Jacobian (`cdpr_jax.core.implicit.implicit_root`).
 
 The equations, unknowns and sign conventions are in `docs/statics-model.md`. Both functions take one pose
-and are `jit`/`vmap`-able over poses, lengths and moduli; batch drivers live in `cdpr_jax.workspace`.
+and are `jit`/`vmap`-able over poses, lengths and moduli; batch drivers live in `cdpr_jax.accuracy.maps`.
 """
 
 from __future__ import annotations
@@ -26,15 +26,16 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from . import block_arrow, statics_jacobian
-from . import pulley as pl
-from .block_arrow import BlockArrow
-from .cable.catenary import span
-from .implicit import implicit_root
-from .kinematics import forward_kinematics
-from .robot import Robot, concrete
-from .solvers import ONE, Dogleg, FixedNewton, Newton, Retry
-from .status import Status, first_failed, retry_wins
+from ..cable.catenary import span
+from ..core import block_arrow
+from ..core.block_arrow import BlockArrow
+from ..core.implicit import implicit_root
+from ..core.solvers import ONE, Dogleg, FixedNewton, Newton, Retry
+from ..core.status import Status, first_failed, retry_wins
+from ..model import pulley as pl
+from ..model.kinematics import forward_kinematics
+from ..model.robot import Robot, concrete
+from . import jacobian as statics_jacobian
 from .tension_distribution import distribute_tensions
 
 _EZ = jnp.array([0.0, 0.0, 1.0])
@@ -65,7 +66,7 @@ class InverseGeometry(eqx.Module):
     inside_frame: Bool[Array, ""]
     converged: Bool[Array, ""]
     iterations: Int[Array, ""]
-    status: Int[Array, ""]  # a `cdpr_jax.status.Status` code
+    status: Int[Array, ""]  # a `cdpr_jax.core.status.Status` code
 
     @property
     def accessible(self) -> Bool[Array, ""]:
@@ -100,7 +101,7 @@ class DirectGeometry(eqx.Module):
     residual: Float[Array, ""]  # max-norm of the scaled residual at the returned point
     iterations: Int[Array, ""]
     converged: Bool[Array, ""]
-    status: Int[Array, ""]  # a `cdpr_jax.status.Status` code
+    status: Int[Array, ""]  # a `cdpr_jax.core.status.Status` code
 
     @property
     def ok(self) -> Bool[Array, ""]:
@@ -403,7 +404,8 @@ def block_jacobian_forward(
     robot: Robot, y, lengths
 ) -> tuple[Float[Array, "3"], Float[Array, "m 7"], BlockArrow]:
     """`(r_b, r, J)`: residual (platform balance `r_b`, per-cable `r`) and block-arrow Jacobian
-    (`cdpr_jax.block_arrow.BlockArrow`) of the direct model's equations at `y` (one pose), by forward mode
+    (`cdpr_jax.core.block_arrow.BlockArrow`) of the direct model's equations at `y` (one pose), by forward
+    mode
     in 10 directions.
 
     Cable i's 7 equations and its pull on P depend only on P and its own 7 unknowns, so the directions
@@ -434,7 +436,7 @@ def block_jacobian_forward(
 
 def block_jacobian(robot: Robot, y, lengths) -> tuple[Float[Array, "3"], Float[Array, "m 7"], BlockArrow]:
     """`(r_b, r, J)` of `block_jacobian_forward` (same scaling and layouts) in closed form
-    (`cdpr_jax.statics_jacobian`: hand-derived derivatives, elementwise over the cables), equal to it to
+    (`cdpr_jax.statics.jacobian`: hand-derived derivatives, elementwise over the cables), equal to it to
     round-off and several times faster."""
     P, rest = _unpack(y, robot.n_cables)
     EA_d, w_d, counted = _dead_terms(robot)
@@ -852,13 +854,13 @@ def direct_geometry(
     `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`), or the
     `DirectGeometry` of a nearby problem (continuation: e.g. the nominal moduli's equilibrium for a
     perturbed modulus). Three steps, each usable alone: `initial_unknowns` (the start), `solve_unknowns`
-    (the root of Eq. 20 with `solver`, a `cdpr_jax.solvers` object; default `solvers.ONE`: Newton, then
+    (the root of Eq. 20 with `solver`, a `cdpr_jax.core.solvers` object; default `solvers.ONE`: Newton, then
     Dogleg from the same start where it failed, so that a single pose gets the batch's retry: on
     concrete inputs stage by stage, each stage its own jitted solve (`_staged`), traced under
     `lax.cond`; `Newton`, `FixedNewton`, `Dogleg` or any `Retry` chain such as `solvers.MAPS` too)
     and `equilibrium` (forces, checks, status). An `InverseGeometry` guess starts from its elastic
     prediction (`elastic_start`: fewer Newton steps), as the batch does.
-    Gradients by the implicit function theorem whatever the solver. `status` (a `cdpr_jax.status.Status`)
+    Gradients by the implicit function theorem whatever the solver. `status` (a `cdpr_jax.core.status.Status`)
     flags non-convergence (then every float field but `residual` is NaN: `p` is no position), a platform
     position outside the robot's frame box, slack useful segments, tensions outside the window by more
     than `window_tol` (relative) and pulley angles beyond `alpha_max`, the first that applies in
@@ -876,7 +878,7 @@ def direct_geometry(
     if isinstance(guess, InverseGeometry):
         guess = elastic_start(robot, jax.lax.stop_gradient(guess))
     y0 = initial_unknowns(robot, jax.lax.stop_gradient(guess))
-    # derivatives: the implicit function theorem with the block-arrow Jacobian (`cdpr_jax.implicit`)
+    # derivatives: the implicit function theorem with the block-arrow Jacobian (`cdpr_jax.core.implicit`)
     def solve(r, L, y):
         return solve_unknowns(r, L, y, solver, budget)
 

@@ -30,9 +30,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .block_arrow import BlockArrow
-from .cable.catenary import span_jacobian
-from .robot import Robot
+from ..cable.catenary import span_jacobian
+from ..core.block_arrow import BlockArrow
+from ..model.robot import Robot
 
 _M = Float[Array, " m"]
 

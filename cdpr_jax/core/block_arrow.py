@@ -28,9 +28,11 @@ Two ways to solve:
   its row in `A_i` (for the Schur step: `|det S|` against the product of the row norms of `D` and
   `sum_i B_i A_i^-1 C_i`, the scale before their cancellation), or not finite; the caller treats such a
   pose as failed (the Newton solvers of
-  `cdpr_jax.statics` do: the batch engine's retry solves it again with a pivoting solver). Measured on
+  `cdpr_jax.statics.equilibrium` do: the batch engine's retry solves it again with a pivoting solver).
+  Measured on
   ~5e4 Jacobians of am15 (starts and roots, accessible and not, near slack): with the order of
-  `cdpr_jax.statics` the relative pivots stay above 2e-5, the growth below 80, the backward error of the
+  `cdpr_jax.statics.equilibrium` the relative pivots stay above 2e-5, the growth below 80, the backward error
+  of the
   7 x 7 solves below 1e-15 (as LAPACK's).
 
 `solve_factored` is linear in the right-hand side `(f_b, f_r)` for fixed factors, so JAX transposes it (the

@@ -34,12 +34,12 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Bool, Float
 
-from .cable.tension import CableState, TensionLaw
-from .dynamics import Equilibrium, balancing_tensions, static_equilibrium
-from .kinematics import cable_lengths
-from .robot import Robot
-from .solvers import Newton
-from .trajectory import Trajectory
+from ..cable.tension import CableState, TensionLaw
+from ..core.solvers import Newton
+from ..model.kinematics import cable_lengths
+from ..model.robot import Robot
+from ..model.trajectory import Trajectory
+from .ode import Equilibrium, balancing_tensions, static_equilibrium
 
 INVERT = Newton(rtol=1e-13, atol=1e-14, max_steps=16)
 """The root of the static tension in `l_ref`: Newton on the strain `(T(l_ref) - T_s) / (E S)` (one step for

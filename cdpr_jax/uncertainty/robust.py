@@ -44,12 +44,12 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
-from . import uncertainty as unc
-from .compensation import compensate
-from .robot import Robot
-from .solvers import Dogleg, Newton
-from .statics import WarmStart, direct_geometry, inverse_geometry, rigid_start, warm_start
-from .status import Status, failed
+from ..core.solvers import Dogleg, Newton
+from ..core.status import Status, failed
+from ..model.robot import Robot
+from ..statics.compensation import compensate
+from ..statics.equilibrium import WarmStart, direct_geometry, inverse_geometry, rigid_start, warm_start
+from . import box as unc
 
 
 class RobustSettings(eqx.Module):
@@ -111,7 +111,7 @@ class RobustCompensation(eqx.Module):
     window_active: Bool[Array, ""]  # a nominal tension within 0.5 % of a window bound at the end
     vertex_window_ok: Bool[Array, ""]  # every vertex's end tensions inside the window (within 1 %)
     iterations: Int[Array, ""]  # exact evaluations after the start
-    status: Int[Array, ""]  # a `cdpr_jax.status.Status` code (the nominal equilibrium's checks)
+    status: Int[Array, ""]  # a `cdpr_jax.core.status.Status` code (the nominal equilibrium's checks)
 
     @property
     def failures(self) -> Int[Array, ""]:

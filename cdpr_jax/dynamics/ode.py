@@ -27,14 +27,14 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
-from .cable.tension import CableState, TensionLaw, log_series_valid
-from .explicit_rk import FusedRK, fused_rk
-from .kinematics import cable_lengths, cable_vectors, wrench_matrix
+from ..cable.tension import CableState, TensionLaw, log_series_valid
+from ..core.explicit_rk import FusedRK, fused_rk
+from ..core.status import Status
+from ..model.kinematics import cable_lengths, cable_vectors, wrench_matrix
+from ..model.robot import Robot, check_positive
+from ..model.trajectory import Trajectory
+from ..statics.tension_distribution import distribute_tensions
 from .modal import axial_stiffness, natural_modes
-from .robot import Robot, check_positive
-from .status import Status
-from .tension_distribution import distribute_tensions
-from .trajectory import Trajectory
 
 
 class Equilibrium(eqx.Module):

@@ -1,6 +1,6 @@
 """Traced programs kept on disk, so that a later process calls a batched solve without tracing it again.
 
-JAX's persistent compilation cache (`cdpr_jax.cache`) saves the XLA compile, but every process still
+JAX's persistent compilation cache (`cdpr_jax.engine.cache`) saves the XLA compile, but every process still
 traces the Python function to find the cache key: seconds for the differentiated direct model. `Exported`
 wraps a jitted function: the first call with a given argument structure (pytree structure, shapes, dtypes)
 exports it with `jax.export` and writes the serialized program next to the compilation cache
@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .cache import cache_dir
-from .engine.io import write_atomic
+from .io import write_atomic
 
 log = logging.getLogger(__name__)
 

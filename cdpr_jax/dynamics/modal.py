@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .cable.tension import CableState, TensionLaw
+from ..cable.tension import CableState, TensionLaw
 
 
 class Modes(eqx.Module):
@@ -42,6 +42,14 @@ def axial_stiffness(law: TensionLaw, s: CableState) -> Float[Array, " m"]:
 def natural_modes(
     mass, u: Float[Array, "m 3"], T: Float[Array, " m"], l: Float[Array, " m"], k: Float[Array, " m"]
 ) -> Modes:
+    """Natural frequencies and mass-normalised mode shapes of the point mass on its cables (dyn. Sec. 4.2).
+
+    Parameters: `mass` the platform's mass (kg); `u` the unit vectors from the platform to the exits
+    (m x 3); `T` the tensions (N), `l` the cable lengths (m) and `k` their axial stiffnesses `dT/dl`
+    (N/m, `axial_stiffness`), each of length m.
+
+    Returns: `Modes` with `frequency_hz` (3, ascending), `shapes` (3 x 3, columns `phi` with
+    `phi^T M phi = I`) and `stiffness` (the Cartesian stiffness `K`, 3 x 3)."""
     K = cartesian_stiffness(u, T, l, k)
     w2, phi = jnp.linalg.eigh(K / mass)
     return Modes(

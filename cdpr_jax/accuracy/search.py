@@ -33,13 +33,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import uncertainty as unc
-from .batch import direct_batch, evaluate_batch, inverse_batch, rigid_start_batch
-from .engine import concat_rows, n_rows, take_rows
-from .robot import Robot
-from .solvers import ROBUST, Dogleg, Newton, Retry
-from .statics import DirectGeometry, InverseGeometry, WarmStart, warm_start
-from .status import Status, failed
+from ..batch import direct_batch, evaluate_batch, inverse_batch, rigid_start_batch
+from ..core.solvers import ROBUST, Dogleg, Newton, Retry
+from ..core.status import Status, failed
+from ..engine import concat_rows, n_rows, take_rows
+from ..model.robot import Robot
+from ..statics.equilibrium import DirectGeometry, InverseGeometry, WarmStart, warm_start
+from ..uncertainty import box as unc
 
 log = logging.getLogger(__name__)
 

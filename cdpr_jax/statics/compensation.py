@@ -25,10 +25,10 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from .robot import Robot
-from .solvers import Dogleg, Newton
-from .statics import cable_equations, initial_unknowns, inverse_geometry
-from .status import Status, first_failed
+from ..core.solvers import Dogleg, Newton
+from ..core.status import Status, first_failed
+from ..model.robot import Robot
+from .equilibrium import cable_equations, initial_unknowns, inverse_geometry
 
 
 class Compensation(eqx.Module):
@@ -41,7 +41,7 @@ class Compensation(eqx.Module):
     tension_sheave: Float[Array, " m"]  # T_D: tensions where the useful segment leaves the sheave
     residual: Float[Array, ""]  # max |equation| at the solution (scaled)
     iterations: Int[Array, ""]
-    status: Int[Array, ""]  # a `cdpr_jax.status.Status` code
+    status: Int[Array, ""]  # a `cdpr_jax.core.status.Status` code
 
 
 def _null_space(robot: Robot, inv) -> Float[Array, "m k"]:

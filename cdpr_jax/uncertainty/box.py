@@ -8,7 +8,7 @@ This file owns the single-pose, pure pieces:
 - `evaluate`: at parameters `u`, the direct model's position, status and the objective
   `w_0 |p - p_ref| + (w_1, w_2, w_3) . (p - p_ref)` (Eq. 25's `|Delta p|`, or one signed component) with
   its gradient in `u` (implicit adjoint of `statics.direct_geometry`). Jittable and vmappable: every
-  stage of the worst-case search (`cdpr_jax.search`) is a batch of these;
+  stage of the worst-case search (`cdpr_jax.accuracy.search`) is a batch of these;
 - `vertices`, `omega_volume`: the box's corners and the convex-hull volume of the uncertainty region.
 
 `Delta p = Delta p_n + delta p` (Eq. 24): `Delta p_n = p(theta_nom) - p_ini` (the statics' map),
@@ -26,10 +26,17 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from .robot import Robot
-from .solvers import Dogleg, Newton
-from .statics import DirectGeometry, InverseGeometry, WarmStart, as_warm_start, direct_geometry, warm_start
-from .status import Status
+from ..core.solvers import Dogleg, Newton
+from ..core.status import Status
+from ..model.robot import Robot
+from ..statics.equilibrium import (
+    DirectGeometry,
+    InverseGeometry,
+    WarmStart,
+    as_warm_start,
+    direct_geometry,
+    warm_start,
+)
 
 BOUNDABLE = ("E", "linear_mass", "mass", "exits", "winch_exits", "area", "g")
 SCREEN_MAX_PARAMS = 12  # up to 2^12 vertices are ranked on the linearised objective, and certified

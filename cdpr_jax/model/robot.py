@@ -2,7 +2,7 @@
 
 A `Robot` is an `equinox.Module` whose array fields are leaves, so a whole robot can be vmapped (a batch of
 moduli, of masses, of anchor positions) and differentiated through. Static fields (names, model choices)
-are plain Python values. Robot files are validated in `cdpr_jax.robot_file` (messages naming the file's
+are plain Python values. Robot files are validated in `cdpr_jax.model.robot_file` (messages naming the file's
 keys); constructing a `Robot` or a `Pulley` (directly, or by `dataclasses.replace`) and `with_modulus`
 check what the models need (shapes, model names, moduli and areas > 0 and finite, distinct exits, a
 pulley that fits: `0 < radius <= lever_arm`, lever arm plus radius smaller than the frame) and raise

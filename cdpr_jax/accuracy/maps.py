@@ -22,14 +22,13 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from . import cache
-from . import uncertainty as unc
-from .batch import compensate_batch, direct_batch, inverse_batch
-from .engine import SweepEstimate, check_fits, digest, estimate_sweep, run_chunked, take_rows
-from .robot import Robot
+from ..batch import compensate_batch, direct_batch, inverse_batch
+from ..core.solvers import MAPS, Retry
+from ..core.status import Status, counts, failed
+from ..engine import SweepEstimate, cache, check_fits, digest, estimate_sweep, run_chunked, take_rows
+from ..model.robot import Robot
+from ..uncertainty import box as unc
 from .search import DEFAULT, SearchSettings, worst_case_batch
-from .solvers import MAPS, Retry
-from .status import Status, counts, failed
 
 __all__ = [
     "box_grid", "plane_grid", "frame_bounds", "statics_chunk", "statics_chunk_with_inverse", "statics_map",

@@ -3,7 +3,7 @@
 The direct geometrico-catenary model (acc. Sec. 2.2, Eq. 20) and every batch driver take one of these
 instead of a string and loose numbers:
 
-- `Newton`: the fast solver (optimistix `Newton` with the block-arrow step of `cdpr_jax.statics`;
+- `Newton`: the fast solver (optimistix `Newton` with the block-arrow step of `cdpr_jax.statics.equilibrium`;
   4-6 steps from the inverse model, may diverge where a cable nearly slackens);
 - `Dogleg`: the robust solver (optimistix `Dogleg` trust region, ~3x the steps);
 - `FixedNewton`: at most `steps` Newton steps (a `while_loop` that stops once every row has converged, its

@@ -1,0 +1,3 @@
+"""Accuracy over the modulus box, batched through the program catalogue (`cdpr_jax.batch`): the worst-case
+search per pose (acc. Sec. 3.3, `Delta p_max`, `delta p`, Omega; `accuracy.search`) and the workspace
+maps (acc. Sec. 4, Fig. 9; `accuracy.maps`)."""

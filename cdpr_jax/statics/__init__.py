@@ -1,0 +1,5 @@
+"""The accuracy paper's statics, one pose at a time: the tension distribution (acc. Sec. 2.1,
+`statics.tension_distribution`), the inverse geometric and direct geometrico-catenary models
+(acc. Secs. 2.1-2.2, `statics.equilibrium`) with their closed-form block Jacobian
+(`statics.jacobian`), and the compensated lengths (`statics.compensation`, the elasto-geometric inverse
+model, beyond the paper)."""
