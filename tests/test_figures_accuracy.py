@@ -21,7 +21,7 @@ import pytest  # noqa: E402
 
 from cdpr_jax.plotting import FigureOptions, accuracy_figures, map_figures, style  # noqa: E402
 from cdpr_jax.plotting.accuracy import helix_figure, omega_figure, planes_figure  # noqa: E402
-from cdpr_jax.plotting.maps import slice_levels  # noqa: E402
+from cdpr_jax.plotting.maps import isolated, level_norm, slice_levels  # noqa: E402
 
 
 def box_grid(shape, bounds=((-2.0, 2.0), (-2.0, 2.0), (0.0, 6.0))):
@@ -127,6 +127,52 @@ def test_map_figures_plane_and_format(tmp_path, keep_figures):
     written = map_figures(tmp_path, "toy", res, shape, field="dp_max_mm", options=FigureOptions("svg", 60))
     assert [p.name for p in written] == ["slices_dp_max_mm.svg"]
     check_written(written, keep_figures, fmt="svg")
+
+
+def test_slices_own_scales_and_lone_poses(tmp_path, keep_figures):
+    """A coarse grid (2 m spacing) with one accessible pose on the top level and a field spanning three
+    decades on the bottom one: the lone pose is a marker at the pose (no image cell as wide as the grid
+    spacing), the bottom level is on a log scale and every panel has its own colour scale, that of its
+    values."""
+    shape = (3, 3, 3)
+    P = box_grid(shape, ((-2.0, 2.0), (-2.0, 2.0), (0.0, 4.0)))
+    z, r = P[:, 2], np.hypot(P[:, 0], P[:, 1])
+    acc = (z < 1) | ((z < 3) & (r < 3)) | ((z > 3) & (P[:, 0] > 1) & (P[:, 1] > 1))
+    field = np.where(z < 1, 10.0 ** (1 + r), 50.0 + 10 * z + r)
+    res = {"p_ini": P, "accessible": acc, "dp_max_mm": np.where(acc, field, np.nan)}
+    written = map_figures(tmp_path, "toy", res, shape, field="dp_max_mm", options=FigureOptions(dpi=60))
+    check_written(written, keep_figures)
+    (fig,) = [f for f in keep_figures if any(ax.get_label().startswith("z = 4.00") for ax in f.axes)]
+    panels = {ax.get_label(): ax for ax in fig.axes if ax.get_label().startswith("z = ")}
+    assert set(panels) == {"z = 0.00 m", "z = 2.00 m", "z = 4.00 m"}
+    top = panels["z = 4.00 m"]
+    assert style.drawn_counts(fig)["z = 4.00 m"] == 1
+    assert not np.isfinite(np.ma.filled(top.images[0].get_array(), np.nan)).any()  # no cell drawn
+    (lone,) = top.collections
+    np.testing.assert_allclose(lone.get_offsets(), [[2.0, 2.0]])
+    for name, ax in panels.items():
+        k = int(round(float(name.split()[2]) / 2))
+        vals = res["dp_max_mm"].reshape(shape)[:, :, k]
+        vals = vals[np.isfinite(vals)]
+        norm = (ax.images[0] if ax.images else ax.collections[0]).norm
+        lo, hi = (vals.min(), vals.max()) if vals.max() > vals.min() else (vals.min() - 0.5, vals.max() + 0.5)
+        assert (norm.vmin, norm.vmax) == pytest.approx((lo, hi)), name
+        assert isinstance(norm, matplotlib.colors.LogNorm) == (name == "z = 0.00 m"), name
+    # one colour bar per panel
+    assert sum(hasattr(ax, "_colorbar") for ax in fig.axes) == 3
+
+
+def test_isolated_and_level_norm():
+    g = np.full((4, 4), np.nan)
+    g[0, 0] = g[3, 3] = g[2, 2] = 1.0  # (2, 2) and (3, 3) are diagonal neighbours
+    g[0, 3] = 2.0
+    assert isolated(g).tolist() == (np.isin(np.arange(16), [0, 3]).reshape(4, 4)).tolist()
+    assert isinstance(level_norm(np.array([1.0, 99.0])), matplotlib.colors.Normalize)
+    assert not isinstance(level_norm(np.array([1.0, 99.0])), matplotlib.colors.LogNorm)
+    assert isinstance(level_norm(np.array([1.0, 100.0, np.nan])), matplotlib.colors.LogNorm)
+    assert not isinstance(level_norm(np.array([-1.0, 1000.0])), matplotlib.colors.LogNorm)
+    n = level_norm(np.array([3.0, 3.0]))
+    assert (n.vmin, n.vmax) == (2.5, 3.5)
 
 
 def test_map_figures_all_nan_is_a_warning(tmp_path, caplog):

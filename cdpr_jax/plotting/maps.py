@@ -2,6 +2,11 @@
 with compensated commanded lengths beside the rigid ones (`compensation_figure`: one colour scale for both,
 and their ratio).
 
+The slices (`map_figures`) draw only the levels that hold finite values (`slice_levels`), each on its own
+colour scale (`level_norm`: a log scale where the level's values span `LOG_DECADES` decades or more), and a
+pose with no finite neighbour on its level as a marker at the pose (`isolated`), not as a grid cell: a
+lone pose of a coarse grid would otherwise fill a cell as wide as the grid spacing (metres).
+
 Every figure uses the constrained layout, labels every axis with its unit and returns, per written file,
 the number of finite data points each panel drew (`style.drawn_counts`). A field with no accessible
 finite pose gives no figure and a warning, never an exception.
@@ -14,6 +19,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.colors import LogNorm, Normalize
 
 from .style import LEGEND_FONTSIZE, FigureOptions, save_counted
 
@@ -34,6 +40,8 @@ LABELS = {
 """Axis / colour-bar labels (with units) of the map fields."""
 
 MAX_SLICES = 4
+LOG_DECADES = 2.0
+"""A slice whose positive values span at least this many decades gets a log colour scale."""
 
 
 def _field_grid(res: dict, field: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
@@ -58,6 +66,40 @@ def cell_extent(X: np.ndarray) -> list[float]:
     dx = (x[-1] - x[0]) / (len(x) - 1) if len(x) > 1 else 1.0
     dy = (y[-1] - y[0]) / (len(y) - 1) if len(y) > 1 else 1.0
     return [x[0] - dx / 2, x[-1] + dx / 2, y[0] - dy / 2, y[-1] + dy / 2]
+
+
+def level_norm(values: np.ndarray) -> Normalize:
+    """The colour scale of one slice: its finite values' range (widened by 0.5 either side when they are
+    all equal); `LogNorm` when they are all positive and span `LOG_DECADES` decades or more."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 1.0)
+    if lo > 0 and np.log10(hi / lo) >= LOG_DECADES:
+        return LogNorm(lo, hi)
+    if hi <= lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    return Normalize(lo, hi)
+
+
+def isolated(level: np.ndarray) -> np.ndarray:
+    """`(nx, ny)` mask of the finite cells of `level` none of whose 8 neighbours is finite."""
+    ok = np.isfinite(level)
+    padded = np.pad(ok, 1)
+    nx, ny = ok.shape
+    neighbours = sum(padded[1 + i:1 + i + nx, 1 + j:1 + j + ny]
+                     for i in (-1, 0, 1) for j in (-1, 0, 1) if (i, j) != (0, 0))
+    return ok & (neighbours == 0)
+
+
+def draw_level(ax, X: np.ndarray, level: np.ndarray, norm: Normalize, cmap: str) -> None:
+    """One level `(nx, ny)` of a field on the poses `X (nx, ny, 3)`: an image of grid cells centred on the
+    poses, and the `isolated` poses as markers of the same colour scale instead of cells."""
+    lone = isolated(level)
+    ax.imshow(np.where(lone, np.nan, level).T, origin="lower", extent=cell_extent(X), norm=norm, cmap=cmap,
+              interpolation="nearest")
+    if lone.any():
+        ax.scatter(X[lone][:, 0], X[lone][:, 1], c=level[lone], norm=norm, cmap=cmap, s=60, marker="o",
+                   edgecolors="k", linewidths=0.8, zorder=3)
 
 
 def _zoom(X: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -92,9 +134,10 @@ def map_figures(
     """Workspace figures of a statics (or worst-case) map on a box or plane grid of `shape` (acc. Fig. 9).
 
     `workspace_<field>`: accessible poses coloured by the field (3-D, box grids only); `slices_<field>`:
-    the field on up to `MAX_SLICES` horizontal slices chosen among the levels that hold accessible poses;
-    `components_dp_n`: the components of `Delta p_n` on the middle of those slices. Returns `{path: {panel:
-    finite data points drawn}}` (iterate it for the paths); `{}` with a warning when no accessible pose has
+    the field on up to `MAX_SLICES` horizontal slices chosen among the levels that hold accessible poses,
+    each with its own colour bar (`level_norm`), lone poses as markers (`draw_level`); `components_dp_n`:
+    the components of `Delta p_n` on the middle of those slices. Returns `{path: {panel: finite data points
+    drawn}}` (iterate it for the paths); `{}` with a warning when no accessible pose has
     a finite `field`.
     """
     label = label or LABELS.get(field, field)
@@ -127,21 +170,17 @@ def map_figures(
     grid = _field_grid(res, np.where(acc, vals, np.nan), shape)
     X = P.reshape(nx, ny, nz, 3)
     ks = slice_levels(grid)
-    finite = grid[np.isfinite(grid)]
-    vmin, vmax = finite.min(), finite.max()
-    if vmax <= vmin:
-        vmin, vmax = vmin - 0.5, vmax + 0.5
-    fig, axes = plt.subplots(1, len(ks), figsize=(3.4 * len(ks) + 1.4, 4.3), squeeze=False,
+    fig, axes = plt.subplots(1, len(ks), figsize=(4.2 * len(ks) + 0.6, 4.3), squeeze=False,
                              layout="constrained")
     view = _zoom(X, np.isfinite(grid))
     for ax, k in zip(axes[0], ks, strict=True):
-        im = ax.imshow(grid[:, :, k].T, origin="lower", extent=cell_extent(X[:, :, k]), vmin=vmin,
-                       vmax=vmax, cmap="viridis", interpolation="nearest")
+        norm = level_norm(grid[:, :, k])
+        draw_level(ax, X[:, :, k], grid[:, :, k], norm, "viridis")
         n_ok = int(np.isfinite(grid[:, :, k]).sum())
         ax.set_title(f"z = {X[0, 0, k, 2]:.2f} m ({n_ok} pose{'s' * (n_ok != 1)})")
         ax.set_label(f"z = {X[0, 0, k, 2]:.2f} m")
         _plan_axes(ax, view)
-    fig.colorbar(im, ax=axes[0].tolist(), label=label, shrink=0.9)
+        fig.colorbar(plt.cm.ScalarMappable(norm, "viridis"), ax=ax, label=label, shrink=0.9)
     fig.suptitle(f"{robot}: {label} on horizontal slices (accessible poses)")
     path, counts = save_counted(fig, out, f"slices_{field}", options)
     written[path] = counts
@@ -152,9 +191,10 @@ def map_figures(
             comp = _field_grid(res, np.where(acc, 1e3 * np.asarray(res["dp_n"])[:, c], np.nan), shape)
             comp = comp[:, :, k]
             lim = float(np.nanmax(np.abs(comp))) or 1.0
-            im = ax.imshow(comp.T, origin="lower", extent=cell_extent(X[:, :, k]), cmap="coolwarm",
-                           vmin=-lim, vmax=lim, interpolation="nearest")
-            fig.colorbar(im, ax=ax, label=rf"$\Delta p_{{n,{'xyz'[c]}}}$ (mm)", shrink=0.9)
+            norm = Normalize(-lim, lim)
+            draw_level(ax, X[:, :, k], comp, norm, "coolwarm")
+            fig.colorbar(plt.cm.ScalarMappable(norm, "coolwarm"), ax=ax,
+                         label=rf"$\Delta p_{{n,{'xyz'[c]}}}$ (mm)", shrink=0.9)
             ax.set_title(f"{'xyz'[c]} component, z = {X[0, 0, k, 2]:.2f} m")
             _plan_axes(ax, view)
         fig.suptitle(rf"{robot}: components of $\Delta p_n$")
