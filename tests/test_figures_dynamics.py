@@ -3,6 +3,7 @@ the format and resolution asked, no blank panel, the constrained layout, units o
 named (the natural frequencies too), slack intervals shaded, readable legends. The runs are synthetic
 `SimulationResult`s (no integration, nothing to compile), so the figures are checked in about a second."""
 
+import dataclasses
 import re
 
 import matplotlib
@@ -22,7 +23,7 @@ from cdpr_jax.plotting.dynamics import dynamics_figure_objects, panel_counts  # 
 from cdpr_jax.robot_file import load_robot  # noqa: E402
 from cdpr_jax.studies.dynamics import Run, slack_intervals, write_outputs  # noqa: E402
 
-STEMS = ("cables", "tracking_error", "natural_frequencies", "trajectory")
+STEMS = ("cables", "tracking_error", "natural_frequencies", "trajectory", "cable_velocities")
 N, M = 61, 3
 
 
@@ -54,7 +55,8 @@ def runs():
 
 
 def _expected_panels():
-    return {"cables": 3 * M, "tracking_error": 3, "natural_frequencies": 1, "trajectory": 1}
+    return {"cables": 3 * M, "tracking_error": 3, "natural_frequencies": 1, "trajectory": 2,
+            "cable_velocities": 2}
 
 
 def test_png_files_have_data_in_every_panel(tmp_path, runs):
@@ -80,6 +82,7 @@ def test_the_panel_count_sees_a_blank_panel():
     assert counts["cables"]["tension, cable 1"] == 0 and counts["cables"]["elongation, cable 1"] == 0
     assert counts["natural_frequencies"] == {"natural frequencies": 0}
     assert counts["trajectory"]["trajectory"] > 0  # the desired path is still there
+    assert counts["trajectory"]["tracking error magnified"] == 0
 
 
 def test_figures_follow_the_style(runs):
@@ -95,6 +98,9 @@ def test_figures_follow_the_style(runs):
                 for text in leg.get_texts():
                     assert text.get_fontsize() >= 8, (stem, text.get_text())
                     shown.add(text.get_text())
+            if stem == "cable_velocities":  # the rigid inputs: the same for every law
+                assert {f"cable {i + 1}" for i in range(M)} <= shown
+                continue
             # every law's modulus is in the legend, with its damping where it has some
             assert any("log, E = 1.022e+11 Pa" in s for s in shown), shown
             assert any("log-damped, E = 1.348e+11 Pa, c = 2.08e+09 Pa.s" in s for s in shown), shown
@@ -103,8 +109,11 @@ def test_figures_follow_the_style(runs):
                                                                else [])
                 assert all(unit.search(x) for x in labels), (stem, ax.get_label(), labels)
                 for line in ax.lines:
-                    if line.get_gid() == "data":  # every curve named, and shown in a legend
-                        assert line.get_label() in shown, (stem, line.get_label())
+                    if line.get_gid() == "data":  # every curve named, and shown in a legend (or its
+                        # mode and its law, each in its own legend: the natural frequencies)
+                        parts = [line.get_label()] if stem != "natural_frequencies" else \
+                            line.get_label().split(": ", 1)
+                        assert set(parts) <= shown, (stem, line.get_label())
         freq = figs["natural_frequencies"].axes[0]
         names = [line.get_label() for line in freq.lines]
         assert len(names) == 3 * len(runs) == len(set(names))
@@ -137,3 +146,97 @@ def test_default_study_takes_the_figure_options():
 
     param = inspect.signature(default_study).parameters["options"]
     assert param.kind is inspect.Parameter.KEYWORD_ONLY and param.default is None  # None: FigureOptions()
+
+
+def _ik_result(b: np.ndarray) -> SimulationResult:
+    """`_result` whose commanded lengths `l - r` are the rigid inverse kinematics `|p_d - b_i|` of its
+    desired path (the geometric length is that of the simulated path)."""
+    r = _result(0.0)
+    p_d, p = np.asarray(r.p_d), np.asarray(r.p)
+    ik = np.linalg.norm(p_d[:, None, :] - b[None], axis=-1)
+    length = np.linalg.norm(p[:, None, :] - b[None], axis=-1)
+    return dataclasses.replace(r, length=length, elongation=length - ik)
+
+
+def _panel(fig, name):
+    return next(ax for ax in fig.axes if ax.get_label() == name)
+
+
+def test_cable_velocities_are_the_rates_of_the_inverse_kinematics():
+    """Dyn. Fig. 6: the plotted V_i are -d/dt |p_d - b_i| (the exact rate of the helix-like path, within
+    the finite-difference error) and the plotted lengths are |p_d - b_i|."""
+    b = np.array([[0.0, 3.0, 4.0], [2.6, -1.5, 4.0], [-2.6, -1.5, 4.0]])
+    res = _ik_result(b)
+    figs = dynamics_figure_objects("x", "helix", [Run("log", np.full(M, 1e11), np.zeros(M), res, 0.0)])
+    fig = figs["cable_velocities"]
+    try:
+        ts = np.asarray(res.ts)
+        p_d = np.asarray(res.p_d)
+        v_d = np.stack([-np.sin(ts), np.cos(ts), np.full_like(ts, 0.1)], 1)  # d p_d / dt of `_result`
+        d = p_d[:, None, :] - b[None]
+        ik = np.linalg.norm(d, axis=-1)
+        V = -np.einsum("nmk,nk->nm", d, v_d) / ik  # -d|p_d - b_i|/dt
+        vel = [line for line in _panel(fig, "cable velocities").lines if line.get_gid() == "data"]
+        lengths = [line for line in _panel(fig, "commanded lengths").lines if line.get_gid() == "data"]
+        assert [line.get_label() for line in vel] == [f"cable {i + 1}" for i in range(M)]
+        for i in range(M):
+            np.testing.assert_allclose(vel[i].get_xdata(), ts)
+            np.testing.assert_allclose(lengths[i].get_ydata(), ik[:, i], rtol=1e-12)
+            assert np.max(np.abs(vel[i].get_ydata() - V[:, i])) < 2e-3 * np.max(np.abs(V))
+        # and the finite difference of the plotted lengths, sign included (V > 0 reels in)
+        for v, L in zip(vel, lengths, strict=True):
+            fd = -np.gradient(L.get_ydata(), ts, edge_order=2)
+            np.testing.assert_allclose(v.get_ydata(), fd, atol=1e-12)
+    finally:
+        for f in figs.values():
+            plt.close(f)
+
+
+def test_trajectory_has_a_magnified_error_view(runs):
+    """Beside the 3-D paths (metres), |p_d - p| per law in mm, on a scale that fits the error."""
+    figs = dynamics_figure_objects("x", "helix", runs)
+    fig = figs["trajectory"]
+    try:
+        ax = _panel(fig, "tracking error magnified")
+        assert "(mm)" in ax.get_ylabel()
+        lines = [line for line in ax.lines if line.get_gid() == "data"]
+        assert len(lines) == len(runs)
+        top = 0.0
+        for line, run in zip(lines, runs, strict=True):
+            gap = 1e3 * np.linalg.norm(np.asarray(run.result.p_d) - np.asarray(run.result.p), axis=1)
+            np.testing.assert_allclose(line.get_ydata(), gap, rtol=1e-12)
+            top = max(top, gap.max())
+        lo, hi = ax.get_ylim()
+        assert lo == 0.0 and 0.5 < top < hi < 1.3 * top  # the millimetres fill the panel
+    finally:
+        for f in figs.values():
+            plt.close(f)
+
+
+def test_frequency_legends_are_split():
+    """Four laws x three modes: one legend of the laws (their colours), one of the modes (their line
+    styles), neither longer than six entries, and each curve's colour and style those of its entries."""
+    laws = ("linear-frozen", "linear-current", "log", "log-damped")
+    runs4 = [Run(law, np.full(M, 1e11), np.zeros(M), _result(0.3 * k), 0.0) for k, law in enumerate(laws)]
+    figs = dynamics_figure_objects("x", "helix", runs4)
+    fig = figs["natural_frequencies"]
+    try:
+        ax = fig.axes[0]
+        legends = [ax.get_legend(), *fig.legends]
+        assert all(leg is not None for leg in legends)
+        sizes = sorted(len(leg.get_texts()) for leg in legends)
+        assert sizes == [3, 4] and max(sizes) <= 6
+        modes = {t.get_text(): h for t, h in zip(ax.get_legend().get_texts(), ax.get_legend().legend_handles,
+                                                 strict=True)}
+        (law_legend,) = fig.legends
+        colours = {t.get_text(): h for t, h in zip(law_legend.get_texts(), law_legend.legend_handles,
+                                                   strict=True)}
+        assert set(modes) == {"f1", "f2", "f3"} and len(colours) == 4
+        assert len(ax.lines) == 12
+        for line in ax.lines:
+            mode, law = line.get_label().split(": ", 1)
+            assert line.get_linestyle() == modes[mode].get_linestyle()
+            assert line.get_color() == colours[law].get_color()
+    finally:
+        for f in figs.values():
+            plt.close(f)

@@ -63,7 +63,8 @@ def test_bilateral_pushing_and_the_modulus_used_are_said(tmp_path, capsys):
     # the path check ran and found nothing
     assert s["path"]["ok"] and s["path"]["checked_poses"] == 101 and "path check (trapezoid" in stdout
     assert sorted(s["figures"]) == sorted(f"{k}.svg" for k in
-                                          ("cables", "tracking_error", "natural_frequencies", "trajectory"))
+                                          ("cables", "tracking_error", "natural_frequencies", "trajectory",
+                                           "cable_velocities"))
     for name in s["figures"]:
         text = (out / name).read_text()
         assert text.lstrip().startswith("<?xml") and "<svg" in text and len(text) > 10_000

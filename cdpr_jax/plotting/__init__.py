@@ -1,6 +1,6 @@
 """Figures (matplotlib), called only from the I/O edge (studies, CLI, notebooks).
 
-One module per family: `dynamics` (the dynamics paper's Figs. 7-8, 10-11, 13-18), `maps` (workspace maps,
+One module per family: `dynamics` (the dynamics paper's Figs. 6-8, 10-11, 13-18), `maps` (workspace maps,
 acc. Fig. 9) and `accuracy` (the accuracy study, acc. Figs. 9-13); `style` holds what they share (output
 format and resolution, `save`, the finite data points each panel drew). The CLI selects the
 non-interactive Agg backend; importing this package leaves the backend alone (so notebooks keep inline

@@ -1,4 +1,9 @@
-"""Figures of dynamics runs in the spirit of the dynamics paper's Figs. 7-8, 10-11 and 13-18.
+"""Figures of dynamics runs in the spirit of the dynamics paper's Figs. 6-8, 10-11 and 13-18.
+
+`cable_velocities` is dyn. Fig. 6 ("cable linear velocity profiles"): the velocities `V_i(t)` at the pulley
+entrances that the rigid inverse kinematics of the desired path commands (Eq. 4), from the commanded lengths
+of the runs by finite differences (no new simulation). `trajectory` puts beside the 3-D paths the tracking
+error magnified to millimetres; `natural_frequencies` has one legend for the laws and one for the modes.
 
 Matplotlib; called only from the I/O edge (`study`, CLI, notebooks). The CLI selects the non-interactive
 Agg backend; importing this module leaves the backend alone (so notebooks keep inline figures).
@@ -20,6 +25,7 @@ from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.lines import Line2D
 
 from .style import FigureOptions, save
 
@@ -126,36 +132,101 @@ def _tracking(robot: str, kind: str, runs):
 
 
 def _frequencies(robot: str, kind: str, runs):
+    """f1 < f2 < f3 per law: colour per law, line style per mode, and one legend for each (the laws below
+    the panel, the modes in it: no legend lists every law-mode pair)."""
     ts = np.asarray(runs[0].result.ts)
     fig, ax = plt.subplots(figsize=(9, 5), layout="constrained")
+    n_modes = 0
     for k, run in enumerate(runs):
         f = np.asarray(run.result.frequency_hz)
+        n_modes = max(n_modes, f.shape[1])
         for j in range(f.shape[1]):
             _plot(ax, ts, f[:, j], MODE_STYLES[j % 3], color=_color(run.law, k),
                   label=f"f{j + 1}: {run_label(run)}")
     ax.set_label("natural frequencies")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("natural frequency (Hz)")
-    fig.legend(loc="outside lower center", ncols=min(len(runs), 2), fontsize=LEGEND_FONTSIZE)
+    laws = [Line2D([], [], color=_color(run.law, k), label=run_label(run)) for k, run in enumerate(runs)]
+    modes = [Line2D([], [], color="0.3", ls=MODE_STYLES[j % 3], label=f"f{j + 1}") for j in range(n_modes)]
+    ax.legend(handles=modes, title="mode", loc="upper right", fontsize=LEGEND_FONTSIZE,
+              title_fontsize=LEGEND_FONTSIZE)
+    fig.legend(handles=laws, title="tension law", loc="outside lower center", ncols=min(len(runs), 2),
+               fontsize=LEGEND_FONTSIZE, title_fontsize=LEGEND_FONTSIZE)
     fig.suptitle(f"{robot}, {kind}: natural frequencies f1 < f2 < f3 along the motion")
     return fig
 
 
 def _path(robot: str, kind: str, runs):
-    fig = plt.figure(figsize=(6.5, 5.5), layout="constrained")
-    ax = fig.add_subplot(projection="3d")
+    """The desired and simulated paths in 3-D (metres: the millimetre error is invisible there) and, beside
+    them, the tracking error |p_d - p| (mm) per law on its own scale: the magnified view of the gap."""
+    fig = plt.figure(figsize=(11, 5.5), layout="constrained")
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
     pd = np.asarray(runs[0].result.p_d)
     ax.plot(pd[:, 0], pd[:, 1], pd[:, 2], "k-", lw=1.5, label="desired p_d", gid=DATA)
+    err = fig.add_subplot(1, 2, 2)
     for k, run in enumerate(runs):
         p = np.asarray(run.result.p)
         ax.plot(p[:, 0], p[:, 1], p[:, 2], _style(run.law), color=_color(run.law, k), lw=1,
                 label=f"p: {run_label(run)}", gid=DATA)
+        gap = 1e3 * np.linalg.norm(np.asarray(run.result.p_d) - p, axis=1)
+        _plot(err, np.asarray(run.result.ts), gap, _style(run.law), color=_color(run.law, k),
+              label=f"p: {run_label(run)}")
     ax.set_label("trajectory")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
-    ax.set_title(f"{robot}, {kind}: desired and simulated paths")
-    fig.legend(loc="outside lower center", fontsize=LEGEND_FONTSIZE)
+    ax.set_title("desired and simulated paths")
+    err.set_label("tracking error magnified")
+    err.set_title("tracking error |p_d - p| (magnified: mm)")
+    err.set_xlabel("t (s)")
+    err.set_ylabel("|p_d - p| (mm)")
+    err.set_ylim(bottom=0.0)  # a norm: from 0, up to the largest gap
+    err.grid(alpha=0.3)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", fontsize=LEGEND_FONTSIZE)
+    fig.suptitle(f"{robot}, {kind}: desired and simulated paths, and the gap between them")
+    return fig
+
+
+def commanded_lengths(result) -> np.ndarray:
+    """`l_ref (n, m)`: the winches' commanded lengths of a run, `l - r` (dyn. Eq. 4: the elongation `r` is
+    the geometric length minus the commanded one); for rigid inputs the rigid inverse kinematics
+    `|p_d - b_i|` of the desired path."""
+    return np.asarray(result.length) - np.asarray(result.elongation)
+
+
+def cable_velocities(result) -> np.ndarray:
+    """`V (n, m)`: the cable velocities at the pulley entrances, `V_i = -d l_ref,i / dt` (dyn. Eq. 4: `l_i =
+    l_i0 + r_i - integral(V_i)`, so `V_i > 0` reels the cable in), by finite differences (second order,
+    `np.gradient`) of `commanded_lengths` on the output times."""
+    ts = np.asarray(result.ts)
+    if len(ts) < 3:
+        return np.full(np.shape(result.length), np.nan)
+    return -np.gradient(commanded_lengths(result), ts, axis=0, edge_order=2)
+
+
+def _velocities(robot: str, kind: str, runs):
+    """Dyn. Fig. 6: the cable velocities `V_i(t)` that make the rigid robot follow the desired path, and
+    the commanded lengths they integrate to; the rigid inputs are the same for every law (the first run's
+    are drawn)."""
+    r = runs[0].result
+    ts = np.asarray(r.ts)
+    lengths, V = commanded_lengths(r), cable_velocities(r)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True, layout="constrained")
+    for i in range(lengths.shape[1]):
+        _plot(axes[0], ts, V[:, i], "-", color=f"C{i}", label=f"cable {i + 1}")
+        _plot(axes[1], ts, lengths[:, i], "-", color=f"C{i}", label=f"cable {i + 1}")
+    axes[0].axhline(0.0, color="0.4", lw=0.8, ls=":")
+    axes[0].set_label("cable velocities")
+    axes[0].set_ylabel("V_i = -d l_ref,i / dt (m/s)")
+    axes[1].set_label("commanded lengths")
+    axes[1].set_ylabel("commanded length l_ref,i (m)")
+    axes[1].set_xlabel("t (s)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center",
+               ncols=min(lengths.shape[1], 6), fontsize=LEGEND_FONTSIZE)
+    fig.suptitle(f"{robot}, {kind}: cable velocities at the pulley entrances (> 0: reeling in) and "
+                 "commanded lengths\n(rigid inverse kinematics of the desired path: the inputs of every law)")
     return fig
 
 
@@ -204,6 +275,7 @@ def dynamics_figure_objects(robot: str, kind: str, runs) -> dict:
         "tracking_error": _tracking(robot, kind, rigid),
         "natural_frequencies": _frequencies(robot, kind, rigid),
         "trajectory": _path(robot, kind, rigid),
+        "cable_velocities": _velocities(robot, kind, rigid),
     }
     if any(_inputs(run) == "compensated" for run in runs):
         figs["tracking_error_compensated"] = _compensated_tracking(robot, kind, runs)

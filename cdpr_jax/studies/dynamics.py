@@ -5,7 +5,7 @@ moduli (quasi-static, or dynamic `E'(f)`, `c(f)` from the DMA of dyn. Table 1) a
 from, reads trajectories from the robot file or a CSV file, checks the whole desired path (reachable,
 inside the frame, static tensions in the window) before integrating, runs one compiled simulation per
 law, writes `summary.json`, `timeseries.npz` and figures in the spirit of the dynamics paper's
-Figs. 7-8, 10-11 and 13-18. What a user should know about a run (pushing cables of a bilateral law, a
+Figs. 6-8, 10-11 and 13-18. What a user should know about a run (pushing cables of a bilateral law, a
 swapped modulus, a path leaving the frame) goes into the `notes` of the run or of the summary.
 """
 
