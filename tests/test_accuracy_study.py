@@ -89,6 +89,35 @@ def test_report_puts_both_readings_beside_the_paper():
     assert runs["rigid"]["workspace"]["n_accessible"] == 10 and "10 of 15" in text
 
 
+def test_maps_table_ratios_and_flags():
+    """The maps beside the paper on a hand-made summary: each ratio is ours / paper, flagged exactly when
+    it leaves 0.8-1.2 (edges inside), '-' where a map has no accessible pose; the report prints them."""
+    st = lambda lo, hi: {"min": lo, "max": hi, "argmin_m": [0, 0, 0], "argmax_m": [0, 0, 13], "n": 5}  # noqa: E731
+    s = {"workspace": {"dp_max_mm": st(29.3 * 0.8, 302.6 * 1.25), "n_accessible": 5, "n_poses": 9},
+         "helix": {"dp_max_mm": st(50.0 * 1.2, 270.0 * 0.79), "n_accessible": 5, "n_poses": 7},
+         "planes": {"plane_0": {"largest_abs_dp_z_mm": 61.0, "n_accessible": 3, "n_poses": 4},
+                    "plane_7.5": {"largest_abs_dp_z_mm": None, "n_accessible": 0, "n_poses": 4}},
+         "delta_p_lower_half_mm": st(1.0, 14.0)}
+    rows = {r["quantity"]: r for r in acc.map_comparison(s)}
+    expect = {"workspace `Delta p_max`, min (mm)": (29.3, 0.8, "ok"),
+              "workspace `Delta p_max`, max (mm)": (302.6, 1.25, "outside +-20 %"),
+              "helix `Delta p_max`, min (mm)": (50, 1.2, "ok"),
+              "helix `Delta p_max`, max (mm)": (270, 0.79, "outside +-20 %"),
+              "plane 0 m: largest \\|`Delta p_z`\\| (mm)": (61, 1.0, "ok"),
+              "`delta p` in the lower half (z <= 7.5 m), max (mm)": (28, 0.5, "outside +-20 %")}
+    for q, (paper, ratio, flag) in expect.items():
+        assert rows[q]["paper"] == paper and rows[q]["ratio"] == pytest.approx(ratio, rel=1e-12), q
+        assert rows[q]["flag"] == flag and rows[q]["ours"] == pytest.approx(ratio * paper), q
+    empty = rows["plane 7.5 m: largest \\|`Delta p_z`\\| (mm)"]
+    assert empty["paper"] == 40 and np.isnan(empty["ratio"]) and empty["flag"] == "-"
+    setup = {"planes": {n: {"z_m": z} for n, z in acc.PLANES.items()}}
+    text = "\n".join(acc.maps_lines({"rigid": s}, setup))
+    assert "| quantity | paper | ours, rigid | ratio | flag |" in text
+    assert "| workspace `Delta p_max`, max (mm) | 302.6 | 378.2 | 1.250 | outside +-20 % |" in text
+    assert "| plane 7.5 m: largest \\|`Delta p_z`\\| (mm) | 40 | - | - | - |" in text
+    assert "| plane 0 m accessible poses | 3 of 4 |" in text
+
+
 def test_note_of_one_reading_points_to_the_other():
     note = acc.note({"elastic": _fake_run("elastic", 2.0)})
     assert "leaves out rigid" in note and "docs/reproduction.md" in note

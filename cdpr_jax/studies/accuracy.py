@@ -50,6 +50,11 @@ PAPER = {
 }
 PAPER_MAPS = {"helix_dp_max_mm": [50, 270], "plane_dp_z_max_mm": {"plane_0": 61, "plane_7.5": 40},
               "delta_p_lower_half_mm": 28}
+"""The paper's map numbers (acc. Sec. 4.2-4.3): `Delta p_max` along the helix 50-270 mm (Fig. 11), the
+largest vertical error on the planes at 0 m and 7.5 m (Fig. 13), `delta p` at most 28 mm in the lower half.
+The workspace's smallest and largest `Delta p_max` (Fig. 9) are Table 1's P1 and P2 (`PAPER`)."""
+RATIO_BAND = (0.8, 1.2)
+"""`map_comparison` flags a ratio ours / paper outside this band (+-20 %)."""
 HELIX = {"radius_m": 2.0, "z0_m": 0.25, "z1_m": 13.25, "pitch_m": 1.0}
 PLANES = {"plane_0": 0.0, "plane_7.5": 7.5}
 """The planes of acc. Fig. 13: name -> height (m)."""
@@ -235,6 +240,7 @@ def accuracy_study(
         for tag, a in points.items()
     }
     summary = _summary(robot, box, points, parts, compensated) | {"setup": setup}
+    summary["maps_vs_paper"] = map_comparison(summary)
     np.savez(
         out / "accuracy.npz",
         **{f"{n}/{k}": v for n, d in parts.items() for k, v in d.items()},
@@ -381,6 +387,36 @@ def _summary(robot, box, points, parts, compensated: dict | None = None) -> dict
     }
 
 
+def _versus(quantity: str, ours, paper: float) -> dict:
+    ours = np.nan if ours is None else float(ours)
+    ratio = ours / paper
+    lo, hi = RATIO_BAND
+    flag = "-" if not np.isfinite(ratio) else "ok" if lo <= ratio <= hi else "outside +-20 %"
+    return {"quantity": quantity, "paper": paper, "ours": ours, "ratio": ratio, "flag": flag}
+
+
+def map_comparison(summary: dict) -> list[dict]:
+    """The maps' numbers beside the paper's (`PAPER_MAPS`, and Table 1's P1 / P2 for the workspace's range):
+    per quantity `paper`, `ours` (NaN where the map has no accessible pose), `ratio` ours / paper and
+    `flag` ("ok" inside `RATIO_BAND`, "outside +-20 %" outside it, "-" without a value). `summary`: an
+    `accuracy_study` summary (`workspace`, `helix`, `planes`, `delta_p_lower_half_mm`)."""
+    get = lambda st, k: None if not st else st[k]  # noqa: E731
+    ws, hx = summary["workspace"]["dp_max_mm"], summary["helix"]["dp_max_mm"]
+    rows = [
+        _versus("workspace `Delta p_max`, min (mm)", get(ws, "min"), PAPER["P1"]["dp_max_mm"]),
+        _versus("workspace `Delta p_max`, max (mm)", get(ws, "max"), PAPER["P2"]["dp_max_mm"]),
+        _versus("helix `Delta p_max`, min (mm)", get(hx, "min"), PAPER_MAPS["helix_dp_max_mm"][0]),
+        _versus("helix `Delta p_max`, max (mm)", get(hx, "max"), PAPER_MAPS["helix_dp_max_mm"][1]),
+    ]
+    for name, paper in PAPER_MAPS["plane_dp_z_max_mm"].items():
+        plane = summary["planes"].get(name)
+        rows.append(_versus(f"plane {PLANES[name]:g} m: largest \\|`Delta p_z`\\| (mm)",
+                            get(plane, "largest_abs_dp_z_mm"), paper))
+    rows.append(_versus("`delta p` in the lower half (z <= 7.5 m), max (mm)",
+                        get(summary["delta_p_lower_half_mm"], "max"), PAPER_MAPS["delta_p_lower_half_mm"]))
+    return rows
+
+
 def _ratio_range(summary: dict, keys) -> tuple[float, float] | None:
     r = [row[k]["ratio"] for row in summary["table1"] for k in keys if np.isfinite(row[k]["ratio"])]
     return (min(r), max(r)) if r else None
@@ -411,6 +447,36 @@ def _stats(st: dict | None, unit="mm") -> str:
         return "no accessible pose"
     at = lambda p: "(" + ", ".join(f"{c:g}" for c in np.round(p, 2)) + ") m"  # noqa: E731
     return f"{st['min']:.1f} {unit} at {at(st['argmin_m'])} .. {st['max']:.1f} {unit} at {at(st['argmax_m'])}"
+
+
+def maps_lines(runs: dict, setup: dict) -> list[str]:
+    """The report's maps section: `map_comparison` of each reading beside the paper (ours, ratio, flag),
+    then where the extremes lie and how many poses are accessible (`setup`: the study's, for the planes)."""
+    readings = list(runs)
+    lo, hi = RATIO_BAND
+    lines = ["## Maps", "",
+             f"Ours beside the paper's numbers; flag: the ratio ours / paper outside {lo:g}-{hi:g} "
+             "(+-20 %).", "",
+             "| quantity | paper | " + " | ".join(f"ours, {r} | ratio | flag" for r in readings) + " |",
+             "|---|---|" + "---|---|---|" * len(readings)]
+    tables = [map_comparison(runs[r]) for r in readings]
+    for rows in zip(*tables, strict=True):
+        cells = [f"{_fmt(v['ours'], '.1f')} | {_fmt(v['ratio'], '.3f')} | {v['flag']}" for v in rows]
+        lines.append(f"| {rows[0]['quantity']} | {rows[0]['paper']:.4g} | " + " | ".join(cells) + " |")
+    lines += ["", "| where and how many | " + " | ".join(readings) + " |", "|---|" + "---|" * len(readings)]
+    rows = [
+        ("workspace `Delta p_max`", lambda s: _stats(s["workspace"]["dp_max_mm"])),
+        ("workspace accessible poses",
+         lambda s: f"{s['workspace']['n_accessible']} of {s['workspace']['n_poses']}"),
+        ("helix `Delta p_max`", lambda s: _stats(s["helix"]["dp_max_mm"])),
+        ("helix accessible poses", lambda s: f"{s['helix']['n_accessible']} of {s['helix']['n_poses']}"),
+    ]
+    for name, p in setup["planes"].items():
+        rows.append((f"plane {p['z_m']:g} m accessible poses",
+                     lambda s, n=name: f"{s['planes'][n]['n_accessible']} of {s['planes'][n]['n_poses']}"))
+    for label, f in rows:
+        lines.append(f"| {label} | " + " | ".join(f(runs[r]) for r in readings) + " |")
+    return lines
 
 
 def report(runs: dict, figure_dir: dict | None = None) -> str:
@@ -475,25 +541,7 @@ def report(runs: dict, figure_dir: dict | None = None) -> str:
                          f"{_fmt(c['dp_max_mm'], '.1f')} | {_fmt(c['dp_max_ratio'], '.3f')} | "
                          f"{_fmt(c['delta_p_mm'], '.1f')} | {_fmt(c['residual_mm'], '.1e')} | {c['status']}, "
                          f"{c['status_star']} at the maximiser |")
-    lines += ["", note(runs), "", "## Maps", "",
-              "| quantity | paper | " + " | ".join(readings) + " |", "|---|---|" + "---|" * len(readings)]
-
-    rows = [
-        ("workspace `Delta p_max`", "P1 / P2", lambda s: _stats(s["workspace"]["dp_max_mm"])),
-        ("workspace accessible poses", "-",
-         lambda s: f"{s['workspace']['n_accessible']} of {s['workspace']['n_poses']}"),
-        ("helix `Delta p_max`", "50 .. 270 mm", lambda s: _stats(s["helix"]["dp_max_mm"])),
-        ("helix accessible poses", "-", lambda s: f"{s['helix']['n_accessible']} of {s['helix']['n_poses']}"),
-    ]
-    for name, p in st["planes"].items():
-        rows.append((f"plane {p['z_m']:g} m: largest \\|`Delta p_z`\\| (mm)",
-                     str(PAPER_MAPS["plane_dp_z_max_mm"].get(name, "-")),
-                     lambda s, n=name: _fmt(s["planes"][n]["largest_abs_dp_z_mm"], ".1f")
-                     + f" ({s['planes'][n]['n_accessible']} of {s['planes'][n]['n_poses']} accessible)"))
-    rows.append(("`delta p` in the lower half (z <= 7.5 m), max (mm)", "28",
-                 lambda s: _fmt((s["delta_p_lower_half_mm"] or {}).get("max"), ".1f")))
-    for label, paper, f in rows:
-        lines.append(f"| {label} | {paper} | " + " | ".join(f(runs[r]) for r in readings) + " |")
+    lines += ["", note(runs), "", *maps_lines(runs, st)]
     lines += ["", "## Figures", ""]
     for r in readings:
         d = (figure_dir or {}).get(r, ".")
