@@ -58,8 +58,8 @@ def _search(robot, box, inv, repeat: int) -> int:
     from cdpr_jax import batch
     from cdpr_jax.accuracy import search
     from cdpr_jax.engine.exported import Exported
-    from cdpr_jax.statics.equilibrium import equilibrium as statics
-    from cdpr_jax.uncertainty.box import box as unc
+    from cdpr_jax.statics import equilibrium as statics
+    from cdpr_jax.uncertainty import box as unc
 
     def factory_for(name):
         @functools.lru_cache(maxsize=16)
@@ -121,8 +121,8 @@ def main(argv=None) -> int:
 
     from cdpr_jax.accuracy import search
     from cdpr_jax.batch import inverse_batch
-    from cdpr_jax.statics.equilibrium import equilibrium as statics
-    from cdpr_jax.uncertainty.box import box as unc
+    from cdpr_jax.statics import equilibrium as statics
+    from cdpr_jax.uncertainty import box as unc
 
     box = unc.modulus_box(robot, 0.3)
     rng = np.random.default_rng(0)

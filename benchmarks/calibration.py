@@ -75,7 +75,7 @@ def scipy_fit(robot, L, P, params, noise=None):
     """`least_squares` (trust-region reflective, 2-point differences, bounds) over the package's direct
     model called point by point, in the calibration's scaled parameters and from its warm starts."""
     import jax
-    from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry
+    from cdpr_jax.statics.equilibrium import direct_geometry
     from scipy.optimize import least_squares
 
     from cdpr_jax.beyond import calibration as cb
@@ -145,7 +145,7 @@ def timing_case(robot, params, n, noise, rng) -> dict:
 
 
 def before_after(robot, n, noise, rng) -> dict:
-    from cdpr_jax.uncertainty.box.box import modulus_box
+    from cdpr_jax.uncertainty.box import modulus_box
     from statics import _accessible_poses
 
     from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch

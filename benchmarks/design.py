@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     load = load_average()
 
-    from cdpr_jax.uncertainty.box.box import modulus_box
+    from cdpr_jax.uncertainty.box import modulus_box
 
     import cdpr_jax as cj
     from cdpr_jax.accuracy.maps import box_grid

@@ -160,7 +160,7 @@ def _search_fn(robot, box, settings):
 def _vertex_4(robot, box, inv, n: int, batch: int):
     """`|p - p_ini|` at the 16 vertices of the modulus box, via `direct_batch` on (pose, vertex) pairs."""
     import jax
-    from cdpr_jax.uncertainty.box.box import vertices
+    from cdpr_jax.uncertainty.box import vertices
 
     from cdpr_jax.batch import direct_batch
     from cdpr_jax.core.solvers import MAPS
@@ -304,7 +304,7 @@ def _modulus_cases(robot, box, n, rng, args, alt, cases) -> None:
 
 
 def _vertices(k):
-    from cdpr_jax.uncertainty.box.box import vertices
+    from cdpr_jax.uncertainty.box import vertices
 
     return vertices(k)
 
@@ -312,10 +312,10 @@ def _vertices(k):
 def _box16_cases(robot, n, rng, cases) -> dict:
     import jax
     import jax.numpy as jnp
-    from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry
+    from cdpr_jax.statics.equilibrium import direct_geometry
 
     from cdpr_jax.accuracy import search
-    from cdpr_jax.uncertainty.box import box as unc
+    from cdpr_jax.uncertainty import box as unc
 
     E = np.asarray(robot.E, float)
     X = np.asarray(robot.exits, float)
@@ -457,7 +457,7 @@ def main(argv=None) -> int:
     args.t_start = time.perf_counter()
     load = load_average()
 
-    from cdpr_jax.uncertainty.box.box import modulus_box
+    from cdpr_jax.uncertainty.box import modulus_box
 
     import cdpr_jax as cj
 

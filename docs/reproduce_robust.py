@@ -26,7 +26,7 @@ import time
 
 import jax
 import numpy as np
-from cdpr_jax.uncertainty.box.box import modulus_box
+from cdpr_jax.uncertainty.box import modulus_box
 
 import cdpr_jax as cj
 from cdpr_jax.accuracy.search import pose_accuracy

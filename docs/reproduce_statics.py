@@ -49,7 +49,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from cdpr_jax.statics.equilibrium.equilibrium import direct_geometry, inverse_geometry
+from cdpr_jax.statics.equilibrium import direct_geometry, inverse_geometry
 
 import cdpr_jax as cj
 from cdpr_jax.accuracy import maps as ws

@@ -37,8 +37,8 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from cdpr_jax.statics.equilibrium.equilibrium import rigid_start
-from cdpr_jax.uncertainty.box.box import modulus_box
+from cdpr_jax.statics.equilibrium import rigid_start
+from cdpr_jax.uncertainty.box import modulus_box
 
 import cdpr_jax as cj
 from cdpr_jax.accuracy import maps as ws

@@ -96,7 +96,7 @@ def E_nom(am15):
 @pytest.fixture(scope="session")
 def ebox(am15):
     """The modulus box `E_nom (1 +- REL)` (4 parameters, 16 vertices)."""
-    from cdpr_jax.uncertainty.box import box as unc
+    from cdpr_jax.uncertainty import box as unc
 
     return unc.modulus_box(am15, REL)
 

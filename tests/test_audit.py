@@ -28,7 +28,7 @@ from cdpr_jax.cli import main
 from cdpr_jax.cli.calibrate import read_measurements
 from cdpr_jax.core.solvers import Newton
 from cdpr_jax.core.status import Status
-from cdpr_jax.statics.equilibrium import equilibrium as st
+from cdpr_jax.statics import equilibrium as st
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 

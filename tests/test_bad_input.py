@@ -24,7 +24,7 @@ from cdpr_jax import Pulley
 from cdpr_jax.batch import direct_batch, inverse_batch
 from cdpr_jax.cli import main
 from cdpr_jax.core.status import Status
-from cdpr_jax.statics.equilibrium import equilibrium as statics
+from cdpr_jax.statics import equilibrium as statics
 
 # ------------------------------------------------------------------------------------ the Python API
 
@@ -206,7 +206,7 @@ def test_cli_statics_not_converged_writes_nulls(capsys):
 def test_simulate_batch_refuses_bad_moduli_before_jit(robot, short_helix):
     """`simulate_batch` replaces moduli inside the vmap (`tree_at`, which the robot's own check does not
     see): its `params` are checked first."""
-    from cdpr_jax.dynamics.ode.ode import simulate_batch
+    from cdpr_jax.dynamics.ode import simulate_batch
 
     from cdpr_jax.cable.tension import LAWS
 

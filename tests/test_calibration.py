@@ -15,7 +15,7 @@ import json
 
 import numpy as np
 import pytest
-from cdpr_jax.uncertainty.box.box import Box
+from cdpr_jax.uncertainty.box import Box
 
 from cdpr_jax import Status, load_robot
 from cdpr_jax.batch import direct_batch, inverse_batch

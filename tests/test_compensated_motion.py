@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.dynamics.ode.compensated_motion import Compensated
-from cdpr_jax.dynamics.ode.ode import simulate
+from cdpr_jax.dynamics.compensated_motion import Compensated
+from cdpr_jax.dynamics.ode import simulate
 
 from cdpr_jax.cable.tension import LAWS, make_law
 from cdpr_jax.core.status import Status
@@ -91,7 +91,7 @@ def test_inputs_reproduce_the_static_tensions_through_every_law(robot, helix):
 def test_inputs_of_a_four_cable_robot_make_p_d_an_equilibrium(am15):
     """More cables than DOF: the target is the minimum-norm distribution in the window; the elastic
     tensions at `p_d` then balance the weight there (checked in numpy), inside the window."""
-    from cdpr_jax.dynamics.ode.ode import static_equilibrium
+    from cdpr_jax.dynamics.ode import static_equilibrium
 
     helix = Helix(R=1.5, pitch=0.5, beta0=0.0, beta1=0.0, beta2=3.0, t_sim=10.0,
                   coeffs=(0.0, 0.0, 0.0, 40.0, -60.0, 24.0))

@@ -62,7 +62,7 @@ def space(am15):
 
 @pytest.fixture(scope="module")
 def box(am15):
-    from cdpr_jax.uncertainty.box.box import modulus_box
+    from cdpr_jax.uncertainty.box import modulus_box
 
     return modulus_box(am15, 0.3)
 
@@ -163,7 +163,7 @@ def test_space_validation(am15):
     assert float(v["cable_diameter"]) == pytest.approx(1e3 * np.sqrt(4 * 7.1675e-6 / np.pi))
     assert float(v["pretension_shared"]) == pytest.approx(510.0 / 10290.0)
     with pytest.raises(ValueError, match="moduli E only"):
-        from cdpr_jax.uncertainty.box.box import make_box
+        from cdpr_jax.uncertainty.box import make_box
 
         dz.objective(am15, sp, POSES, make_box(am15, {"mass": (190.0, 210.0)}))
 

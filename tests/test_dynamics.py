@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.dynamics.ode.ode import (
+from cdpr_jax.dynamics.ode import (
     check_path,
     mechanical_energy,
     simulate,

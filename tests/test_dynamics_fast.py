@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import mpmath
 import numpy as np
 import pytest
-from cdpr_jax.dynamics.ode.ode import (
+from cdpr_jax.dynamics.ode import (
     DOPRI5,
     FAST,
     point_acceleration,
@@ -182,7 +182,7 @@ def test_two_host_devices_equal_one():
         import jax, jax.numpy as jnp
         from conftest import build_robot
         from cdpr_jax.cable.tension import make_law
-        from cdpr_jax.dynamics.ode.ode import simulate_batch
+        from cdpr_jax.dynamics.ode import simulate_batch
         from cdpr_jax.model.trajectory import Helix
         assert len(jax.devices()) == 2
         helix = Helix(R=0.5, pitch=0.05, beta0=28.36, beta1=0.0, beta2=5.0, t_sim=5.0,

@@ -21,8 +21,8 @@ from cdpr_jax.core import implicit
 from cdpr_jax.core.block_arrow import BlockArrow
 from cdpr_jax.core.solvers import ONE
 from cdpr_jax.core.status import Status
-from cdpr_jax.statics.equilibrium import equilibrium as statics
-from cdpr_jax.uncertainty.box import box as unc
+from cdpr_jax.statics import equilibrium as statics
+from cdpr_jax.uncertainty import box as unc
 
 POSE = (1.0, -1.0, 8.0)
 POSES = [POSE, (2.0, 1.0, 11.0), (-3.0, 2.0, 5.0)]

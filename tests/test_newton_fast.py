@@ -21,7 +21,7 @@ from cdpr_jax.batch import inverse_batch
 from cdpr_jax.core import block_arrow as ba
 from cdpr_jax.core.solvers import Dogleg, FixedNewton, Newton, Retry
 from cdpr_jax.core.status import Status
-from cdpr_jax.statics.equilibrium import equilibrium as st
+from cdpr_jax.statics import equilibrium as st
 
 ROOT = Path(__file__).resolve().parents[1]
 AM15_POSES = np.array([[0.5, -1.0, 8.0], [-4.0, 2.0, 10.0], [1.0, 1.0, 12.0], [2.0, -1.0, 9.0]])

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.dynamics.ode.ode import check_path
+from cdpr_jax.dynamics.ode import check_path
 
 import cdpr_jax  # noqa: F401  (float64 on)
 from cdpr_jax.cable import material

@@ -28,7 +28,7 @@ import cdpr_jax
 from cdpr_jax.core import status
 from cdpr_jax.core.solvers import ONE, Dogleg, Newton, NewtonThenDogleg
 from cdpr_jax.core.status import Status
-from cdpr_jax.statics.equilibrium import equilibrium as st
+from cdpr_jax.statics import equilibrium as st
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("scipy_statics", ROOT / "benchmarks" / "scipy_statics.py")

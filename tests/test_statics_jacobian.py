@@ -12,7 +12,7 @@ import pytest
 
 from cdpr_jax import batch
 from cdpr_jax.cable.catenary import span, span_jacobian
-from cdpr_jax.statics.equilibrium import equilibrium as st
+from cdpr_jax.statics import equilibrium as st
 
 TOL = 1e-10  # per row, relative to the row's largest entry
 

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.statics.equilibrium.tension_distribution import distribute_tensions
+from cdpr_jax.statics.tension_distribution import distribute_tensions
 from scipy.optimize import linprog, minimize
 
 import cdpr_jax  # noqa: F401  (float64 on)

@@ -31,8 +31,8 @@ from cdpr_jax.accuracy import search
 from cdpr_jax.core.solvers import MAPS, Newton, Retry
 from cdpr_jax.core.status import Status
 from cdpr_jax.engine import SMALL, retry_call
-from cdpr_jax.statics.equilibrium import equilibrium as statics
-from cdpr_jax.uncertainty.box import box as unc
+from cdpr_jax.statics import equilibrium as statics
+from cdpr_jax.uncertainty import box as unc
 
 REL = 0.3  # acc. Eq. 23 (the conftest's `ebox`)
 POSE_A = (1.0, -1.0, 8.0)  # the pose of the full `pose_accuracy` run
