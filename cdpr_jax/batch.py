@@ -60,7 +60,20 @@ def _compensate_fn():
 
 
 def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> Compensation:
-    """`compensation.compensate` at every row of `points` (host arrays out)."""
+    """`compensation.compensate` at every row of `points`.
+
+    Parameters:
+
+    - `robot`: the `Robot`.
+    - `points`: the desired positions (n, 3), m, one a row (else `ValueError`).
+    - `cap`: rows per compiled call (default `engine.SMALL`, 256; each call padded to a bucket).
+    - `sharding`: `"auto"` (default: split the rows over every device, none with one device), None, or a
+      `NamedSharding`.
+
+    Returns:
+
+    - `Compensation`: host numpy arrays with leading axis `n` (`lengths` (n, m), m, NaN on the rows
+      whose `status` is `NOT_CONVERGED`; see `compensate`)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
@@ -102,7 +115,20 @@ def _evaluate_fn(solver, grad: bool = True):
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:
-    """`inverse_geometry` at every row of `points` (host arrays out)."""
+    """`inverse_geometry` at every row of `points`.
+
+    Parameters:
+
+    - `robot`: the `Robot`.
+    - `points`: the platform positions (n, 3), m, one a row (else `ValueError`).
+    - `cap`: rows per compiled call (default `engine.SMALL`, 256; each call padded to a bucket).
+    - `sharding`: `"auto"` (default: split the rows over every device, none with one device), None, or a
+      `NamedSharding`.
+
+    Returns:
+
+    - `InverseGeometry`: host numpy arrays with leading axis `n` (`lengths` (n, m), m; `status` and
+      `accessible` (n,) per row; see `inverse_geometry`)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
@@ -119,10 +145,27 @@ def direct_batch(
     cap: int = SMALL,
     sharding="auto",
 ) -> DirectGeometry:
-    """`direct_geometry` over rows (host arrays: `lengths (n, m)`, `E (n, m)` or None for `robot.E`,
-    `guess` an `InverseGeometry` / `DirectGeometry` / `WarmStart` with leading axis `n`), by `strategy`
-    (default `solvers.MAPS`: 3 Newton steps on every row, 8 more on the rows left unconverged, then
-    Dogleg on what still failed)."""
+    """`direct_geometry` over rows, by a chain of solvers: the first on every row, the next on the rows
+    it left unconverged.
+
+    Parameters:
+
+    - `robot`: the `Robot`.
+    - `lengths`: the unstrained total lengths (n, m), m (checked as `check_lengths`).
+    - `E`: the moduli (Pa), broadcastable to (n, m) and positive (else `ValueError`), or None for
+      `robot.E`.
+    - `guess`: the warm starts, an `InverseGeometry`, `DirectGeometry` or `WarmStart` with leading axis
+      `n` (an `InverseGeometry` starts from its elastic prediction).
+    - `strategy`: a `Retry` chain (default `solvers.MAPS`: 3 Newton steps on every row, 8 more on the
+      rows left unconverged, then Dogleg on what still failed).
+    - `cap`: rows per compiled call (default `engine.SMALL`, 256; each call padded to a bucket).
+    - `sharding`: `"auto"` (default: split the rows over every device, none with one device), None, or a
+      `NamedSharding`.
+
+    Returns:
+
+    - `DirectGeometry`: host numpy arrays with leading axis `n`; each row's `status` as
+      `direct_geometry`'s (`NOT_CONVERGED` where the last stage failed too, its float fields NaN)."""
     lengths = check_lengths(robot, lengths, batch=True)
     n, m = lengths.shape
     if E is not None:
@@ -157,7 +200,28 @@ def evaluate_batch(
     pass does not (the rows it replaced have `grad = 0`) unless `retry_grad`: its callers (the box
     centre, Omega) use positions only, and the value-only program compiles in a third of the time. With
     `grad=False`, a pass of at most `SMALL` rows runs the gradient program and returns `grad = 0`: one
-    program fewer to compile for a single pose (`cdpr-jax worst-case`: 2.5 s of its first run)."""
+    program fewer to compile for a single pose (`cdpr-jax worst-case`: 2.5 s of its first run).
+
+    Parameters:
+
+    - `robot`: the nominal `Robot`.
+    - `box`: the uncertainty `Box`.
+    - `rows`: `{"lengths" (n, m), "warm" (WarmStart, n), "p_ref" (n, 3), "u" (n, k), "w" (n, 4)}`: the
+      commanded lengths (m), the warm starts, the reference positions (m), the box coordinates in [0, 1]
+      and the objective weights (`objective_weights`).
+    - `strategy`: a `Retry` chain (default `Retry(Newton(), None)`: no retry; a failed row is counted,
+      never taken as a maximum).
+    - `cap`: rows per compiled call (default `engine.SMALL`, 256; each call padded to a bucket).
+    - `sharding`: `"auto"` (default: split the rows over every device, none with one device), None, or a
+      `NamedSharding`.
+    - `grad`: compute the gradient in `u` in the fast pass (default True).
+    - `retry_grad`: compute it in the retry passes too (default False).
+
+    Returns:
+
+    - `Evaluation`: host numpy arrays with leading axis `n`: `value` (m), `grad` (n, k; 0 where not
+      computed), `p` (n, 3), m, `status` (the direct model's; `NOT_CONVERGED` where every stage failed)
+      and `warm`."""
 
     # the call policy for the value-only program: it saves run time only where a pass is large; a pass
     # of at most `SMALL` rows (a single pose's search, Omega, a small map) runs the gradient program it
@@ -201,9 +265,26 @@ def robust_compensate_batch(
     cap: int = SMALL,
     sharding="auto",
 ) -> RobustCompensation:
-    """`robust.robust_compensate` at every row of `points` (host arrays out), from `lengths` (`(n, m)`,
-    default the nominal compensation, `compensate_batch`); the rows that fail with `settings.solver` run
-    again with the direct solves by `robust` (None: no retry)."""
+    """`robust.robust_compensate` at every row of `points`; the rows that fail with `settings.solver` run
+    again with their direct solves by `robust`.
+
+    Parameters:
+
+    - `robot`: the nominal `Robot`.
+    - `box`: the uncertainty `Box` (at most `SCREEN_MAX_PARAMS` parameters, else `ValueError`).
+    - `points`: the desired positions (n, 3), m.
+    - `lengths`: the starting lengths (n, m), m; default None, the nominal compensation
+      (`compensate_batch`); another shape raises `ValueError`.
+    - `settings`: the `RobustSettings` (default `RobustSettings()`).
+    - `robust`: the direct solver of the retry pass (default `Dogleg()`; None: no retry).
+    - `cap`: rows per compiled call (default `engine.SMALL`, 256; each call padded to a bucket).
+    - `sharding`: `"auto"` (default: split the rows over every device, none with one device), None, or a
+      `NamedSharding`.
+
+    Returns:
+
+    - `RobustCompensation`: host numpy arrays with leading axis `n` (see `robust_compensate`; `status`
+      `NOT_CONVERGED` on the rows that failed with both solvers)."""
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")

@@ -134,3 +134,111 @@ def test_cli_page_is_the_parsers():
     for name in HANDLERS:
         assert f"## `cdpr-jax {name}`" in page, name
     assert page == markdown(), "docs/cli.md is stale: python -m cdpr_jax.cli.reference > docs/cli.md"
+
+
+ENTRY_MODULES = {
+    "cdpr_jax.accuracy.search": ("pose_accuracy", "worst_case_batch"),
+    "cdpr_jax.accuracy.maps": (
+        "box_grid", "plane_grid", "frame_bounds", "statics_map", "worst_case_map", "map_estimate",
+        "summarise_map",
+    ),
+    "cdpr_jax.batch": (
+        "inverse_batch", "direct_batch", "evaluate_batch", "compensate_batch", "robust_compensate_batch",
+    ),
+    "cdpr_jax.beyond.design": ("optimise", "objective"),
+    "cdpr_jax.uncertainty.box": ("modulus_box", "make_box"),
+}
+"""Module-level entry points a user calls, beside the functions of `cdpr_jax._EXPORTS`."""
+
+
+def _entry_points() -> dict[str, object]:
+    import importlib
+    import inspect
+
+    import cdpr_jax
+
+    out = {}
+    for names in cdpr_jax._EXPORTS.values():
+        for n in names:
+            obj = getattr(cdpr_jax, n)
+            if inspect.isfunction(obj):
+                out[f"cdpr_jax.{n}"] = obj
+    for mod, names in ENTRY_MODULES.items():
+        m = importlib.import_module(mod)
+        for n in names:
+            out[f"{mod}.{n}"] = getattr(m, n)
+    return out
+
+
+def _sections(doc: str) -> dict[str, list[str]]:
+    """`{"Parameters": [names...], "Returns": [...]}` of a docstring written as
+    `Parameters:` / `Returns:` then a blank line and a Markdown list (`- \\`name\\`: text`, several names
+    as `- \\`a\\`, \\`b\\`: text`); `Parameters: none.` for a function without parameters."""
+    lines = doc.splitlines()
+    found: dict[str, list[str]] = {}
+    current = None
+    for line in lines:
+        s = line.strip()
+        head = re.match(r"^(Parameters|Returns):(.*)$", s)
+        if head:
+            current = head.group(1)
+            found[current] = []
+            if head.group(2).strip() not in ("", "none."):
+                found[current].append(f"<text on the heading line: {head.group(2).strip()!r}>")
+            continue
+        if current is None:
+            continue
+        item = re.match(r"^- (`[^:]*`):", s)
+        if current == "Parameters" and item:
+            found[current] += re.findall(r"`(\*{0,2}\w+)`", item.group(1))
+        elif current == "Returns" and s.startswith("- "):
+            found[current].append(s[2:].split(":")[0])
+        elif s and not line.startswith(" ") and not line.startswith("\t") and not s.startswith("- "):
+            current = None  # a paragraph after the list ends the section
+    return found
+
+
+def test_entry_points_document_parameters_and_returns():
+    """Every entry point (functions of `cdpr_jax._EXPORTS` and `ENTRY_MODULES`) has a `Parameters:` and a
+    `Returns:` section, and its Parameters name exactly the parameters of its signature (`self`,
+    `*args` and `**kwargs` may be left out)."""
+    import inspect
+
+    problems = []
+    for qual, fn in _entry_points().items():
+        doc = inspect.getdoc(fn) or ""
+        sec = _sections(doc)
+        if "Parameters" not in sec:
+            problems.append(f"{qual}: no `Parameters:` section")
+        if "Returns" not in sec:
+            problems.append(f"{qual}: no `Returns:` section")
+        elif not sec["Returns"]:
+            problems.append(f"{qual}: `Returns:` lists nothing")
+        if "Parameters" not in sec:
+            continue
+        params = inspect.signature(fn).parameters
+        var = {n for n, p in params.items() if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD)}
+        named = [n.lstrip("*") for n in sec["Parameters"]]
+        bad = [n for n in sec["Parameters"] if n.startswith("<")]
+        if bad:
+            problems.append(f"{qual}: {bad[0]} (put the parameters in a list below the heading)")
+        unknown = [n for n in named if not n.startswith("<") and n not in params]
+        missing = [n for n in params if n not in named and n not in var and n != "self"]
+        if unknown:
+            problems.append(f"{qual}: Parameters names {unknown}, not in its signature")
+        if missing:
+            problems.append(f"{qual}: Parameters misses {missing}")
+    assert not problems, "entry-point docstrings:\n" + "\n".join(problems)
+
+
+def test_sections_parser():
+    doc = (
+        "Intro.\n\nParameters:\n\n- `robot`: the robot,\n  more.\n- `rtol`, `atol`: tolerances.\n\n"
+        "Returns:\n\n- `Thing`: fields.\n\nA closing paragraph with `x`: no item.\n"
+    )
+    assert _sections(doc) == {"Parameters": ["robot", "rtol", "atol"], "Returns": ["`Thing`"]}
+    returns = _sections("Returns:\n\n- `Calibration` (host numpy): x.")["Returns"]
+    assert returns == ["`Calibration` (host numpy)"]
+    assert _sections("Parameters: none.\n\nReturns:\n\n- `list`: x.") == {
+        "Parameters": [], "Returns": ["`list`"]}
+    assert "Returns" not in _sections("Parameters:\n\n- `a`: x.")

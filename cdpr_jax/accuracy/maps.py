@@ -45,8 +45,18 @@ log = logging.getLogger(__name__)
 
 
 def box_grid(bounds: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """`(N, 3)` poses of a regular grid over `bounds = [[x0, x1], [y0, y1], [z0, z1]]`, `shape = (nx, ny, nz)`
-    (C order, `z` fastest). An axis with one point sits at the middle of its bounds."""
+    """The poses of a regular grid over a box (C order, `z` fastest).
+
+    Parameters:
+
+    - `bounds`: `[[x0, x1], [y0, y1], [z0, z1]]` (m), finite, `x0 <= x1` and so on (e.g.
+      `frame_bounds`).
+    - `shape`: `(nx, ny, nz)`, integer counts >= 1; an axis with one point sits at the middle of its
+      bounds.
+
+    Returns:
+
+    - `np.ndarray`: the poses (nx * ny * nz, 3), m. A bad `bounds` or `shape` raises `ValueError`."""
     bounds = np.asarray(bounds, dtype=float)
     if bounds.shape != (3, 2) or not np.all(np.isfinite(bounds)) or np.any(bounds[:, 0] > bounds[:, 1]):
         raise ValueError(f"box_grid: bounds must be finite [[x0, x1], [y0, y1], [z0, z1]] with x0 <= x1, "
@@ -60,7 +70,17 @@ def box_grid(bounds: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
 
 
 def plane_grid(bounds: np.ndarray, shape: tuple[int, int], z: float) -> np.ndarray:
-    """`(nx * ny, 3)` poses of a horizontal plane at height `z`."""
+    """The poses of a regular grid on a horizontal plane (`box_grid` with one point in `z`).
+
+    Parameters:
+
+    - `bounds`: `[[x0, x1], [y0, y1], [z0, z1]]` (m); its `z` row is replaced by `z`.
+    - `shape`: `(nx, ny)`, integer counts >= 1.
+    - `z`: the plane's height (m), finite (else `ValueError`).
+
+    Returns:
+
+    - `np.ndarray`: the poses (nx * ny, 3), m."""
     if not math.isfinite(z):
         raise ValueError(f"plane_grid: the height z must be finite, got {z}")
     nx, ny = grid_shape(shape, 2)
@@ -83,7 +103,17 @@ def grid_shape(shape, n: int) -> tuple[int, ...]:
 
 
 def frame_bounds(robot: Robot, margin: float = 0.0) -> np.ndarray:
-    """The robot's frame box `[[x0, x1], [y0, y1], [z0, z1]]`, shrunk by `margin` (m) on every side."""
+    """The robot's frame box, for `box_grid` and `plane_grid`.
+
+    Parameters:
+
+    - `robot`: the `Robot` (its `frame_min`, `frame_max`).
+    - `margin`: how much to shrink the box on every side (m; default 0).
+
+    Returns:
+
+    - `np.ndarray`: `[[x0, x1], [y0, y1], [z0, z1]]` (3, 2), m (not checked: a margin larger than half
+      the frame gives `x0 > x1`, which `box_grid` refuses)."""
     lo, hi = np.asarray(robot.frame_min) + margin, np.asarray(robot.frame_max) - margin
     return np.stack([lo, hi], axis=-1)
 
@@ -156,7 +186,28 @@ def statics_map(
     chunk: int = CHUNK,
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
-    """`Delta p_n` and the accessible static workspace over `points` (chunked, resumable, sharded)."""
+    """`Delta p_n` and the accessible static workspace over `points` (chunked, resumable, sharded):
+    `statics_chunk` on every chunk, refused before it starts where it would not fit in memory
+    (`map_estimate`).
+
+    Parameters:
+
+    - `robot`: the `Robot`.
+    - `points`: the poses (N, 3), m (`box_grid`, `plane_grid`); another shape raises `ValueError`.
+    - `out_dir`: a folder for the chunks and the manifest (`engine.run_chunked`: a rerun with the same
+      arguments resumes, a folder holding another map is refused, a second run into it fails with
+      `DirectoryBusy`); default None, nothing written.
+    - `key`: more JSON-able entries for the manifest key (default None).
+    - `chunk`: poses per call and per saved chunk (default `CHUNK`, 4096).
+    - `progress`: show a progress bar (default True).
+
+    Returns:
+
+    - `dict[str, np.ndarray]`: host arrays with leading axis N: the inverse model's `p_ini`,
+      `accessible`, `feasible`, `igm_status`, `lengths`, `tension_igm`, `alpha`, `beta`, `f_c`, `f_p`;
+      the direct model's `p`, `tension`, `dgm_status`, `iterations`, `residual` (NaN and
+      `NOT_COMPUTED` outside the accessible workspace; `NOT_CONVERGED` where every solver failed); `dp_n`
+      (N, 3), m, and `dp_n_mm` (mm). `summarise_map` condenses it."""
     return _map(lambda pts: statics_chunk(robot, pts, chunk=chunk), robot, points, key, out_dir, chunk,
                 progress, "statics")
 
@@ -231,7 +282,22 @@ def map_estimate(robot: Robot, n_poses: int, *, chunk: int = CHUNK, objectives: 
     map, 1 for the worst-case map, 3 with its `Delta p_z` range; each searched for every `commanded`
     reading), before it starts: the assembled fields (`map_bytes_per_pose`) plus `MAP_OVERHEAD_BYTES` per
     pose, one chunk's working memory; the time at the rough CPU rates, as if every pose were accessible
-    (a compensation costs about one statics pose)."""
+    (a compensation costs about one statics pose).
+
+    Parameters:
+
+    - `robot`: the `Robot` (its cable count).
+    - `n_poses`: the poses of the map.
+    - `chunk`: poses per call (default `CHUNK`, 4096).
+    - `objectives`: searches per pose and reading: 0 for the statics map (default), 1 for the
+      worst-case map, 3 with its `Delta p_z` range.
+    - `available`: the memory available (bytes); default None, the machine's.
+    - `commanded`: the commanded-length readings (`"rigid"`, `"compensated"` or both).
+
+    Returns:
+
+    - `SweepEstimate`: peak `memory` (bytes) against `available`, `seconds` (rough, with `compile_s` for
+      the programs the persistent cache does not hold yet); `fits` says whether it fits."""
     readings = commanded_readings(commanded)
     per_pose = map_bytes_per_pose(robot.n_cables, worst_case=objectives > 0, commanded=readings)
     per_pose += MAP_OVERHEAD_BYTES
@@ -254,7 +320,18 @@ persistent cache does not hold yet."""
 
 
 def summarise_map(res: dict[str, np.ndarray]) -> dict:
-    """min / max / median `dp_n_mm` over the accessible poses, feasible fraction, solver failures."""
+    """The numbers of a statics map.
+
+    Parameters:
+
+    - `res`: a map's result (`statics_map`, `worst_case_map` or a chunk's), with at least `accessible`,
+      `feasible`, `dgm_status`, `dp_n_mm` and `p_ini`.
+
+    Returns:
+
+    - `dict`: `n_poses`, `n_accessible`, `accessible_fraction`, `feasible_fraction`, `solver_failures`
+      (accessible poses whose direct solve did not converge), `dgm_status_counts` over the accessible
+      poses, and `dp_n_mm` (`field_stats`: min / median / max in mm and where) where a pose has it."""
     acc = res["accessible"]
     st = res["dgm_status"]
     ok = acc & ~failed(st) & np.isfinite(res["dp_n_mm"])
@@ -432,8 +509,34 @@ def worst_case_map(
     progress: bool = True,
     commanded="rigid",
 ) -> dict[str, np.ndarray]:
-    """`worst_case_chunk` over `points` (chunked, resumable, sharded); `commanded` is part of the manifest
-    key (a map of other commanded lengths is not resumed from)."""
+    """`worst_case_chunk` over `points` (chunked, resumable, sharded), refused before it starts where it
+    would not fit in memory (`map_estimate`).
+
+    Parameters:
+
+    - `robot`: the nominal `Robot`.
+    - `box`: the uncertainty `Box`.
+    - `points`: the poses (N, 3), m.
+    - `z_range`: also the min and max of `Delta p_z` over the box (acc. Fig. 13; three searches a pose
+      instead of one; default False).
+    - `settings`: the `SearchSettings` of the worst-case search.
+    - `out_dir`: a folder for the chunks and the manifest (`engine.run_chunked`: a rerun with the same
+      arguments resumes, a folder holding another map is refused, a second run into it fails with
+      `DirectoryBusy`); default None, nothing written.
+    - `key`: more JSON-able entries for the manifest key (default None).
+    - `chunk`: poses per call and per saved chunk (default `CHUNK`, 4096).
+    - `progress`: show a progress bar (default True).
+    - `commanded`: the commanded lengths, `"rigid"` (default, the paper's maps), `"compensated"` or both
+      (`COMMANDED`; anything else raises `ValueError`); part of the manifest key (a map of other
+      commanded lengths is not resumed from).
+
+    Returns:
+
+    - `dict[str, np.ndarray]`: `statics_map`'s fields plus, on the accessible poses, `dp_max_mm` (Eq.
+      25), `delta_p_mm`, `dp_max_vec`, `wc_status`, `wc_failed` (solves of the search that did not
+      converge), with `z_range` `dp_z_min_mm`, `dp_z_max_mm`; for the compensated lengths the same names
+      by `commanded_field` (`dp_max_comp_mm`, ...) beside `comp_lengths`, `comp_status`,
+      `comp_residual_mm` (see `worst_case_chunk`)."""
     readings = commanded_readings(commanded)
     return _map(
         lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk,

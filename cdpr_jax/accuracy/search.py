@@ -240,9 +240,27 @@ def worst_case_batch(
     settings: SearchSettings = DEFAULT,
     sharding="auto",
 ) -> WorstCase:
-    """The search at every pose of `inv` (host `InverseGeometry` of the nominal robot: the commanded lengths
-    and the warm start), maximising `w . (|d|, d)` with `d = p - p_ref` (`p_ref (n, 3)`, normally `inv.p`;
-    `weights (n, 4)`: `uncertainty.objective_weights` per pose, default the norm). Host arrays out."""
+    """The worst-case search over the box at every pose of `inv`, maximising `w . (|d|, d)` with
+    `d = p - p_ref`.
+
+    Parameters:
+
+    - `robot`: the nominal `Robot`.
+    - `box`: the uncertainty `Box`.
+    - `inv`: the host `InverseGeometry` of the nominal robot (n rows, `inverse_batch`): the commanded
+      lengths and the warm start.
+    - `p_ref`: the reference positions (n, 3), m, normally `inv.p`.
+    - `weights`: the objective weights (n, 4), `uncertainty.objective_weights` per pose (else
+      `ValueError`); default None, the norm `|d|`.
+    - `settings`: the `SearchSettings` (starts, ascent steps, learning rate, solvers, call sizes).
+    - `sharding`: `"auto"` (default, every device), None or a `NamedSharding`.
+
+    Returns:
+
+    - `WorstCase`: host arrays with leading axis `n`: the maximum `value` (m), the maximiser `u_star`
+      (n, k) in [0, 1] and `p_star` (n, 3), m, `status` (the direct model's there), `iterations`,
+      `history`, the ascent's range `u_path_min`/`u_path_max`, `n_failed` (solves of the search that did
+      not converge: > 0, part of the box unseen) and the box centre's equilibrium `centre`."""
     S = settings
     p_ref = np.asarray(p_ref, dtype=float).reshape(-1, 3)
     n, k = len(p_ref), box.size
@@ -456,18 +474,33 @@ def pose_accuracy(
     settings: SearchSettings = DEFAULT,
     lengths=None,
 ) -> dict:
-    """Everything the accuracy paper reports at one pose (Table 1, Fig. 10), as host numpy values:
+    """Everything the accuracy paper reports at one pose (Table 1, Fig. 10), as host numpy values.
 
-    The commanded lengths are the inverse model's at `p_ini` unless `lengths` are given (e.g. the
-    compensated ones of `compensation.compensate`): the errors are then those of the platform commanded
-    with them, still measured from `p_ini`.
+    Parameters:
 
-    `dp_n` (vector, Eq. 24: the direct model of `robot` itself, whose parameters are the nominal ones the
-    lengths are computed with; the box need not be centred on them), `dp_max` (Eq. 25, value and vector),
-    `delta_p` (= `Delta p - Delta p_n` at the maximiser) and `delta_p_max` (the largest `|delta p|` over
-    the Omega points), the maximiser `theta_star`, the vertex maximum and `gap = vertex - search` (when the
-    box has at most `2^SCREEN_MAX_PARAMS` vertices: they are among the Omega points), the Omega points
-    and their convex-hull volume, statuses.
+    - `robot`: the nominal `Robot` (its parameters are those the lengths are computed with; the box need
+      not be centred on them).
+    - `box`: the uncertainty `Box` (`modulus_box`, `make_box`).
+    - `p_ini`: the desired position (3,), m.
+    - `n_interior`: the interior samples of the Omega set beside the vertices (default 256).
+    - `certificate`: compute the vertex maximum and `gap` (default True; only for a box of at most
+      `SCREEN_MAX_PARAMS` parameters).
+    - `settings`: the `SearchSettings` of the worst-case search.
+    - `lengths`: the commanded lengths (m,), m (e.g. the compensated ones of
+      `compensation.compensate`: the errors are then those of the platform commanded with them, still
+      measured from `p_ini`); default None, the inverse model's at `p_ini`. Another count raises
+      `ValueError`.
+
+    Returns:
+
+    - `dict`: `p_ini`, `accessible`, `igm_status`, `lengths`; `p_n` and `dp_n` (Eq. 24: the direct model
+      of `robot` itself, m), `dgm_status_nominal`; `dp_max` (Eq. 25, m) and `dp_max_vector`; `delta_p`
+      (`Delta p - Delta p_n` at the maximiser) and `delta_p_max` (the largest `|delta p|` over the Omega
+      points); the maximiser `theta_star` (physical units) and `u_star`, `status_star`, `iterations`,
+      `n_failed`; `omega_points`, `omega_status`, `omega_volume` (their convex hull, m^3); with the
+      certificate `vertex_max` and `gap = vertex_max - dp_max` (the vertices are among the Omega
+      points); `search_problems` (why this is no worst case, `search_problems`) and `status`
+      (`NOT_CONVERGED` where there are search problems, else `status_star`).
     """
     p_ini = np.asarray(p_ini, dtype=float).reshape(3)
     log.info("pose %s: inverse model and nominal direct model", p_ini.tolist())

@@ -531,11 +531,33 @@ def calibrate(
     noise: float | None = None,
     settings: LeastSquares = LEAST_SQUARES,
 ) -> Calibration:
-    """Identify `params` (names in `PARAMS`) from commanded lengths `(N, m)` and measured positions
-    `(N, 3)` by least squares through the direct model, starting from the robot's own values (see the
-    module docstring; `problem` for the arguments), in rounds (`LeastSquares`): each restarts from the
-    last estimate with warm starts solved there, until one no longer lowers the cost (the second round
-    usually confirms the first in a step or two). Host numpy out; check `status` and `unidentifiable`."""
+    """Identify robot parameters from commanded lengths and measured positions by least squares through
+    the direct model, starting from the robot's own values (see the module docstring; `problem` checks
+    the arguments), in rounds (`LeastSquares`): each restarts from the last estimate with warm starts
+    solved there, until one no longer lowers the cost (the second round usually confirms the first in a
+    step or two).
+
+    Parameters:
+
+    - `robot`: the `Robot` whose current values are the initial guess (one robot, not a batch).
+    - `lengths`: the commanded unstrained lengths (N, m), m.
+    - `positions`: the measured platform positions (N, 3), m.
+    - `params`: the names to identify, from `PARAMS` (`E`, `exits`, `winch_exits`, `mass`,
+      `pulley_cog`); default `("E",)`.
+    - `bounds`: `{name: (lo, hi)}` in physical units; default None, `default_bounds`.
+    - `noise`: the known measurement standard deviation per coordinate (m), > 0; default None,
+      estimated from the residuals.
+    - `settings`: the `LeastSquares` solver settings (default `LeastSquares()`).
+
+    Returns:
+
+    - `Calibration` (host numpy): the `estimate` and `std` per parameter (physical units; `std` inf
+      where unidentifiable), the scaled `x`, the `covariance`, `sigma` (m), the singular values and
+      directions, `identifiable`, `at_bound`, the `residuals` (N, 3) and `rms_residual` (m), `n_failed`,
+      `iterations`, `rounds` and `status` (`CONVERGED`, or `NOT_CONVERGED` where the least squares or a
+      direct solve at the estimate failed). Check `status` and `unidentifiable`. Invalid measurements,
+      bounds or noise, or a direct model that does not converge at the initial parameters raise
+      `ValueError`."""
     pb = problem(robot, lengths, positions, params, bounds=bounds, noise=noise)
     n = int(np.sum(np.asarray(pb.weight)))
     fit = solve_compiled(settings)
@@ -582,8 +604,24 @@ def outliers(cal: Calibration, k: float = OUTLIER_K, *, floor: float = 1e-6) -> 
 def calibrate_robust(robot: Robot, lengths, positions, params: Sequence[str] = ("E",), *,
                      k: float = OUTLIER_K, max_rounds: int = 3, **kw) -> tuple[Calibration, np.ndarray]:
     """`calibrate`, then again without the measurements `outliers` flags, until none is flagged among
-    the kept ones (at most `max_rounds` refits): `(calibration on the kept measurements, rejected (N,))`.
-    A trimmed least squares: the kept measurements' fit is an ordinary one, so its covariance holds."""
+    the kept ones (at most `max_rounds` refits; it stops too when fewer than 2 measurements would be
+    kept). A trimmed least squares: the kept measurements' fit is an ordinary one, so its covariance
+    holds.
+
+    Parameters:
+
+    - `robot`: the `Robot` (initial guess), as `calibrate`'s.
+    - `lengths`: the commanded lengths (N, m), m.
+    - `positions`: the measured positions (N, 3), m.
+    - `params`: the names to identify (default `("E",)`).
+    - `k`: the outlier threshold in robust standard deviations (default `OUTLIER_K` = 5).
+    - `max_rounds`: the most refits after the first fit (default 3).
+    - `**kw`: `calibrate`'s keywords (`bounds`, `noise`, `settings`).
+
+    Returns:
+
+    - `(Calibration, rejected)`: the calibration on the kept measurements (its `residuals` are the kept
+      rows') and the (N,) bool mask of the measurements rejected as outliers."""
     lengths, positions = np.asarray(lengths, dtype=float), np.asarray(positions, dtype=float)
     keep = np.ones(len(lengths), dtype=bool)
     cal = calibrate(robot, lengths, positions, params, **kw)
@@ -722,7 +760,23 @@ def design_experiment(
     """Greedy D-optimal choice of `n` distinct poses among `candidates (M, 3)`: each pick maximises
     `log det(F + J_k^T J_k)`, `F = eps I + sum of the picked J_j^T J_j` (`eps = regulariser * mean
     trace(J_k^T J_k) / k` over the valid candidates: a start that makes the first picks well defined).
-    Invalid candidates (not accessible, direct solve failing or outside the frame) are never picked."""
+    Invalid candidates (not accessible, direct solve failing or outside the frame) are never picked.
+
+    Parameters:
+
+    - `robot`: the nominal `Robot`.
+    - `candidates`: the candidate poses (M, 3), m, finite.
+    - `n`: how many distinct poses to pick, an integer >= 1 and at most the number of valid candidates.
+    - `params`: the names of the parameters to identify (as `calibrate`'s; default `("E",)`).
+    - `regulariser`: the relative weight of `eps I`, > 0 (default 1e-8).
+
+    Returns:
+
+    - `Design`: the picked `indices` (n,) in picking order, their `points` (n, 3) and the inverse
+      model's `lengths` (n, m) there (m, what to command), the direct model's `predicted` positions
+      (n, 3), `log_det` after each pick, the `valid` mask (M,), the `jacobians` (M, 3, k; NaN where not
+      valid) and `eps`. Raises `ValueError` on a bad `n`, `regulariser` or candidate array, fewer valid
+      candidates than `n`, or parameters that move the platform nowhere."""
     if not (isinstance(n, int | np.integer) and n >= 1):
         raise ValueError(f"n: expected an integer >= 1, got {n!r}")
     if not (np.isfinite(regulariser) and regulariser > 0):

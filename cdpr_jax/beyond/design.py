@@ -626,8 +626,25 @@ def check_points(robot: Robot, points) -> np.ndarray:
 
 def objective(robot: Robot, space: DesignSpace, points, box: unc.Box, u=None,
               settings: Settings = DEFAULT) -> ObjectiveValue:
-    """The objective over the region `points` at the design `u` of `space` (default: `robot`'s own), its
-    gradient in `u`, the accessibility violation and a status (see `aggregate`)."""
+    """The objective over a region at one design, its gradient in the design, the accessibility
+    violation and a status (see `aggregate`).
+
+    Parameters:
+
+    - `robot`: the `Robot` the design is applied to.
+    - `space`: the `DesignSpace` (`make_space`).
+    - `points`: the region's poses (n, 3), m, finite and inside the frame (else `ValueError`).
+    - `box`: the uncertainty box, moduli only (`modulus_box`; else `ValueError`).
+    - `u`: the design in normalised coordinates (k,), in [0, 1]; default None, `robot`'s own.
+    - `settings`: the objective's `Settings` (aggregation, compensated or rigid lengths, penalty, the
+      solves' strategy).
+
+    Returns:
+
+    - `ObjectiveValue`: `value` (error + penalty, m) and its `grad` in `u` (k,); `error` (m), `penalty`,
+      `violation`, `window`, `pulley`; `n_failed` (solves that did not converge: their poses are left
+      out of the error); `worst` per pose (n,), m; `status` (`NOT_CONVERGED` where a solve failed,
+      `TENSION_WINDOW` or `PULLEY_LIMIT` where a violation exceeds `VIOLATION_TOL`, else `CONVERGED`)."""
     points = check_points(robot, points)
     check_box(box)
     u = space.unit(robot) if u is None else jnp.asarray(u, dtype=float)
@@ -664,10 +681,31 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
              ranges: Mapping | None = None, tol: float = VIOLATION_TOL) -> DesignResult:
     """Minimise the objective over `points` in the design `names` (or a `DesignSpace`) by projected Adam
     in normalised coordinates, `steps` gradient steps (`learning_rate`: a fraction of each range per step,
-    cosine-decayed to a tenth; `b1` Adam's first-moment decay: a short memory, so that the penalty's push
-    back from a step that left the accessible set does not last for many steps). The result is the best
-    iterate: the lowest objective among those whose solves converged and whose violation is at most `tol`,
-    else the lowest."""
+    cosine-decayed to a tenth). The result is the best iterate: the lowest objective among those whose
+    solves converged and whose violation is at most `tol`, else the lowest.
+
+    Parameters:
+
+    - `robot`: the `Robot` whose design is the start.
+    - `names`: the design parameters to vary (keys of `PARAMETERS`), or a `DesignSpace`.
+    - `points`: the region's poses (n, 3), m, inside the frame.
+    - `box`: the modulus box (`modulus_box`).
+    - `steps`: the gradient steps, >= 0 (default 20; `steps + 1` evaluations).
+    - `learning_rate`: the first step, a fraction of each range, > 0 (default 0.1).
+    - `b1`: Adam's first-moment decay in [0, 1) (default 0.5: a short memory, so that the penalty's push
+      back from a step that left the accessible set does not last for many steps).
+    - `settings`: the objective's `Settings`.
+    - `ranges`: `{name: (lo, hi)}` for `make_space` (default None, the registry's; ignored with a
+      `DesignSpace`).
+    - `tol`: the largest violation of an acceptable iterate (default `VIOLATION_TOL`, 1e-4).
+
+    Returns:
+
+    - `DesignResult`: the `names`, the designs before and after (`u_before`, `u_after`,
+      `parameters_before`, `parameters_after` in physical units), the `robot` with the design after, the
+      `ObjectiveValue` `before` and `after`, the `history` per evaluation (`value`, `error`, `violation`,
+      `u`), the `best_step` and `status` (the best iterate's objective status). Bad `steps`,
+      `learning_rate` or `b1`, names, ranges, points or box raise `ValueError`."""
     if steps < 0 or not learning_rate > 0 or not 0 <= b1 < 1:
         raise ValueError(f"optimise: need steps >= 0, learning_rate > 0 and 0 <= b1 < 1, got {steps}, "
                          f"{learning_rate}, {b1}")

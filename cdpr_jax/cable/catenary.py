@@ -112,9 +112,20 @@ def _span_parts(H, V_A, L, EA, w):
 def span(
     H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: ArrayLike
 ) -> tuple[_Scalar, _Scalar]:
-    """Position `(X, Z)` of end B relative to end A (Irvine, acc. Eq. 16-17), from `H >= 0` and `V_A`.
+    """Position `(X, Z)` of end B relative to end A (Irvine, acc. Eq. 16-17), from the end forces at A
+    (the module's convention). Scalars (use `jax.vmap` for batches).
 
-    `V_B = V_A + w L`. Scalars (use `jax.vmap` for batches).
+    Parameters:
+
+    - `H`: the horizontal tension component (N), >= 0 (0 allowed: the vertical hanging cable).
+    - `V_A`: the vertical tension component at A (N); at B it is `V_B = V_A + w L`.
+    - `L`: the unstrained length (m).
+    - `EA`: the axial rigidity (N); inf gives the inextensible catenary.
+    - `w`: the weight per unit unstrained length (N/m), >= 0 (0: the straight elastic cable).
+
+    Returns:
+
+    - `(X, Z)`: the horizontal and vertical span of B from A (m), 0-d arrays. No input is checked.
     """
     return _span_parts(H, V_A, L, EA, w)
 
@@ -377,9 +388,26 @@ def forces(
     one step after a point where the residual is below `atol` and the step below `atol + rtol |y|`, so the
     returned forces are at round-off accuracy (that last step is quadratically small); tighter tolerances
     only make ill-conditioned cases (stiff, near vertical) stall on round-off.
-    `converged`: Newton terminated successfully (or stalled with the span reproduced to 64 ulp) and
-    `residual <= 1e-9 L`.
-    Check `converged`: with `w = 0` and a chord shorter than `L` there is no solution.
+    Scalars (use `jax.vmap` for batches).
+
+    Parameters:
+
+    - `X`: the horizontal span of B from A (m), > 0.
+    - `Z`: the vertical span of B from A (m), `z` up.
+    - `L`: the unstrained length (m), > 0.
+    - `EA`: the axial rigidity (N), > 0 (inf allowed).
+    - `w`: the weight per unit unstrained length (N/m), >= 0.
+    - `rtol`, `atol`: Newton's tolerances in the scaled unknowns (default 1e-7, 1e-10).
+    - `max_steps`: the most Newton steps (default 64).
+
+    Concrete inputs that break these rules (`X`, `L`, `EA` <= 0 or not finite, `w` < 0) raise
+    `ValueError`; traced ones give `converged` False.
+
+    Returns:
+
+    - `CatenarySolution`: `H`, `V_A`, `V_B` (N), the span `residual` (m), `iterations`, and `converged`
+      (Newton terminated successfully, or stalled with the span reproduced to 64 ulp, and `residual <=
+      1e-9 L`). Check `converged`: with `w = 0` and a chord shorter than `L` there is no solution.
     """
     _check_span_inputs(X=X, L=L, EA=EA, w=w)
     X, Z, L, EA, w = (jnp.asarray(a, dtype=float) for a in (X, Z, L, EA, w))

@@ -116,8 +116,23 @@ def iso12076_modulus(
     `F_upper = upper * breaking_load` and `x1`, `x2` the elongations at these forces, linearly interpolated
     on the loading path. The loading path is the record up to the first sample of maximum force (pass the
     steady-state cycle you want); between the last sample at or below `F_lower` and the first one at or
-    above `F_upper` the force must be strictly increasing. Units: N, m, m^2 -> Pa; `area` decides whether
-    the result is on the metallic or the apparent area.
+    above `F_upper` the force must be strictly increasing.
+
+    Parameters:
+
+    - `force`: the recorded force (N), 1-D, finite, at least 2 samples.
+    - `elongation`: the recorded elongation (m), as many samples as `force`.
+    - `breaking_load`: the cable's breaking load (N), > 0.
+    - `free_length`: the free length `l_c` of the specimen (m), > 0.
+    - `area`: the cross-section (m^2), > 0: it decides whether the result is on the metallic or the
+      apparent area.
+    - `lower`, `upper`: the two force levels as fractions of `breaking_load` (default 0.10 and 0.30;
+      `0 < lower < upper`).
+
+    Returns:
+
+    - `float`: the secant modulus `E` (Pa). Raises `ValueError` on a bad input or a loading path that
+      does not reach both levels, or is not strictly increasing between them.
     """
     F = _array_1d("force", force)
     x = _array_1d("elongation", elongation, n=F.size)
@@ -149,7 +164,19 @@ def iso12076_modulus(
 
 def nominal_modulus(force, elongation, *, breaking_load: float, free_length: float, area: float) -> float:
     """`E_nom` of the accuracy paper, Eq. 22: the ISO-style secant modulus between 5 % and 50 % of the
-    breaking load on the loading path; `free_length` is `l_init`, the cable length at 5 % of the load."""
+    breaking load on the loading path (`iso12076_modulus` with `lower=0.05`, `upper=0.50`).
+
+    Parameters:
+
+    - `force`: the recorded force (N), 1-D.
+    - `elongation`: the recorded elongation (m), as many samples as `force`.
+    - `breaking_load`: the cable's breaking load (N).
+    - `free_length`: `l_init`, the cable length at 5 % of the load (m).
+    - `area`: the cross-section (m^2; metallic or apparent, as the result).
+
+    Returns:
+
+    - `float`: `E_nom` (Pa); `ValueError` as `iso12076_modulus`."""
     return iso12076_modulus(
         force,
         elongation,
@@ -189,7 +216,24 @@ def identify_dma(
     Each signal is fitted by linear least squares on `[1, cos(2 pi f t), sin(2 pi f t)]` (plus a linear
     drift term when `drift`); the constant absorbs the preload and the static elongation. Amplitudes and
     phases come from the cos/sin coefficients; `phi` is the lag of the elongation behind the force and must
-    lie in [0, pi/2) (a passive viscoelastic response). The record must span at least 2 full periods.
+    lie in [0, pi/2) (a passive viscoelastic response).
+
+    Parameters:
+
+    - `t`: the sample times (s), 1-D, strictly increasing, spanning at least 2 full periods.
+    - `force`: the force signal (N), as many samples as `t`.
+    - `elongation`: the elongation signal (m), as many samples as `t`.
+    - `frequency`: the test frequency `f` (Hz), > 0.
+    - `area`: the cross-section (m^2), > 0 (the moduli are on this area).
+    - `free_length`: the specimen's free length (m), > 0.
+    - `drift`: fit a linear drift term as well (default True).
+
+    Returns:
+
+    - `DMAResult`: the amplitudes, `sigma_max` (Pa), `eps_max`, `E_abs`, `E_storage`, `E_loss` (Pa),
+      the lag `phi` (rad), `eta = tan(phi)` and the damping coefficient `c` (Pa.s, Eq. 9). Raises
+      `ValueError` on a bad input, a record too short, a rank-deficient fit, no component at `f`, or a
+      lag outside [0, pi/2).
     """
     t = _array_1d("t", t)
     F = _array_1d("force", force, n=t.size)
@@ -347,6 +391,16 @@ def storage_modulus(
 
     Outside [0.1, 20] Hz: a concrete `f` raises ValueError, a traced `f` gives NaN; with `extrapolate=True`
     the end values are held constant (a linear extension in log10 f would make c negative above ~85 Hz).
+
+    Parameters:
+
+    - `f`: the frequency (Hz), a scalar or an array, > 0 (a concrete non-positive or non-finite value
+      raises `ValueError`).
+    - `extrapolate`: hold the end values outside [0.1, 20] Hz instead of failing (default False).
+
+    Returns:
+
+    - `Array`: E' (Pa) of `f`'s shape (NaN where a traced `f` is out of range).
     """
     return _interp_table(f, DMA_TABLE1.E_storage, extrapolate)
 
@@ -354,7 +408,17 @@ def storage_modulus(
 def damping_coefficient(
     f: float | Float[ArrayLike, "*batch"], extrapolate: bool = False
 ) -> Float[Array, "*batch"]:
-    """c(f) [Pa.s] from Table 1 (Eq. 9), interpolated and range-checked as `storage_modulus`."""
+    """c(f) [Pa.s] from Table 1 (Eq. 9), interpolated and range-checked as `storage_modulus`.
+
+    Parameters:
+
+    - `f`: the frequency (Hz), a scalar or an array, > 0.
+    - `extrapolate`: hold the end values outside [0.1, 20] Hz instead of failing (default False).
+
+    Returns:
+
+    - `Array`: c (Pa.s) of `f`'s shape; outside the range a concrete `f` raises `ValueError`, a traced
+      one gives NaN."""
     return _interp_table(f, DMA_TABLE1.c, extrapolate)
 
 

@@ -146,7 +146,17 @@ LAWS: dict[str, type[TensionLaw]] = {
 
 
 def make_law(name: str, *, unilateral: bool = False) -> TensionLaw:
-    """Tension law by its CLI name (`linear-frozen`, `linear-current`, `log`, `log-damped`)."""
+    """Tension law by its CLI name.
+
+    Parameters:
+
+    - `name`: `linear-frozen` (`LinearFrozen`), `linear-current` (`LinearCurrent`), `log` (`Hencky`) or
+      `log-damped` (`HenckyKelvinVoigt`); another name raises `ValueError`.
+    - `unilateral`: clip the tension at 0 (a cable cannot push; default False, the bilateral law).
+
+    Returns:
+
+    - `TensionLaw`: the law, a callable `CableState -> tensions (m,), N`."""
     try:
         return LAWS[name](unilateral=unilateral)
     except KeyError:

@@ -109,7 +109,17 @@ def NewtonThenDogleg(newton: Newton | None = None, dogleg: Dogleg | None = None)
     """Newton, then Dogleg from the same start where Newton did not converge: `Retry(newton, dogleg)` (in
     one jitted call, `statics.solve_unknowns` runs the second stage under `lax.cond`; the batch engine
     runs it on the failed rows only, `statics.direct_geometry` on concrete inputs stage by stage). Kept
-    as a name for the README's `solver=cj.NewtonThenDogleg()`."""
+    as a name for the README's `solver=cj.NewtonThenDogleg()`.
+
+    Parameters:
+
+    - `newton`: the first stage (default `Newton()`: rtol = atol = 1e-10, 32 steps).
+    - `dogleg`: the second stage (default `Dogleg()`: rtol = atol = 1e-10, 128 steps).
+
+    Returns:
+
+    - `Retry`: `Retry(fast=newton, robust=dogleg)`, a solver for `direct_geometry(..., solver=)` and the
+      batch engine."""
     return Retry(Newton() if newton is None else newton, Dogleg() if dogleg is None else dogleg)
 
 

@@ -74,7 +74,22 @@ def invert_static_tension(
     *,
     solver: Newton = INVERT,
 ) -> Inversion:
-    """`l_ref` with `static_tension(robot, law, eq, l, l_ref) = T` (see the module docstring)."""
+    """`l_ref` with `static_tension(robot, law, eq, l, l_ref) = T` (see the module docstring: Newton per
+    cable from the rigid length `l`, on the strain).
+
+    Parameters:
+
+    - `robot`: the `Robot` (its `EA`, damping and area the law reads).
+    - `law`: the `TensionLaw` (the damped law's static tension is its Hencky part).
+    - `eq`: the initial `Equilibrium` (`T0`, `l0`) the law is written about.
+    - `l`: the geometric cable lengths (m,), m.
+    - `T`: the target static tensions (m,), N.
+    - `solver`: a `Newton` (its `rtol`, `atol`, `max_steps`; default rtol 1e-13, atol 1e-14, 16 steps).
+
+    Returns:
+
+    - `Inversion`: the commanded lengths `l_ref` (m,), m; `ok` (Newton converged to finite, positive
+      lengths; where False `l_ref` is NaN) and `residual` (`max |T(l_ref) - T| / (E S)`)."""
 
     def strain(l_ref, _):
         return (static_tension(robot, law, eq, l, l_ref) - T) / robot.EA
@@ -96,9 +111,23 @@ def compensated_inputs(
     *,
     solver: Newton = INVERT,
 ) -> Inversion:
-    """The compensated commanded lengths at the desired pose `p_d` with the desired acceleration `a_d`
-    (default 0: the static distribution), for a motion that started at the equilibrium `eq0`: the law's
-    static tension at `|p_d - b_i|` is `balancing_tensions(robot, p_d, a_d)`."""
+    """The compensated commanded lengths at a desired pose: the law's static tension at `|p_d - b_i|` is
+    `balancing_tensions(robot, p_d, a_d)` (`invert_static_tension`).
+
+    Parameters:
+
+    - `robot`: the `Robot`.
+    - `law`: the `TensionLaw` of the simulation.
+    - `p_d`: the desired platform position (3,), m.
+    - `eq0`: the `Equilibrium` the motion started at (`static_equilibrium(robot, p_0)`).
+    - `a_d`: the desired acceleration (3,), m/s^2; default None, 0 (the static distribution).
+    - `solver`: the `Newton` of the inversion (default rtol 1e-13, atol 1e-14, 16 steps).
+
+    Returns:
+
+    - `Inversion`: `l_ref` (m,), m, NaN where not `ok`; `ok`; `residual` (a strain). A pose whose
+      balancing tensions leave the window is not flagged here (`balancing_tensions`' feasibility is
+      dropped)."""
     target, _ = balancing_tensions(robot, p_d, a_d)
     return invert_static_tension(robot, law, eq0, cable_lengths(robot, p_d), target, solver=solver)
 

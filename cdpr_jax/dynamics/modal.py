@@ -44,12 +44,19 @@ def natural_modes(
 ) -> Modes:
     """Natural frequencies and mass-normalised mode shapes of the point mass on its cables (dyn. Sec. 4.2).
 
-    Parameters: `mass` the platform's mass (kg); `u` the unit vectors from the platform to the exits
-    (m x 3); `T` the tensions (N), `l` the cable lengths (m) and `k` their axial stiffnesses `dT/dl`
-    (N/m, `axial_stiffness`), each of length m.
+    Parameters:
 
-    Returns: `Modes` with `frequency_hz` (3, ascending), `shapes` (3 x 3, columns `phi` with
-    `phi^T M phi = I`) and `stiffness` (the Cartesian stiffness `K`, 3 x 3)."""
+    - `mass`: the platform's mass (kg).
+    - `u`: the unit vectors from the platform to the exits (m, 3).
+    - `T`: the tensions (m,), N.
+    - `l`: the cable lengths (m,), m.
+    - `k`: the axial stiffnesses `dT/dl` (m,), N/m (`axial_stiffness`).
+
+    Returns:
+
+    - `Modes`: `frequency_hz` (3,), Hz, ascending (a negative eigenvalue, an unstable pose, is clipped
+      to 0 Hz); `shapes` (3, 3), columns `phi` with `phi^T M phi = I`; `stiffness`, the Cartesian
+      stiffness `K` (3, 3), N/m."""
     K = cartesian_stiffness(u, T, l, k)
     w2, phi = jnp.linalg.eigh(K / mass)
     return Modes(

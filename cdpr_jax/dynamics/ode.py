@@ -65,7 +65,19 @@ def balancing_tensions(
 
 def static_equilibrium(robot: Robot, p: Float[Array, "3"]) -> Equilibrium:
     """Tensions balancing the weight at `p` with straight rigid cables (`W T = -m g`,
-    `balancing_tensions` with no acceleration), the lengths `|p - b_i|`."""
+    `balancing_tensions` with no acceleration): the state a simulation starts from.
+
+    Parameters:
+
+    - `robot`: the `Robot` (point mass, cable exits `b_i`, tension window).
+    - `p`: the platform position (3,), m.
+
+    Returns:
+
+    - `Equilibrium`: `p`; the tensions `T0` (m,), N (three cables: the unique solution; more: the
+      minimum-norm distribution in the window); the lengths `l0 = |p - b_i|` (m,), m; `feasible` (the
+      tensions lie in the window; for more than three cables False where there are none, then `T0` is
+      no solution)."""
     T0, ok = balancing_tensions(robot, p)
     return Equilibrium(p=p, T0=T0, l0=cable_lengths(robot, p), feasible=ok)
 
@@ -288,12 +300,34 @@ def simulate(
 ) -> SimulationResult:
     """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with `solver` (an
     explicit adaptive diffrax solver, default `DOPRI5`, ode45's method; or `FAST`, the fused Tsit5 loop,
-    which has no reverse-mode gradients), adaptive steps with the given tolerances.
+    which has no reverse-mode gradients), adaptive steps with the given tolerances. The integrator
+    steps exactly onto the trajectory's non-smooth times (`traj.jump_times`).
 
-    `dp0`, `v0` perturb the initial state (free oscillations); `ts` are the output times, `t1` the end
-    of the integration (default `ts[-1]`). The integrator steps exactly onto the trajectory's
-    non-smooth times (`traj.jump_times`). `modal=False` skips the natural frequencies and mode shapes
-    at the output times (a 3x3 eigenproblem per output time, about a third of a batched call).
+    Parameters:
+
+    - `robot`: the `Robot` (point mass, cable exits, `EA`, damping).
+    - `traj`: the `Trajectory` (desired path `p_d(t)` and commanded lengths `l_ref(t)`, e.g. `Helix`,
+      `Trapezoid`, `Compensated`).
+    - `law`: the `TensionLaw` (`make_law`).
+    - `ts`: the output times (n,), s.
+    - `rtol`, `atol`: the step-size controller's tolerances (default 1e-8, 1e-10).
+    - `max_steps`: the most integration steps (default 200 000; past it, `NOT_CONVERGED`).
+    - `dp0`, `v0`: perturbations of the initial position (3,), m, and velocity (3,), m/s (free
+      oscillations); default None, none.
+    - `t1`: the end of the integration (s); default `ts[-1]`.
+    - `modal`: compute the natural frequencies and mode shapes at the output times (default True;
+      False skips a 3x3 eigenproblem per output time, about a third of a batched call).
+    - `solver`: `DOPRI5` (default), another explicit adaptive diffrax solver, or `FAST`.
+
+    Returns:
+
+    - `SimulationResult`: at the times `ts` (leading axis `n`): the position `p`, velocity `v`, desired
+      position `p_d` and tracking `error` (n, 3; m, m/s); per cable (n, m) the `tension` (N), `elongation`
+      `r = l - l_ref` (m), `strain`, geometric `length` (m) and `slack`; `frequency_hz` (n, 3) and
+      `mode_shapes` (n, 3, 3), None with `modal=False`; `desired_residual`; the initial equilibrium's
+      `T0`, `l0`, `equilibrium_feasible`; the step counts; `status` (`Status.CONVERGED`: diffrax
+      succeeded, `Status.NOT_CONVERGED`: it failed, e.g. `max_steps` exhausted). `ok` combines the
+      status, the equilibrium's feasibility, `reachable` and finite outputs.
     """
     ts = jnp.asarray(ts, dtype=float)
     eq, y0 = _initial_state(robot, traj, dp0, v0)
@@ -402,6 +436,28 @@ def simulate_batch(
     multiple of their count and split into one group per device (`shard_map`), each integrated with its
     own shared step; the static equilibria and the outputs (with the modal `eigh`) stay outside the
     sharded region.
+
+    Parameters:
+
+    - `robot`: the `Robot` the samples start from.
+    - `traj`: the `Trajectory`, common to every sample.
+    - `law`: the `TensionLaw`.
+    - `ts`: the output times (n,), s.
+    - `params`: field names of `Robot` mapped to arrays with one common, non-empty leading batch axis `b`,
+      e.g. `{"E": E}` with `E` of shape `(b,)` (one modulus per sample) or `(b, m)` (one per cable), or
+      `{"mass": masses}`; `E`, `area`, `mass`, `g` must be positive (else `ValueError`).
+    - `rtol`, `atol`: the shared step's tolerances, in the max norm over the batch (default 1e-8, 1e-10).
+    - `max_steps`: the most steps of a group (default 200 000).
+    - `t1`: the end of the integration (s); default `ts[-1]`.
+    - `modal`: compute natural frequencies and mode shapes (default True).
+    - `solver`: `FAST` (default) or a diffrax solver such as `DOPRI5`.
+    - `devices`: how many of `jax.devices()` to split the batch over (default all; outside 1..count,
+      `ValueError`).
+
+    Returns:
+
+    - `SimulationResult`: as `simulate`'s, every field with the leading batch axis `b`; the step counts
+      and `status` are those of the sample's group.
     """
     for name in ("E", "area", "mass", "g"):
         if name in params:

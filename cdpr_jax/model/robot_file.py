@@ -541,7 +541,14 @@ def _parse(text: str, origin: str) -> dict:
 
 
 def list_presets() -> list[tuple[str, str]]:
-    """(name, description) of every preset shipped in `cdpr_jax/presets/`, sorted by name."""
+    """The presets shipped in `cdpr_jax/presets/`.
+
+    Parameters: none.
+
+    Returns:
+
+    - `list[tuple[str, str]]`: `(name, description)` of every preset, sorted by name (the description
+      is "" where a file has none; a preset that is not valid TOML raises `RobotFileError`)."""
     return [
         (n, str(_parse(f.read_text(encoding="utf-8"), f"preset '{n}'").get("description", "")))
         for n, f in sorted(_presets().items())
@@ -549,8 +556,18 @@ def list_presets() -> list[tuple[str, str]]:
 
 
 def load_robot(name_or_path: str | os.PathLike) -> RobotSpec:
-    """Load a preset by name (e.g. `"illustrative3"`) or a robot file by path (a `PathLike`, or a string
-    ending in `.toml` or containing a path separator)."""
+    """Load a preset by name or a robot file by path (the format of `docs/robot-file.md`), validated.
+
+    Parameters:
+
+    - `name_or_path`: a preset name (e.g. `"illustrative3"`, see `list_presets`) or a robot file's path
+      (a `PathLike`, or a string ending in `.toml` or containing a path separator).
+
+    Returns:
+
+    - `RobotSpec`: the `robot`, its `trajectories`, `description`, `source`, `provenance` and the `path`
+      it was read from. An unknown preset, a missing or unreadable file, invalid TOML or an invalid
+      field raises `RobotFileError` (a `ValueError`; the message starts with the dotted field name)."""
     s = os.fspath(name_or_path)
     if isinstance(name_or_path, os.PathLike) or s.endswith(".toml") or "/" in s or os.sep in s:
         p = Path(s)
@@ -691,8 +708,21 @@ def robot_toml(
 
 def write_robot(path: str | os.PathLike, robot: Robot, like: RobotSpec | None = None, *,
                 provenance: dict[str, str] | None = None) -> Path:
-    """Write `robot_toml(robot, like, provenance=...)` to `path` (atomically); the file loads back with
-    `load_robot` to `robot`'s parameters. Returns the path."""
+    """Write `robot_toml(robot, like, provenance=...)` to `path` (atomically, creating its folder); the
+    file loads back with `load_robot` to `robot`'s parameters.
+
+    Parameters:
+
+    - `path`: the file to write (str or `PathLike`; replaced if it exists).
+    - `robot`: the `Robot` whose every leaf is written (one robot: exits of shape (m, 3), else
+      `ValueError`).
+    - `like`: a loaded `RobotSpec` (e.g. the one `robot` was calibrated or optimised from) whose
+      description, source, provenance and trajectories are kept; default None.
+    - `provenance`: entries added to or replacing the provenance table; default None.
+
+    Returns:
+
+    - `Path`: `path`. What would not load back raises `RobotFileError` before anything is written."""
     from ..engine.io import write_atomic
 
     text = robot_toml(robot, like, provenance=provenance)

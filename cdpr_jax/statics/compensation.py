@@ -61,10 +61,25 @@ COMPENSATE = Dogleg()
 def compensate(
     robot: Robot, p_d: ArrayLike, E: ArrayLike | None = None, *, solver: Newton | Dogleg = COMPENSATE
 ) -> Compensation:
-    """The total unstrained lengths that put the platform at `p_d` under the full direct model, with the
-    moduli `E` (default `robot.E`). See the module docstring; `status` is `NOT_CONVERGED` when the solve
-    failed, `OUTSIDE_FRAME` when `p_d` is outside the frame, `SLACK` when a tension is not positive,
-    `TENSION_WINDOW` when one leaves the window, else `CONVERGED`."""
+    """The total unstrained lengths that put the platform at `p_d` under the full direct model (see the
+    module docstring: the tension level of `m > 3` cables is the inverse model's along the null space).
+
+    Parameters:
+
+    - `robot`: the `Robot` (its cables, pulleys, dead-length model, tension window).
+    - `p_d`: the desired platform position (3,), m.
+    - `E`: the cables' Young moduli (Pa), a scalar or (m,); default `robot.E`.
+    - `solver`: `Newton` or `Dogleg` (its tolerances and `max_steps`; default `Dogleg()`); anything else
+      raises `TypeError`.
+
+    Returns:
+
+    - `Compensation`: the compensated lengths `lengths` (`L_T`, (m,), m) beside the rigid model's
+      `rigid_lengths`, the tensions at the platform `tension` and at the sheave exits `tension_sheave`
+      (N), the scaled `residual`, `iterations` and `status` (a `Status`: `NOT_CONVERGED` when the solve
+      failed, then `lengths` and the tensions are NaN; `OUTSIDE_FRAME` when `p_d` is outside the frame,
+      `SLACK` when a tension is not positive, `TENSION_WINDOW` when one leaves the window, else
+      `CONVERGED`)."""
     if E is not None:
         robot = robot.with_modulus(E)
     p_d = jnp.asarray(p_d, dtype=float)

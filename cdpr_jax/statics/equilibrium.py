@@ -191,10 +191,28 @@ def _sheave_load_plane(g, tau, robot: Robot):
 def inverse_geometry(
     robot: Robot, p: ArrayLike, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 16
 ) -> InverseGeometry:
-    """Inverse geometric model at platform position `p` (acc. Sec. 2.1). See `InverseGeometry`.
+    """Inverse geometric model at platform position `p` (acc. Sec. 2.1): straight cables, the tensions of
+    the minimum-norm distribution, the pulley elevations `beta` by fixed-point iteration.
 
     The fixed point in `beta` contracts by ~`|h| / l` per sweep: 6-8 sweeps reach `rtol`; `max_steps` is
-    small so that a degenerate pose (cables horizontal) does not hold a vmapped batch for long.
+    small so that a degenerate pose (cables horizontal) does not hold a vmapped batch for long. Point
+    pulleys have no fixed point (`beta = 0`, `iterations = 0`).
+
+    Parameters:
+
+    - `robot`: the `Robot` (its exits, pulleys, dead-length model, tension window).
+    - `p`: the platform position (3,), m, in the base frame.
+    - `rtol`, `atol`: the tolerances of the fixed point in `beta` (rad; default 1e-12 both).
+    - `max_steps`: the most sweeps of the fixed point (default 16).
+
+    Returns:
+
+    - `InverseGeometry`: the unstrained total lengths `lengths` (`L_T`, Eq. 11, (m,), m), the tensions
+      `tension` (N), the lengths of the segments and the pulley angles (rad) and points (m x 3, m), the
+      forces on the sheaves and lever arms (N), the checks `feasible`, `pulley_ok`, `inside_frame`,
+      `converged` and `status` (a `Status`: `NOT_CONVERGED` where the fixed point did not converge,
+      `OUTSIDE_FRAME`, `TENSION_WINDOW` where no tensions in the window exist, `PULLEY_LIMIT`, the first
+      in `CHECK_ORDER`; `accessible` is all of them passed). Never raises on a bad pose.
     """
     p = jnp.asarray(p, dtype=float)
     pul = robot.pulley
@@ -597,7 +615,17 @@ def elastic_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
     prediction is not usable (not finite, a tension below a tenth of the inverse model's, a platform
     moved by more than a tenth of the shortest chord) it is `rigid_start(robot, inv)`. The direct model
     from it takes 3.4 Newton steps on average (at most 4) on 4e3 am15 poses, against 4.7 (at most 8, two
-    failures) from `rigid_start`."""
+    failures) from `rigid_start`.
+
+    Parameters:
+
+    - `robot`: the `Robot` whose direct model is to be solved (its moduli are the prediction's).
+    - `inv`: the `InverseGeometry` at the desired position (`inverse_geometry(robot, p)`).
+
+    Returns:
+
+    - `WarmStart`: the start of the direct model's unknowns (position, end forces, unstrained segment
+      lengths), for `direct_geometry(..., guess=)` or `initial_unknowns`."""
     p, T = elastic_prediction(robot, inv)
     base = rigid_start(robot, inv)
     d = p - inv.exit
@@ -848,24 +876,42 @@ def direct_geometry(
     window_tol: float = 1e-2,
     budget=None,
 ) -> DirectGeometry:
-    """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium for unstrained total lengths
-    `lengths` (`L_T`, shape `(m,)`) and moduli `E` (default `robot.E`; scalar or `(m,)`).
+    """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium of the platform hanging on cables
+    of given unstrained total lengths.
 
-    `guess` is a warm start, normally `inverse_geometry(robot, p_ini)` (default: `rigid_guess`), or the
-    `DirectGeometry` of a nearby problem (continuation: e.g. the nominal moduli's equilibrium for a
-    perturbed modulus). Three steps, each usable alone: `initial_unknowns` (the start), `solve_unknowns`
-    (the root of Eq. 20 with `solver`, a `cdpr_jax.core.solvers` object; default `solvers.ONE`: Newton, then
-    Dogleg from the same start where it failed, so that a single pose gets the batch's retry: on
-    concrete inputs stage by stage, each stage its own jitted solve (`_staged`), traced under
-    `lax.cond`; `Newton`, `FixedNewton`, `Dogleg` or any `Retry` chain such as `solvers.MAPS` too)
-    and `equilibrium` (forces, checks, status). An `InverseGeometry` guess starts from its elastic
-    prediction (`elastic_start`: fewer Newton steps), as the batch does.
-    Gradients by the implicit function theorem whatever the solver. `status` (a `cdpr_jax.core.status.Status`)
-    flags non-convergence (then every float field but `residual` is NaN: `p` is no position), a platform
-    position outside the robot's frame box, slack useful segments, tensions outside the window by more
-    than `window_tol` (relative) and pulley angles beyond `alpha_max`, the first that applies in
-    `status.CHECK_ORDER`; check it before using `p`. `budget`: the step budget of a looped `FixedNewton`
-    as a traced value (one compiled program for every budget: `FixedNewton.program()`).
+    Three steps, each usable alone: `initial_unknowns` (the start), `solve_unknowns` (the root of Eq. 20
+    with `solver`) and `equilibrium` (forces, checks, status). The default solver, `solvers.ONE` (Newton,
+    then Dogleg from the same start where it failed), gives a single pose the batch's retry: on concrete
+    inputs stage by stage, each stage its own jitted solve (`_staged`), traced under `lax.cond`. An
+    `InverseGeometry` guess starts from its elastic prediction (`elastic_start`: fewer Newton steps), as
+    the batch does. Gradients by the implicit function theorem whatever the solver.
+
+    Parameters:
+
+    - `robot`: the `Robot` (its cables, pulleys, dead-length model, tension window).
+    - `lengths`: the unstrained total lengths `L_T` (m,), m; checked by `check_lengths` (`ValueError` on
+      a wrong shape, a length <= 0 or infinite; NaN passes and gives `NOT_CONVERGED`).
+    - `E`: the cables' Young moduli (Pa), a scalar or (m,); default `robot.E`.
+    - `guess`: the warm start: normally `inverse_geometry(robot, p_ini)`, or the `DirectGeometry` of a
+      nearby problem (continuation: e.g. the nominal moduli's equilibrium for a perturbed modulus), or a
+      `WarmStart`; default `rigid_guess(robot, lengths)`.
+    - `solver`: a `cdpr_jax.core.solvers` object: `Newton`, `FixedNewton`, `Dogleg` or any `Retry` chain
+      such as `solvers.MAPS` (default `solvers.ONE`).
+    - `window_tol`: how far (relative) a tension may lie outside `[tension_min, tension_max]` before the
+      status says `TENSION_WINDOW` (default 1e-2).
+    - `budget`: the step budget of a looped `FixedNewton` as a traced value (one compiled program for
+      every budget: `FixedNewton.program()`); default None, the solver's own.
+
+    Returns:
+
+    - `DirectGeometry`: the platform position `p` (3,), m; the tensions at the sheave exits `tension` and
+      at the platform `tension_platform` (m,), N; the end forces of the useful and dead catenaries (N),
+      the unstrained segment lengths (m), the pulley angles (rad), `slack`, `window_ok`, `pulley_ok`, the
+      scaled `residual`, `iterations`, `converged` and `status` (a `cdpr_jax.core.status.Status`, the
+      first that applies in `status.CHECK_ORDER`: `NOT_CONVERGED`, then every float field but
+      `residual` is NaN and `p` is no position; `OUTSIDE_FRAME` (the robot's frame box), `SLACK` (a
+      useful segment), `TENSION_WINDOW`, `PULLEY_LIMIT` (beyond `alpha_max`)). Check `status` (or
+      `ok`) before using `p`.
     """
     lengths = check_lengths(robot, lengths)
     if isinstance(solver, Retry) and budget is None and not _traced((robot, lengths, E, guess)):

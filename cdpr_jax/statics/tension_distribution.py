@@ -35,7 +35,22 @@ def distribute_tensions(
     max_iter: int = 50,
     tol: float = 1e-10,
 ) -> TensionDistribution:
-    """Minimum-norm tensions with `W tau = f` inside the window (see module docstring)."""
+    """Minimum-norm tensions with `W tau = f` inside the window (see module docstring).
+
+    Parameters:
+
+    - `W`: the structure (wrench) matrix (n, m): column `i` the wrench of a unit tension in cable `i`
+      (n = 3 for a point-mass platform), any m >= n.
+    - `f`: the wrench the cables must balance (n,), N.
+    - `tau_min`, `tau_max`: the tension window (m,), N.
+    - `max_iter`: the most semismooth Newton iterations (default 50).
+    - `tol`: the stopping test `|W tau - f| <= tol * max(|f|, 1)` of the iterations (default 1e-10).
+
+    Returns:
+
+    - `TensionDistribution`: the tensions `tau` (m,), N; `feasible` (the residual below `1e-8 max(|f|,
+      1)`: tensions in the window balance `f`; where False, `tau` is not a solution and must not be used
+      as one), the `residual` `|W tau - f|` (N) and the `iterations` taken."""
     n = W.shape[0]
     W0, f0, lo0, hi0 = (jax.lax.stop_gradient(x) for x in (W, f, tau_min, tau_max))
     lam, k = _dual_newton(W0, f0, lo0, hi0, max_iter, tol)

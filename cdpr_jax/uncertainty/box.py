@@ -81,7 +81,20 @@ class Box(eqx.Module):
 
 
 def make_box(robot: Robot, bounds: Mapping[str, tuple]) -> Box:
-    """Validated `Box` from `{name: (lo, hi)}` (each broadcast to the field's shape). Raises ValueError."""
+    """A validated `Box` of bounds on robot leaves.
+
+    Parameters:
+
+    - `robot`: the `Robot` whose field shapes the bounds are broadcast to.
+    - `bounds`: `{name: (lo, hi)}`, non-empty, each name in `BOUNDABLE` (`E`, `linear_mass`, `mass`,
+      `exits`, `winch_exits`, `area`, `g`), each bound a scalar or an array broadcastable to the field's
+      shape, in the field's units (Pa, kg/m, kg, m, m^2, m/s^2).
+
+    Returns:
+
+    - `Box`: `lo`, `hi` (dicts of arrays of the fields' shapes) and `names` (in `bounds`' order). Raises
+      `ValueError` on an unknown name, a bound that is not a pair, not broadcastable or not finite,
+      `lo > hi`, a non-positive `E`, `area`, `mass`, `g` or a negative `linear_mass`."""
     if not bounds:
         raise ValueError("bounds: give at least one parameter")
     lo, hi = {}, {}
@@ -111,7 +124,18 @@ def make_box(robot: Robot, bounds: Mapping[str, tuple]) -> Box:
 
 
 def modulus_box(robot: Robot, rel: float = 0.3, E_nom=None) -> Box:
-    """`E_i in [(1 - rel) E_nom, (1 + rel) E_nom]` (acc. Eq. 23: `rel = 0.3`), `E_nom` default `robot.E`."""
+    """The modulus box `E_i in [(1 - rel) E_nom, (1 + rel) E_nom]` (acc. Eq. 23: `rel = 0.3`).
+
+    Parameters:
+
+    - `robot`: the `Robot`.
+    - `rel`: the relative half-width, in [0, 1) (default 0.3; else `ValueError`).
+    - `E_nom`: the nominal moduli (Pa), a scalar or (m,), > 0 and finite (else `ValueError`); default
+      `robot.E`.
+
+    Returns:
+
+    - `Box`: `make_box(robot, {"E": ((1 - rel) E_nom, (1 + rel) E_nom)})`, bounds of shape `robot.E`'s."""
     if not (0 <= rel < 1):
         raise ValueError(f"rel: must be in [0, 1), got {rel}")
     E = np.asarray(robot.E if E_nom is None else E_nom, dtype=float)

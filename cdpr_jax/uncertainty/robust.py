@@ -244,11 +244,28 @@ def robust_compensate(
     settings: RobustSettings = DEFAULT,
 ) -> RobustCompensation:
     """The total unstrained lengths that minimise the worst case over the box's vertices of the distance
-    from `p_d`, from `lengths` (default: the nominal compensation, `compensation.compensate`; see the
-    module docstring). Pure and jittable; one pose. `status`: `NOT_CONVERGED` when the start is not
-    finite or a direct solve failed there (every float NaN), else the direct model's status at the robust
-    lengths with the robot's own parameters (`OUTSIDE_FRAME`, `SLACK`, `TENSION_WINDOW`, `PULLEY_LIMIT`
-    as there; `CONVERGED`: accessible)."""
+    from `p_d` (see the module docstring). Pure and jittable; one pose.
+
+    Parameters:
+
+    - `robot`: the `Robot` (its own parameters are the nominal ones).
+    - `box`: the uncertainty `Box` (`make_box`, `modulus_box`); at most `SCREEN_MAX_PARAMS` (12)
+      parameters, else `ValueError` (the vertex maximum is exhaustive: `2^k` direct solves).
+    - `p_d`: the desired platform position (3,), m.
+    - `lengths`: the starting lengths `L_T` (m,), m; default None, the nominal compensation
+      (`compensation.compensate`); a start that is not finite falls back to the rigid lengths.
+    - `settings`: `RobustSettings` (iterations, tolerances, temperatures, the window's penalty, the
+      direct solver; default `RobustSettings()`).
+
+    Returns:
+
+    - `RobustCompensation`: the robust `lengths` and the start's `nominal_lengths` (m,), m; the worst
+      distances `value` and `value_nominal` (m); the `active` vertices, the maximiser `u_star`, `p_star`;
+      `p_nominal`, `tension` (N) with the robot's parameters; `window_active`, `vertex_window_ok`,
+      `iterations` and `status`: `NOT_CONVERGED` when the start is not finite or a direct solve failed
+      there (every float NaN), else the direct model's status at the robust lengths with the robot's own
+      parameters (`OUTSIDE_FRAME`, `SLACK`, `TENSION_WINDOW`, `PULLEY_LIMIT` as there; `CONVERGED`:
+      accessible)."""
     check_box(box)
     S = settings
     p_d = jnp.asarray(p_d, dtype=float)
