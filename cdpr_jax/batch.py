@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from .core.solvers import MAPS, Dogleg, Newton, Retry
-from .engine import SMALL, map_rows, n_rows, solve_rows
+from .engine import SMALL, map_rows, n_rows, solve_rows, solve_rows_counted
 from .engine.programs import program
 from .model.robot import Robot, check_positive
 from .statics.compensation import Compensation, compensate
@@ -165,7 +165,24 @@ def direct_batch(
     Returns:
 
     - `DirectGeometry`: host numpy arrays with leading axis `n`; each row's `status` as
-      `direct_geometry`'s (`NOT_CONVERGED` where the last stage failed too, its float fields NaN)."""
+      `direct_geometry`'s (`NOT_CONVERGED` where the last stage failed too, its float fields NaN).
+      `direct_batch_counted` also says how many rows were solved again."""
+    return direct_batch_counted(robot, lengths, E, guess, strategy=strategy, cap=cap, sharding=sharding)[0]
+
+
+def direct_batch_counted(
+    robot: Robot,
+    lengths: np.ndarray,
+    E: np.ndarray | None,
+    guess,
+    *,
+    strategy: Retry = MAPS,
+    cap: int = SMALL,
+    sharding="auto",
+) -> tuple[DirectGeometry, int]:
+    """`(direct_batch(...), retried)`: also the number of rows the first solver of `strategy` left
+    unconverged, which the later stages solved again (`engine.solve_rows_counted`); the arguments are
+    `direct_batch`'s."""
     lengths = check_lengths(robot, lengths, batch=True)
     n, m = lengths.shape
     if E is not None:
@@ -176,7 +193,8 @@ def direct_batch(
         raise ValueError(f"E: expected a shape that broadcasts to (rows, cables) = {(n, m)}, got "
                          f"{np.shape(E)}") from None
     rows = {"lengths": lengths, "E": E, "guess": guess}
-    return solve_rows(_direct_fn, robot.for_programs(), rows, strategy=strategy, cap=cap, sharding=sharding)
+    return solve_rows_counted(_direct_fn, robot.for_programs(), rows, strategy=strategy, cap=cap,
+                              sharding=sharding)
 
 
 EVALUATE = Retry(Newton(), None)

@@ -127,6 +127,10 @@ def test_optimisation_lowers_the_error_and_keeps_the_region_accessible(am15, box
     z = float(res.parameters_after["winch_z_shared"])
     assert res.after.error < res.before.error and z > 0
     assert res.status == Status.CONVERGED and len(res.history["value"]) == 4
+    solves = np.asarray(res.history["solves"])  # per evaluation: rows, retried, unconverged
+    assert solves.shape == (4, 3) and np.all(solves[:, 0] == len(POSES) * (1 + 16))
+    assert tuple(res.solves_total) == tuple(solves.sum(axis=0)) and res.after.solves.unconverged == 0
+    assert list(res.after.solves) == solves[res.best_step].tolist()
     # independent recomputation at the optimum: the robot file's fields, the inverse model's accessibility,
     # the compensated equilibrium in the window, the worst case over the vertices
     r = built(am15, winch_z=z)
@@ -171,7 +175,11 @@ def test_space_validation(am15):
 def test_cli_design_json(am15, tmp_path, capsys):
     """`cdpr-jax design`: before/after, the verification by the worst-case search on a denser grid (its
     value is at least the vertex maximum of the same poses, recomputed here), and the optimised robot file
-    loads back with the new winch height."""
+    loads back with the new winch height. The command ends with one line of the direct solves' totals
+    over the optimisation (on stderr with `--json`), which are the JSON history's sums: per evaluation
+    the compensated equilibrium and the 16 vertices at each of the 2 poses."""
+    import re
+
     from cdpr_jax import load_robot
     from cdpr_jax.cli import main
 
@@ -180,7 +188,20 @@ def test_cli_design_json(am15, tmp_path, capsys):
             "--grid", "1,1,2", "--verify-grid", "2,1,2", "--steps", "2", "--learning-rate", "0.3",
             "--json", "--write-robot", str(out)]
     assert main(args) == 0
-    rep = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    rep = json.loads(captured.out)
+    lines = [ln for ln in (captured.out + captured.err).splitlines() if ln.startswith("design:")]
+    assert len(lines) == 1 and captured.err.rstrip().splitlines()[-1] == lines[0]
+    m = re.fullmatch(r"design: (\d+) steps; (\d+) of (\d+) rows were solved again by the robust solver; "
+                     r"(\d+) left unconverged", lines[0])
+    assert m, lines[0]
+    steps, retried, rows, unconverged = map(int, m.groups())
+    hist = np.array(rep["history_solves"])
+    assert steps == 2 and hist.shape == (3, 3)
+    assert np.all(hist[:, 0] == 2 * (1 + 16))
+    assert [rows, retried, unconverged] == hist.sum(axis=0).tolist()
+    assert rep["solves"] == {"rows": rows, "retried": retried, "unconverged": unconverged}
+    assert 0 <= unconverged <= retried <= rows
     for key in ("objective_before_mm", "objective_after_mm", "parameters_before", "parameters_after",
                 "status", "constraint_violation", "verification"):
         assert key in rep

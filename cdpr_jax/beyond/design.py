@@ -48,7 +48,7 @@ from jaxtyping import Array, Float, Int
 
 from ..accuracy.search import DEFAULT as SEARCH
 from ..accuracy.search import SearchSettings, worst_case_batch
-from ..batch import compensate_batch, direct_batch, inverse_batch
+from ..batch import compensate_batch, direct_batch_counted, inverse_batch
 from ..core.solvers import MAPS, Retry
 from ..core.status import Status, failed, first_failed
 from ..engine import SMALL, map_rows, put_rows, take_rows
@@ -497,13 +497,23 @@ def check_box(box: unc.Box) -> unc.Box:
     return box
 
 
+class Solves(NamedTuple):
+    """The direct solves of one evaluation of the objective (`solve_roots`: the compensated equilibria and
+    every vertex at every pose), by `Settings.strategy`."""
+
+    rows: int = 0  # direct solves (rows of `batch.direct_batch`)
+    retried: int = 0  # rows the strategy's first solver left unconverged, solved again by the later ones
+    unconverged: int = 0  # rows still unconverged after every stage (`Status.NOT_CONVERGED`)
+
+
 def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, settings: Settings = DEFAULT
-                ) -> tuple[dict, np.ndarray]:
+                ) -> tuple[dict, np.ndarray, Solves]:
     """The solves without derivatives at the design `u`, through the package's batched programs
     (`batch.inverse_batch`, `compensate_batch`, `direct_batch`: the compensated equilibrium, then every
-    vertex of the box at every pose from the inverse model's rigid start): `(rows, worst)`, the rows of
-    `pose_terms` and the per-pose worst case over the converged vertices (m; NaN where none converged or
-    the lengths failed): the objective's value alone, what finite differences would evaluate."""
+    vertex of the box at every pose from the inverse model's rigid start): `(rows, worst, solves)`, the
+    rows of `pose_terms`, the per-pose worst case over the converged vertices (m; NaN where none
+    converged or the lengths failed: the objective's value alone, what finite differences would
+    evaluate) and the counts of the direct solves (`Solves`)."""
     points = np.asarray(points, dtype=float)
     n, m = len(points), robot.n_cables
     r = space.apply(robot, jnp.asarray(u, dtype=float))
@@ -511,11 +521,13 @@ def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
     if settings.compensated:
         c = compensate_batch(r, points)
         L, solved = np.asarray(c.lengths), ~failed(c.status)
-        nominal = direct_batch(r, L, None, inv, strategy=settings.strategy)  # NaN lengths: not converged
+        nominal, retried = direct_batch_counted(r, L, None, inv, strategy=settings.strategy)  # NaN: failed
         solved &= ~failed(nominal.status)
+        solves = Solves(n, retried, int(np.sum(failed(nominal.status))))
     else:
         L, solved = np.asarray(inv.lengths), np.asarray(inv.converged)
         nominal = None
+        solves = Solves()
     lo, hi = np.asarray(box.lo["E"], dtype=float), np.asarray(box.hi["E"], dtype=float)
     E = lo + unc.vertices(box.size) * (hi - lo)  # (2^m, m): the box's vertices
     nv = len(E)
@@ -525,9 +537,11 @@ def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
     idx = np.flatnonzero(solved)  # the poses whose lengths exist: every vertex of the box at each
     if len(idx):
         pose = np.repeat(idx, nv)
-        d = direct_batch(r, L[pose], np.tile(E, (len(idx), 1)), take_rows(inv, pose),
-                         strategy=settings.strategy)
+        d, retried = direct_batch_counted(r, L[pose], np.tile(E, (len(idx), 1)), take_rows(inv, pose),
+                                          strategy=settings.strategy)
         ok = ~failed(d.status)
+        solves = Solves(solves.rows + len(pose), solves.retried + retried,
+                        solves.unconverged + int(np.sum(~ok)))
         dist = np.linalg.norm(np.asarray(d.p) - points[pose], axis=-1)
         err[idx] = np.where(ok, dist, -np.inf).reshape(-1, nv)
         n_failed[idx] = (~ok).reshape(-1, nv).sum(axis=1)
@@ -546,7 +560,7 @@ def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
         "n_failed": n_failed,
     }
     rows = jax.tree_util.tree_map(lambda x: np.nan_to_num(np.asarray(x)), rows)  # failed rows: finite inputs
-    return rows, np.where(good, err.max(axis=1), np.nan)
+    return rows, np.where(good, err.max(axis=1), np.nan), solves
 
 
 def terms_from_roots(robot: Robot, space: DesignSpace, u, rows: dict, *, sharding="auto") -> PoseTerms:
@@ -559,8 +573,16 @@ def terms_from_roots(robot: Robot, space: DesignSpace, u, rows: dict, *, shardin
 def terms_batch(robot: Robot, space: DesignSpace, box: unc.Box, u, points, settings: Settings = DEFAULT,
                 *, sharding="auto") -> PoseTerms:
     """`pose_terms` at every pose of `points` (host arrays out): `solve_roots`, then `terms_from_roots`."""
-    rows, _ = solve_roots(robot, space, box, u, points, settings)
+    rows, _, _ = solve_roots(robot, space, box, u, points, settings)
     return terms_from_roots(robot, space, u, rows, sharding=sharding)
+
+
+def _evaluate(robot: Robot, space: DesignSpace, box: unc.Box, u, points, settings: Settings,
+              tol: float = VIOLATION_TOL) -> ObjectiveValue:
+    """`aggregate(terms_batch(...))` with the counts of its direct solves (`ObjectiveValue.solves`)."""
+    rows, _, solves = solve_roots(robot, space, box, u, points, settings)
+    t = terms_from_roots(robot, space, u, rows)
+    return aggregate(t, settings, tol=tol)._replace(solves=solves)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -580,6 +602,7 @@ class ObjectiveValue(NamedTuple):
     n_failed: int  # solves that did not converge (their poses are left out of the error)
     worst: np.ndarray  # per pose (m)
     status: int  # a `Status`: NOT_CONVERGED, TENSION_WINDOW, PULLEY_LIMIT (a violation > tol) or CONVERGED
+    solves: Solves = Solves()  # the direct solves of the evaluation (`objective`, `optimise`; else zeros)
 
 
 def aggregate(t: PoseTerms, settings: Settings, *, tol: float = VIOLATION_TOL) -> ObjectiveValue:
@@ -644,11 +667,12 @@ def objective(robot: Robot, space: DesignSpace, points, box: unc.Box, u=None,
     - `ObjectiveValue`: `value` (error + penalty, m) and its `grad` in `u` (k,); `error` (m), `penalty`,
       `violation`, `window`, `pulley`; `n_failed` (solves that did not converge: their poses are left
       out of the error); `worst` per pose (n,), m; `status` (`NOT_CONVERGED` where a solve failed,
-      `TENSION_WINDOW` or `PULLEY_LIMIT` where a violation exceeds `VIOLATION_TOL`, else `CONVERGED`)."""
+      `TENSION_WINDOW` or `PULLEY_LIMIT` where a violation exceeds `VIOLATION_TOL`, else `CONVERGED`);
+      `solves`, the counts of its direct solves (`Solves`)."""
     points = check_points(robot, points)
     check_box(box)
     u = space.unit(robot) if u is None else jnp.asarray(u, dtype=float)
-    return aggregate(terms_batch(robot, space, box, u, points, settings), settings)
+    return _evaluate(robot, space, box, u, points, settings)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -667,9 +691,15 @@ class DesignResult(NamedTuple):
     robot: Robot  # the robot with the design after
     before: ObjectiveValue
     after: ObjectiveValue
-    history: dict  # per step: "value", "error", "violation" (m, m, 1) and "u" (steps, k)
+    history: dict  # per step: "value", "error", "violation" (m, m, 1), "u" (steps, k), "solves" (steps, 3)
     best_step: int
     status: int
+
+    @property
+    def solves_total(self) -> Solves:
+        """The direct solves of the whole optimisation (every evaluation's `Solves`, summed)."""
+        return Solves(*(int(v) for v in np.sum(np.asarray(self.history["solves"], dtype=int).reshape(-1, 3),
+                                                axis=0)))
 
 
 def _physical(space: DesignSpace, u) -> dict:
@@ -704,8 +734,10 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
     - `DesignResult`: the `names`, the designs before and after (`u_before`, `u_after`,
       `parameters_before`, `parameters_after` in physical units), the `robot` with the design after, the
       `ObjectiveValue` `before` and `after`, the `history` per evaluation (`value`, `error`, `violation`,
-      `u`), the `best_step` and `status` (the best iterate's objective status). Bad `steps`,
-      `learning_rate` or `b1`, names, ranges, points or box raise `ValueError`."""
+      `u`, and `solves` (steps + 1, 3): each evaluation's `Solves`, the direct solves' `rows`,
+      `retried`, `unconverged`; `solves_total` sums them), the `best_step` and `status` (the best
+      iterate's objective status). Bad `steps`, `learning_rate` or `b1`, names, ranges, points or box
+      raise `ValueError`."""
     if steps < 0 or not learning_rate > 0 or not 0 <= b1 < 1:
         raise ValueError(f"optimise: need steps >= 0, learning_rate > 0 and 0 <= b1 < 1, got {steps}, "
                          f"{learning_rate}, {b1}")
@@ -715,12 +747,13 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
     opt = optax.adam(optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1), b1=b1)
     u = jnp.clip(space.unit(robot), 0.0, 1.0)
     state = opt.init(u)
-    hist = {"value": [], "error": [], "violation": [], "u": []}
+    hist = {"value": [], "error": [], "violation": [], "u": [], "solves": []}
     evals = []
     for t in range(steps + 1):
-        ev = aggregate(terms_batch(robot, space, box, u, points, settings), settings, tol=tol)
+        ev = _evaluate(robot, space, box, u, points, settings, tol)
         evals.append(ev)
-        for k, v in zip(hist, (ev.value, ev.error, ev.violation, np.asarray(u)), strict=True):
+        values = (ev.value, ev.error, ev.violation, np.asarray(u), list(ev.solves))
+        for k, v in zip(hist, values, strict=True):
             hist[k].append(v)
         log.info("design step %d: objective %.4f mm (error %.4f mm, violation %.2e)", t, 1e3 * ev.value,
                  1e3 * ev.error, ev.violation)

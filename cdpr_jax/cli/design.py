@@ -7,14 +7,18 @@ maximum or a p-norm, every pose kept accessible by a penalty. JSON: `objective_b
 `objective_after_mm`, `parameters_before`, `parameters_after` (physical units, `units`), `status`,
 `constraint_violation` (the largest relative violation after), `history_mm`, and `verification`: the
 worst case by `search.worst_case_batch` (the whole box, not only its vertices) at every pose of
-`--verify-grid`, before and after. A design whose region is not accessible, a solve that failed or a
-verification pose that is not accessible after is printed on stderr and the exit status is 1.
+`--verify-grid`, before and after; `solves` (`rows`, `retried`, `unconverged`: the direct solves of the
+whole optimisation, those the robust solver solved again, those left unconverged) and `history_solves`
+(the same per evaluation). The command ends with one line of those totals (on stderr with `--json`).
+A design whose region is not accessible, a solve that failed or a verification pose that is not
+accessible after is printed on stderr and the exit status is 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
 
 import numpy as np
 
@@ -155,6 +159,8 @@ def handle(args) -> int:
         "history_mm": (1e3 * res.history["error"]).tolist(),
         "history_violation": res.history["violation"].tolist(),
         "failed_solves": res.after.n_failed,
+        "solves": res.solves_total._asdict(),
+        "history_solves": np.asarray(res.history["solves"]).tolist(),
         "status": status.name(res.status),
         "verification": {
             "method": "search.worst_case_batch over the modulus box at every pose of the denser grid",
@@ -186,8 +192,12 @@ def handle(args) -> int:
                f"{rep['objective']}{' --uncompensated' if args.uncompensated else ''}: worst case "
                f"{rep['objective_before_mm']:.3f} -> {rep['objective_after_mm']:.3f} mm")
         rep["wrote"] = str(write_robot(args.write_robot, res.robot, like=spec, provenance={"design": how}))
+    total = res.solves_total
+    summary = (f"design: {args.steps} steps; {total.retried} of {total.rows} rows were solved again by the "
+               f"robust solver; {total.unconverged} left unconverged")
     if args.json:
         print(json_text(rep))
+        print(summary, file=sys.stderr)
     else:
         f = lambda d: ", ".join(f"{k} {np.round(np.asarray(v), 4).tolist()} {rep['units'][k]}"  # noqa: E731
                                 for k, v in d.items())
@@ -203,4 +213,5 @@ def handle(args) -> int:
               f"{v['after_mm']:.3f} mm")
         if "wrote" in rep:
             print(f"wrote {rep['wrote']}")
+        print(summary)
     return report_failures(checks, args.strict)

@@ -17,7 +17,8 @@ _EXPORTS = {
     ),
     "rows": (
         "RETRY_ROWS", "RETRY_SMALL", "SMALL", "batch_sharding", "bucket_size", "concat_rows", "device_count",
-        "device_map", "map_rows", "n_rows", "pad_rows", "put_rows", "retry_call", "solve_rows", "take_rows",
+        "device_map", "map_rows", "n_rows", "pad_rows", "put_rows", "retry_call", "solve_rows",
+        "solve_rows_counted", "take_rows",
     ),
 }
 __getattr__, __dir__, __all__ = _lazy(

@@ -185,17 +185,37 @@ def solve_rows(
     the failed solves of each row (> 0: rerun), `status(result)` is its `Status`; a retried row replaces
     the first result where `status.retry_wins`. A `strategy.robust` that is itself a `Retry` is a chain:
     its stages run in turn, each on the rows the previous ones left failed (compaction: the converged rows
-    leave the batch), in calls sized by each solver's `retry_rows` (`retry_call`). Returns host numpy.
+    leave the batch), in calls sized by each solver's `retry_rows` (`retry_call`). Returns host numpy
+    (`solve_rows_counted` also says how many rows were solved again).
     """
+    return solve_rows_counted(make_fn, shared, rows, strategy=strategy, cap=cap, sharding=sharding,
+                              failures=failures, status=status, floor=floor)[0]
+
+
+def solve_rows_counted(
+    make_fn: Callable[[Any], Callable],
+    shared,
+    rows,
+    *,
+    strategy: Retry,
+    cap: int = 4096,
+    sharding: Any = "auto",
+    failures: Callable[[Any], np.ndarray] = lambda out: out.failures,
+    status: Callable[[Any], np.ndarray] = lambda out: out.status,
+    floor: int = SMALL,
+) -> tuple[Any, int]:
+    """`(solve_rows(...), retried)`: the result and the number of rows the fast solver left failed, which
+    the robust stages solved again (0 without `strategy.robust`); the rows still failed after every
+    stage are those of the result whose `failures` are > 0."""
     sharding = batch_sharding() if sharding == "auto" else sharding
     out = map_rows(make_fn(strategy.fast), shared, rows, cap=cap, sharding=sharding, floor=floor)
     robust = strategy.robust
     if robust is None:
-        return out
+        return out, 0
     first = np.asarray(failures(out))
     again = np.flatnonzero(first > 0)
     if len(again) == 0:
-        return out
+        return out, 0
     nxt = robust.fast if isinstance(robust, Retry) else robust
     log.debug("%d of %d rows did not converge: solving them again with %s (first time: compiling)",
              len(again), len(first), type(nxt).__name__)
@@ -207,4 +227,4 @@ def solve_rows(
     else:
         retry = map_rows(make_fn(robust), shared, sub, cap=call, sharding=sharding, floor=floor)
     wins = np.asarray(retry_wins(first[again], np.asarray(failures(retry)), np.asarray(status(retry))))
-    return put_rows(out, again[wins], take_rows(retry, wins))
+    return put_rows(out, again[wins], take_rows(retry, wins)), len(again)
