@@ -75,11 +75,11 @@ def scipy_fit(robot, L, P, params, noise=None):
     """`least_squares` (trust-region reflective, 2-point differences, bounds) over the package's direct
     model called point by point, in the calibration's scaled parameters and from its warm starts."""
     import jax
-    from cdpr_jax.statics.equilibrium import direct_geometry
     from scipy.optimize import least_squares
 
     from cdpr_jax.beyond import calibration as cb
     from cdpr_jax.core.solvers import NewtonThenDogleg
+    from cdpr_jax.statics.equilibrium import direct_geometry
 
     pb = cb.problem(robot, L, P, params)
     n = len(L)
@@ -145,7 +145,6 @@ def timing_case(robot, params, n, noise, rng) -> dict:
 
 
 def before_after(robot, n, noise, rng) -> dict:
-    from cdpr_jax.uncertainty.box import modulus_box
     from statics import _accessible_poses
 
     from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch
@@ -154,6 +153,7 @@ def before_after(robot, n, noise, rng) -> dict:
     from cdpr_jax.core import status as st
     from cdpr_jax.core.solvers import ROBUST
     from cdpr_jax.studies.accuracy import PAPER
+    from cdpr_jax.uncertainty.box import modulus_box
 
     true_robot = robot.with_modulus(np.asarray(robot.E) * E_FACTOR)
     design = cb.design_experiment(robot, candidate_grid(robot, (5, 5, 5)), n, ("E",))

@@ -58,12 +58,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     load = load_average()
 
-    from cdpr_jax.uncertainty.box import modulus_box
-
     import cdpr_jax as cj
     from cdpr_jax.accuracy.maps import box_grid
     from cdpr_jax.beyond import design
     from cdpr_jax.core import status
+    from cdpr_jax.uncertainty.box import modulus_box
 
     grid = (4, 4, 4) if args.quick else tuple(int(v) for v in args.grid.split(","))
     repeat = 1 if args.quick else args.repeat

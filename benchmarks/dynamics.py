@@ -209,11 +209,11 @@ def main(argv=None) -> int:
 
     import jax
     import jax.numpy as jnp
-    from cdpr_jax.dynamics.ode import simulate_batch
 
     import cdpr_jax  # noqa: F401  (switches JAX to float64)
     from cdpr_jax.cable.tension import make_law
     from cdpr_jax.dynamics import ode as dynamics
+    from cdpr_jax.dynamics.ode import simulate_batch
     from cdpr_jax.model.robot_file import load_robot
     from cdpr_jax.model.trajectory import from_spec
 

@@ -216,11 +216,11 @@ def resident(robot, n: int, rng, *, repeat: int, inverse_cap: int) -> dict:
     `direct_batch` starts from an inverse model), on inputs already on the device with the result left
     there (the kernel's rate)."""
     import jax
-    from cdpr_jax.statics.equilibrium import direct_geometry, elastic_start
 
     from cdpr_jax.batch import direct_batch
     from cdpr_jax.core import status as st
     from cdpr_jax.core.solvers import MAPS, Retry
+    from cdpr_jax.statics.equilibrium import direct_geometry, elastic_start
 
     inv = accessible_poses(robot, n, rng, cap=inverse_cap)
 

@@ -160,10 +160,10 @@ def _search_fn(robot, box, settings):
 def _vertex_4(robot, box, inv, n: int, batch: int):
     """`|p - p_ini|` at the 16 vertices of the modulus box, via `direct_batch` on (pose, vertex) pairs."""
     import jax
-    from cdpr_jax.uncertainty.box import vertices
 
     from cdpr_jax.batch import direct_batch
     from cdpr_jax.core.solvers import MAPS
+    from cdpr_jax.uncertainty.box import vertices
 
     V = vertices(box.size)
     lo, hi = np.asarray(box.lo["E"]), np.asarray(box.hi["E"])
@@ -312,9 +312,9 @@ def _vertices(k):
 def _box16_cases(robot, n, rng, cases) -> dict:
     import jax
     import jax.numpy as jnp
-    from cdpr_jax.statics.equilibrium import direct_geometry
 
     from cdpr_jax.accuracy import search
+    from cdpr_jax.statics.equilibrium import direct_geometry
     from cdpr_jax.uncertainty import box as unc
 
     E = np.asarray(robot.E, float)
@@ -457,9 +457,8 @@ def main(argv=None) -> int:
     args.t_start = time.perf_counter()
     load = load_average()
 
-    from cdpr_jax.uncertainty.box import modulus_box
-
     import cdpr_jax as cj
+    from cdpr_jax.uncertainty.box import modulus_box
 
     sizes = [100] if args.quick else [int(s) for s in (args.sizes or "1000,10000").split(",")]
     n_scipy = args.scipy_poses or (5 if args.quick else 20)

@@ -38,10 +38,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from cdpr_jax.dynamics.ode import static_equilibrium, with_params
 
 import cdpr_jax as cj
 from cdpr_jax.cable import material
+from cdpr_jax.dynamics.ode import static_equilibrium, with_params
 from cdpr_jax.studies import dynamics as study
 
 HELIX_N_OUT = 1001

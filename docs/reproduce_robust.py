@@ -26,13 +26,13 @@ import time
 
 import jax
 import numpy as np
-from cdpr_jax.uncertainty.box import modulus_box
 
 import cdpr_jax as cj
 from cdpr_jax.accuracy.search import pose_accuracy
 from cdpr_jax.batch import direct_batch, inverse_batch, robust_compensate_batch
 from cdpr_jax.core import status
 from cdpr_jax.studies.accuracy import PAPER, READINGS
+from cdpr_jax.uncertainty.box import modulus_box
 
 REL = 0.3
 

@@ -49,11 +49,11 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from cdpr_jax.statics.equilibrium import direct_geometry, inverse_geometry
 
 import cdpr_jax as cj
 from cdpr_jax.accuracy import maps as ws
 from cdpr_jax.core import status
+from cdpr_jax.statics.equilibrium import direct_geometry, inverse_geometry
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reproduce_dynamics import cell, fmt  # noqa: E402  (the same table formatting as the dynamics tables)

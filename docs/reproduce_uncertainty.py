@@ -37,14 +37,14 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from cdpr_jax.statics.equilibrium import rigid_start
-from cdpr_jax.uncertainty.box import modulus_box
 
 import cdpr_jax as cj
 from cdpr_jax.accuracy import maps as ws
 from cdpr_jax.accuracy.search import vertex_values, worst_case_batch
 from cdpr_jax.batch import inverse_batch
 from cdpr_jax.core import status
+from cdpr_jax.statics.equilibrium import rigid_start
+from cdpr_jax.uncertainty.box import modulus_box
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from reproduce_statics import DETAILS, markdown, num, row, table, vec  # noqa: E402

@@ -153,22 +153,37 @@ def pytest_collection_modifyitems(session, config, items):
 
 
 def _compile_log():
-    """`CDPR_JAX_COMPILE_LOG=PATH`: append one JSON line per XLA compile of 0.5 s or more in this process
-    (the test running it, the jitted function's name, seconds), to find what the suite compiles. Off by
-    default; timings are for `benchmarks/`, this only counts."""
+    """`CDPR_JAX_COMPILE_LOG=PATH`: append one JSON line per XLA compile of `CDPR_JAX_COMPILE_LOG_MIN_S`
+    seconds or more (default 0.5; 0 logs every program, the single operations too) in this process: the
+    test running it, the jitted function's name, seconds, and where it was called from (the innermost
+    frame in cdpr_jax or tests), to find what the suite compiles. Off by default; timings are for
+    `benchmarks/`, this only counts."""
     import json
     import os
+    import traceback
 
     path = os.environ.get("CDPR_JAX_COMPILE_LOG")
     if not path:
         return
     import jax
 
+    least = float(os.environ.get("CDPR_JAX_COMPILE_LOG_MIN_S", "0.5"))
+    here = ("/cdpr_jax/", "/tests/", "/benchmarks/")
+
+    def caller() -> str:
+        for frame in reversed(traceback.extract_stack()[:-3]):
+            if any(h in frame.filename for h in here) and "conftest" not in frame.filename:
+                name = frame.filename.split("/cdpr_jax/")[-1] if "/cdpr_jax/" in frame.filename else (
+                    frame.filename.rsplit("/", 2)[-2] + "/" + frame.filename.rsplit("/", 1)[-1])
+                return f"{name}:{frame.lineno}"
+        return "?"
+
     def listener(event, duration, **kw):
-        if event == "/jax/core/compile/backend_compile_duration" and duration >= 0.5:
+        if event == "/jax/core/compile/backend_compile_duration" and duration >= least:
             test = os.environ.get("PYTEST_CURRENT_TEST", "").split(" ")[0]
+            line = {"test": test, "fun": kw.get("fun_name"), "s": round(duration, 3), "at": caller()}
             with open(path, "a") as f:
-                f.write(json.dumps({"test": test, "fun": kw.get("fun_name"), "s": round(duration, 2)}) + "\n")
+                f.write(json.dumps(line) + "\n")
 
     jax.monitoring.register_event_duration_secs_listener(listener)
 

@@ -206,9 +206,8 @@ def test_cli_statics_not_converged_writes_nulls(capsys):
 def test_simulate_batch_refuses_bad_moduli_before_jit(robot, short_helix):
     """`simulate_batch` replaces moduli inside the vmap (`tree_at`, which the robot's own check does not
     see): its `params` are checked first."""
-    from cdpr_jax.dynamics.ode import simulate_batch
-
     from cdpr_jax.cable.tension import LAWS
+    from cdpr_jax.dynamics.ode import simulate_batch
 
     for bad in (np.array([1e11, -1e11]), np.array([1e11, np.nan])):
         with pytest.raises(ValueError, match=r"params\['E'\]: must be > 0 and finite"):

@@ -15,7 +15,6 @@ import json
 
 import numpy as np
 import pytest
-from cdpr_jax.uncertainty.box import Box
 
 from cdpr_jax import Status, load_robot
 from cdpr_jax.batch import direct_batch, inverse_batch
@@ -23,6 +22,7 @@ from cdpr_jax.beyond import calibration
 from cdpr_jax.cli import main
 from cdpr_jax.cli.calibrate import candidate_grid, read_measurements, write_measurements
 from cdpr_jax.core.solvers import ROBUST
+from cdpr_jax.uncertainty.box import Box
 
 PARAMS = ("E", "exits")
 N = 12

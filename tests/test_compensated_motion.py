@@ -15,11 +15,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.dynamics.compensated_motion import Compensated
-from cdpr_jax.dynamics.ode import simulate
 
 from cdpr_jax.cable.tension import LAWS, make_law
 from cdpr_jax.core.status import Status
+from cdpr_jax.dynamics.compensated_motion import Compensated
+from cdpr_jax.dynamics.ode import simulate
 from cdpr_jax.model.trajectory import Helix
 
 # a slow vertical rise of 10 m in 60 s from the illustrative robot's P1 (a helix of radius 0, quintic

@@ -5,6 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.optimize import curve_fit
+
+import cdpr_jax  # noqa: F401  (float64 on)
+from cdpr_jax.cable.tension import make_law
 from cdpr_jax.dynamics.ode import (
     check_path,
     mechanical_energy,
@@ -13,10 +17,6 @@ from cdpr_jax.dynamics.ode import (
     static_equilibrium,
     with_params,
 )
-from scipy.optimize import curve_fit
-
-import cdpr_jax  # noqa: F401  (float64 on)
-from cdpr_jax.cable.tension import make_law
 from cdpr_jax.model.kinematics import cable_lengths, forward_kinematics
 from cdpr_jax.model.trajectory import SampledPath, Stationary, Trapezoid, UserTrajectory
 

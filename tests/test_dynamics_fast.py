@@ -15,6 +15,10 @@ import jax.numpy as jnp
 import mpmath
 import numpy as np
 import pytest
+
+import cdpr_jax  # noqa: F401  (float64 on)
+from cdpr_jax.cable.tension import LOG_SERIES_MAX, log_ratio, make_law
+from cdpr_jax.core.explicit_rk import FusedRK, fused_rk
 from cdpr_jax.dynamics.ode import (
     DOPRI5,
     FAST,
@@ -24,10 +28,6 @@ from cdpr_jax.dynamics.ode import (
     simulate_batch,
     static_equilibrium,
 )
-
-import cdpr_jax  # noqa: F401  (float64 on)
-from cdpr_jax.cable.tension import LOG_SERIES_MAX, log_ratio, make_law
-from cdpr_jax.core.explicit_rk import FusedRK, fused_rk
 from cdpr_jax.model.trajectory import Stationary, Trapezoid
 
 P1 = np.array([28.86, 0.0, 5.0])

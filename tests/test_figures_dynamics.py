@@ -14,10 +14,10 @@ import matplotlib.image as mpimg  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from cdpr_jax.dynamics.ode import SimulationResult  # noqa: E402
 from matplotlib.layout_engine import ConstrainedLayoutEngine  # noqa: E402
 
 import cdpr_jax  # noqa: E402, F401  (float64 on)
+from cdpr_jax.dynamics.ode import SimulationResult  # noqa: E402
 from cdpr_jax.model.robot_file import load_robot  # noqa: E402
 from cdpr_jax.plotting import FigureOptions, dynamics_figures  # noqa: E402
 from cdpr_jax.plotting.dynamics import dynamics_figure_objects, panel_counts  # noqa: E402

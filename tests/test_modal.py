@@ -4,11 +4,11 @@ differences."""
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.dynamics.modal import axial_stiffness, cartesian_stiffness, natural_modes
-from cdpr_jax.dynamics.ode import cable_state, simulate, static_equilibrium
 
 import cdpr_jax  # noqa: F401  (float64 on)
 from cdpr_jax.cable.tension import CableState, make_law
+from cdpr_jax.dynamics.modal import axial_stiffness, cartesian_stiffness, natural_modes
+from cdpr_jax.dynamics.ode import cable_state, simulate, static_equilibrium
 from cdpr_jax.model.trajectory import Stationary
 
 PAPER_FREQUENCY_HZ = 1.67  # dyn. Sec. 4.2, illustrative robot at P1 (docs/model-readings.md: ours differs)

@@ -17,12 +17,12 @@ import itertools
 import jax
 import numpy as np
 import pytest
-from cdpr_jax.statics.equilibrium import inverse_geometry
-from cdpr_jax.uncertainty.robust import envelope_gradient, vertex_solves
 
 from cdpr_jax import Status
 from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
+from cdpr_jax.statics.equilibrium import inverse_geometry
 from cdpr_jax.uncertainty import box as unc
+from cdpr_jax.uncertainty.robust import envelope_gradient, vertex_solves
 
 P = np.array([28.86, 0.0, 5.0])  # the 3-cable robot's P1
 REL = 0.3

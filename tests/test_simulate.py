@@ -11,11 +11,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.dynamics.ode import check_path
 
 import cdpr_jax  # noqa: F401  (float64 on)
 from cdpr_jax.cable import material
 from cdpr_jax.cli import main
+from cdpr_jax.dynamics.ode import check_path
 from cdpr_jax.model.robot_file import load_robot
 from cdpr_jax.model.trajectory import UserTrajectory, from_spec
 from cdpr_jax.studies import dynamics as study

@@ -4,10 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from cdpr_jax.statics.tension_distribution import distribute_tensions
 from scipy.optimize import linprog, minimize
 
 import cdpr_jax  # noqa: F401  (float64 on)
+from cdpr_jax.statics.tension_distribution import distribute_tensions
 
 MG = 3000.0  # N, weight of the platform: f = -w = (0, 0, m g)
 F = np.array([0.0, 0.0, MG])

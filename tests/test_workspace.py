@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cdpr_jax.statics.equilibrium import direct_geometry, inverse_geometry
 
 import cdpr_jax as cj
 from cdpr_jax import engine
@@ -24,6 +23,7 @@ from cdpr_jax.accuracy import maps as ws
 from cdpr_jax.cli import main
 from cdpr_jax.core.solvers import NewtonThenDogleg
 from cdpr_jax.core.status import Status
+from cdpr_jax.statics.equilibrium import direct_geometry, inverse_geometry
 from cdpr_jax.uncertainty import box as unc
 
 ROOT = Path(__file__).resolve().parents[1]
