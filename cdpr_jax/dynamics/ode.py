@@ -30,6 +30,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ..cable.tension import CableState, TensionLaw, log_series_valid
 from ..core.explicit_rk import FusedRK, fused_rk
 from ..core.status import Status
+from ..engine.rows import batch_mesh, pad_rows
 from ..model.kinematics import cable_lengths, cable_vectors, wrench_matrix
 from ..model.robot import Robot, check_positive
 from ..model.trajectory import Trajectory
@@ -465,13 +466,14 @@ def simulate_batch(
     ts = jnp.asarray(ts, dtype=float)
     params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
     n = _batch_size(params)
-    all_devices = jax.devices()
-    n_dev = len(all_devices) if devices is None else devices
-    if not 1 <= n_dev <= len(all_devices):
-        raise ValueError(f"simulate_batch: devices must be in 1..{len(all_devices)}, got {devices}")
+    try:
+        mesh = batch_mesh(devices)
+    except ValueError as e:
+        raise ValueError(f"simulate_batch: {e}") from None
+    n_dev = mesh.devices.size
     n_pad = -(-n // n_dev) * n_dev
-    if n_pad > n:  # repeat the last sample: it changes no group's step (its twin is in the group)
-        params = {k: jnp.concatenate([v, jnp.repeat(v[-1:], n_pad - n, axis=0)]) for k, v in params.items()}
+    # the engine's padding, repeating the last sample: it changes no group's step (its twin is in the group)
+    params = pad_rows(params, n_pad, repeat=-1)
     batch_axes = _batch_axes(robot, params)
     robots = jax.vmap(lambda vals: with_params(robot, **vals), out_axes=batch_axes)(params)
     eqs, (p0, v0) = jax.vmap(lambda r: _initial_state(r, traj, None, None), (batch_axes,))(robots)
@@ -499,7 +501,6 @@ def simulate_batch(
 
     y0 = (p0.T, v0.T)
     if n_dev > 1:
-        mesh = jax.sharding.Mesh(np.array(all_devices[:n_dev]), ("batch",))
         last = lambda x: jax.sharding.PartitionSpec(*([None] * (x.ndim - 1)), "batch")  # noqa: E731
         split = lambda x: last(x) if x.shape[-1] == n_pad else jax.sharding.PartitionSpec()  # noqa: E731
         specs = (

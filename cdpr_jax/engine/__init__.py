@@ -16,9 +16,9 @@ _EXPORTS = {
         "BASE_BYTES", "DEFAULT_MEMORY", "SweepEstimate", "available_memory", "check_fits", "estimate_sweep",
     ),
     "rows": (
-        "RETRY_ROWS", "RETRY_SMALL", "SMALL", "batch_sharding", "bucket_size", "concat_rows", "device_count",
-        "device_map", "map_rows", "n_rows", "pad_rows", "put_rows", "retry_call", "solve_rows",
-        "solve_rows_counted", "take_rows",
+        "RETRY_ROWS", "RETRY_SMALL", "SMALL", "batch_mesh", "batch_sharding", "bucket_size", "concat_rows",
+        "device_count", "device_map", "map_rows", "n_rows", "pad_rows", "put_rows", "retry_call",
+        "solve_rows", "solve_rows_counted", "take_rows",
     ),
 }
 __getattr__, __dir__, __all__ = _lazy(

@@ -70,13 +70,15 @@ def put_rows(rows, idx, values):
     return jax.tree_util.tree_map(put, rows, values)
 
 
-def pad_rows(rows, size: int):
-    """`rows` padded to `size` rows by repeating the first (a valid row: the solver sees no garbage)."""
+def pad_rows(rows, size: int, repeat: int = 0):
+    """`rows` padded to `size` rows by repeating row `repeat` (default the first; -1 the last): a valid row,
+    so the solver sees no garbage. Host numpy, or traced arrays under `jit` (`dynamics.simulate_batch`)."""
     n = n_rows(rows)
     if size < n:
         raise ValueError(f"pad_rows: size {size} < {n} rows")
-    take = np.concatenate([np.arange(n), np.zeros(size - n, dtype=int)])
-    return take_rows(rows, take)
+    take = np.concatenate([np.arange(n), np.full(size - n, repeat % n, dtype=int)])
+    return jax.tree_util.tree_map(
+        lambda x: x[take] if isinstance(x, jax.core.Tracer) else np.asarray(x)[take], rows)
 
 
 def concat_rows(parts):
@@ -103,13 +105,21 @@ def bucket_size(n: int, cap: int, n_dev: int = 1, floor: int = SMALL) -> int:
 # devices
 
 
-def batch_sharding():
-    """`NamedSharding` of a 1-D mesh over every device (all processes), or None with a single device."""
+def batch_mesh(n_dev: int | None = None) -> jax.sharding.Mesh:
+    """The package's one device mesh: 1-D (`"batch"`), over the first `n_dev` of `jax.devices()` (default
+    every one, all processes)."""
     devices = jax.devices()
-    if len(devices) == 1:
+    n_dev = len(devices) if n_dev is None else n_dev
+    if not 1 <= n_dev <= len(devices):
+        raise ValueError(f"devices must be in 1..{len(devices)}, got {n_dev}")
+    return jax.sharding.Mesh(np.array(devices[:n_dev]), ("batch",))
+
+
+def batch_sharding():
+    """`NamedSharding` of rows over `batch_mesh()`, or None with a single device."""
+    if len(jax.devices()) == 1:
         return None
-    mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
-    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    return jax.sharding.NamedSharding(batch_mesh(), jax.sharding.PartitionSpec("batch"))
 
 
 def device_count(sharding) -> int:

@@ -2,3 +2,10 @@
 the straight-cable kinematics (`model.kinematics`), the universal-joint pulleys (acc. Sec. 2.1,
 `model.pulley`) and the desired trajectories (dyn. Sec. 4: helix, trapezoid, user paths;
 `model.trajectory`)."""
+
+from ..core.lazy import exports as _lazy
+
+# `cdpr_jax.model.<module>` on first use
+__getattr__, __dir__, __all__ = _lazy(
+    __name__, {}, ("kinematics", "pulley", "robot", "robot_file", "trajectory",)
+)

@@ -3,3 +3,10 @@
 (acc. Secs. 2.1-2.2, `statics.equilibrium`) with their closed-form block Jacobian
 (`statics.jacobian`), and the compensated lengths (`statics.compensation`, the elasto-geometric inverse
 model, beyond the paper)."""
+
+from ..core.lazy import exports as _lazy
+
+# `cdpr_jax.statics.<module>` on first use
+__getattr__, __dir__, __all__ = _lazy(
+    __name__, {}, ("compensation", "equilibrium", "jacobian", "tension_distribution",)
+)

@@ -6,3 +6,10 @@
 
 The submodules are imported on use (`from cdpr_jax.studies import accuracy`): each imports JAX.
 """
+
+from ..core.lazy import exports as _lazy
+
+# `cdpr_jax.studies.<module>` on first use
+__getattr__, __dir__, __all__ = _lazy(
+    __name__, {}, ("accuracy", "compensation", "dynamics", "report",)
+)
