@@ -259,7 +259,8 @@ def check_compensate_calibrate_design(r: dict) -> None:
     # dynamics: inverse-dynamics compensation tracks to micrometres where the rigid inputs miss by ~70 mm
     e = r["tracking_max_mm"]
     assert e["compensated (inverse dynamics)"] < 1e-3 * e["rigid inputs"]
-    assert e["compensated (inverse dynamics)"] < e["compensated (quasi-static)"] < e["rigid inputs"]
+    # without the inertia terms the compensation misses by as much as the rigid inputs: the dynamics matter
+    assert e["compensated (inverse dynamics)"] < 1e-3 * e["compensated (quasi-static)"]
     # calibration with a known truth and noise: estimates within 3 std, residual at the noise level
     for key in ("calibration", "calibration_hoist"):
         c = r[key]
