@@ -8,7 +8,8 @@ from a temporary working directory, with `CDPR_NOTEBOOK_QUICK` removed from the 
 run: every notebook's `parameters` cell then sets `QUICK = False`), and is written back with its outputs.
 Figures are stored as PNG at `FIGURE_DPI` (inline figures; the figure files a notebook displays keep
 their own resolution). What changes from one run to the next without the results changing is stripped:
-the cells' execution timestamps, the kernel's language_info version, widget state. A cell that fails
+the cells' execution timestamps, the kernel's language_info version, widget state, the random part of
+the temporary directories a notebook prints. A cell that fails
 stops the run and leaves the notebook file as it was.
 
 `tests/test_notebooks.py` runs the notebooks again with `CDPR_NOTEBOOK_QUICK=1` and checks what their
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import tempfile
 import time
@@ -91,12 +93,18 @@ def cell_seconds(cell) -> float | None:
 
 
 def clean(nb):
-    """Strip what changes between runs of the same code: cell timings, language_info, widget state."""
+    """Strip what changes between runs of the same code: cell timings, language_info, widget state, and
+    the random part of the temporary directories a notebook prints (`/tmp/my_robot_XXXXXXXX/...`)."""
+    temp = re.compile(
+        re.escape(tempfile.gettempdir()) + r"/([A-Za-z0-9]+(?:_[A-Za-z0-9]+)*_)[A-Za-z0-9_]{8}\b"
+    )
     for cell in nb.cells:
         cell.get("metadata", {}).pop("execution", None)
         if cell.cell_type == "code":
             for out in cell.get("outputs", []):
                 out.get("metadata", {}).pop("execution", None)
+                if out.get("output_type") == "stream":
+                    out["text"] = temp.sub(r"/tmp/\1XXXXXXXX", out["text"])
     meta = nb.metadata
     meta.pop("widgets", None)
     meta.pop("papermill", None)
