@@ -98,20 +98,25 @@ def _direct_program(solver):
 
 
 def _direct_fn(solver):
-    """`fn(robot, rows)` of `solver`: the program of `solver.program()`, its step budget an argument."""
+    """`fn(robot, rows)` of `solver`: the program of `solver.program()`, its step budget an argument, made
+    for the rows of the call (`solver.for_rows`: LAPACK's elimination in small calls)."""
     template, budget = solver.program()
-    program = _direct_program(template)
     budget = None if budget is None else np.int32(budget)
-    return lambda robot, rows: program((robot, budget), rows)
+    return lambda robot, rows: _direct_program(template.for_rows(n_rows(rows)))((robot, budget), rows)
 
 
 def _evaluate_fn(solver, grad: bool = True):
-    def one(args, row):
-        robot, box = args
-        return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
-                            solver=solver, grad=grad)
+    """`fn((robot, box), rows)`: the evaluate program of `solver`, made for the rows of the call."""
 
-    return program("evaluate", lambda: jax.jit(_rowwise(one)), static=(solver, grad))
+    def program_for(solver):
+        def one(args, row):
+            robot, box = args
+            return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
+                                solver=solver, grad=grad)
+
+        return program("evaluate", lambda: jax.jit(_rowwise(one)), static=(solver, grad))
+
+    return lambda shared, rows: program_for(solver.for_rows(n_rows(rows)))(shared, rows)
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:

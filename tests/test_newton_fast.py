@@ -290,3 +290,27 @@ def test_retry_chain_compacts_the_batch():
     np.testing.assert_array_equal(out.status[~solved], Status.NOT_CONVERGED)
     np.testing.assert_array_equal(out.id, rows["id"])
     assert Retry(fast, Retry(more, last)).stages == (fast, more, last)
+
+
+def test_small_calls_take_lapack_large_ones_the_fixed_order(am15):
+    """The call policy's choice of elimination (`solvers.COMPILE_ROWS`): a call of at most 256 rows runs the
+    program with LAPACK's partial pivoting, a larger one the fixed-order elimination; both give the same
+    equilibria (the step is the same linear solve), to round-off."""
+    from cdpr_jax.batch import direct_batch
+    from cdpr_jax.core.solvers import COMPILE_ROWS, MAPS
+    from cdpr_jax.engine import programs
+
+    rng = np.random.default_rng(3)
+    n = COMPILE_ROWS + 44
+    P = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-3, 3, n), rng.uniform(4, 12, n)])
+    inv = inverse_batch(am15, P, cap=2 * COMPILE_ROWS)
+    small = direct_batch(am15, inv.lengths, None, inv, cap=COMPILE_ROWS)  # calls of 256 rows
+    large = direct_batch(am15, inv.lengths, None, inv, cap=2 * COMPILE_ROWS)  # one call of 512
+    made = {s for name, s in programs.built() if name == "direct"}
+    fast = MAPS.fast.program()[0]
+    assert fast.for_rows(COMPILE_ROWS).lapack and not fast.for_rows(COMPILE_ROWS + 1).lapack
+    assert {fast.for_rows(COMPILE_ROWS), fast.for_rows(2 * COMPILE_ROWS)} <= made
+    np.testing.assert_array_equal(small.status, large.status)
+    ok = small.status == Status.CONVERGED
+    assert ok.sum() > n // 2  # the rest: poses outside the accessible workspace, the same in both
+    np.testing.assert_allclose(small.p[ok], large.p[ok], rtol=0, atol=1e-10)

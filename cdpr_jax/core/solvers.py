@@ -31,6 +31,16 @@ import equinox as eqx
 
 RETRY_ROWS = 16
 RETRY_SMALL = 32
+COMPILE_ROWS = 256
+"""Calls of at most this many rows (`engine.SMALL`: a single pose, a search stage, a small map) solve the
+Newton step's block-arrow system by LAPACK's partial pivoting (`lapack=True`, `for_rows`): on am15 (2
+cores) the `direct` program then traces and compiles in 2.3 s against 3.8 s with the fixed-order
+elimination, which runs 1024 rows in 10 ms against 13 ms: where few rows run, compiling dominates."""
+
+
+def _for_rows(solver, n: int):
+    """`solver` for calls of `n` rows: LAPACK's elimination where `n <= COMPILE_ROWS` (see there)."""
+    return dataclasses.replace(solver, lapack=n <= COMPILE_ROWS)
 
 
 class Newton(eqx.Module):
@@ -39,9 +49,15 @@ class Newton(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-10)
     max_steps: int = eqx.field(static=True, default=32)
+    lapack: bool = eqx.field(static=True, default=False)
+    """The step by LAPACK's partial pivoting instead of the fixed-order elimination (`COMPILE_ROWS`)."""
     retry_rows: ClassVar[tuple[int, int | None]] = (RETRY_SMALL, None)
     """`(floor, ceiling)` of the calls of a retry pass with this solver (`engine.retry_call`): a Newton-type
     pass is a compaction of the batch, bucketed from a small floor up to the pass's call size."""
+
+    def for_rows(self, n: int) -> Newton:
+        """This solver for a compiled call of `n` rows (`COMPILE_ROWS`)."""
+        return _for_rows(self, n)
 
     def program(self):
         """`(solver, budget)`: the solver a compiled program is made for, and the step budget it takes as
@@ -57,6 +73,10 @@ class Dogleg(eqx.Module):
     max_steps: int = eqx.field(static=True, default=128)
     retry_rows: ClassVar[tuple[int, int | None]] = (RETRY_ROWS, RETRY_ROWS)
     """Calls of `RETRY_ROWS` rows: a vmapped Dogleg runs every row for the slowest one's many steps."""
+
+    def for_rows(self, n: int) -> Dogleg:
+        """This solver for a compiled call of `n` rows: itself (optimistix's dense step)."""
+        return self
 
     def program(self):
         """`(solver, budget)`: the solver a compiled program is made for, and the step budget it takes as
@@ -74,6 +94,8 @@ class FixedNewton(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-10)
     unroll: bool = eqx.field(static=True, default=False)  # the steps written out (default: a while_loop)
+    lapack: bool = eqx.field(static=True, default=False)
+    """The step by LAPACK's partial pivoting instead of the fixed-order elimination (`COMPILE_ROWS`)."""
     retry_rows: ClassVar[tuple[int | None, int | None]] = (None, None)
     """A retry pass of the loop runs in the first pass's calls (floor None: `engine.SMALL`), so that its
     program, whatever its budget, is the first pass's (`program`)."""
@@ -86,6 +108,10 @@ class FixedNewton(eqx.Module):
             return self, None
         return dataclasses.replace(self, steps=0), self.steps
 
+    def for_rows(self, n: int) -> FixedNewton:
+        """This solver for a compiled call of `n` rows (`COMPILE_ROWS`)."""
+        return _for_rows(self, n)
+
 
 class Retry(eqx.Module):
     """For the batch engine: `fast` on every row, then `robust` on the rows that failed (`None`: no retry;
@@ -96,6 +122,10 @@ class Retry(eqx.Module):
 
     def program(self):
         return self, None
+
+    def for_rows(self, n: int) -> Retry:
+        """Every stage for a compiled call of `n` rows (`COMPILE_ROWS`)."""
+        return Retry(self.fast.for_rows(n), None if self.robust is None else self.robust.for_rows(n))
 
     @property
     def stages(self) -> tuple:

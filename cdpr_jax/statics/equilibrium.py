@@ -491,13 +491,15 @@ def newton_pivots(robot: Robot):
 
 
 def newton_direction(
-    robot: Robot, y, lengths
+    robot: Robot, y, lengths, lapack: bool = False
 ) -> tuple[Float[Array, " n"], Float[Array, " n"], Bool[Array, ""]]:
     """`(d, f, ok)`: the Newton step `J d = f` and the residual `f` at `y`, both in the layout of `y`, by the
     closed-form Jacobian (`block_jacobian`) and the fixed-order elimination (`block_arrow.factor`,
-    `newton_pivots`); `ok` False where a pivot was tiny or the step is not finite (then `d` is no step)."""
+    `newton_pivots`), or LAPACK's partial pivoting (`lapack`, or a structure without a fixed order:
+    `solvers.COMPILE_ROWS`); `ok` False where a pivot was tiny or the step is not finite (then `d` is no
+    step)."""
     r_b, r, J = block_jacobian(robot, y, lengths)
-    pivots = newton_pivots(robot)
+    pivots = None if lapack else newton_pivots(robot)
     if pivots is None:
         (dP, dx), ok = block_arrow.solve_dense(J, r_b, r), jnp.asarray(True)
     else:
@@ -510,12 +512,15 @@ def newton_direction(
 class _BlockArrowNewton(optx.Newton):
     """`optimistix.Newton` whose step solves the block-arrow system of `_residual` (args `(robot, lengths)`)
     by a Schur complement instead of materialising the dense `(7m+3)^2` Jacobian (measured ~3x faster on
-    CPU under vmap); termination, results and the implicit adjoint are optimistix's."""
+    CPU under vmap); termination, results and the implicit adjoint are optimistix's. `lapack`: the step by
+    LAPACK's elimination (`solvers.Newton.lapack`)."""
+
+    lapack: bool = eqx.field(static=True, default=False)
 
     def step(self, fn, y, args, options, state, tags):
         del options, tags
         robot, lengths = args
-        diff, fx, finite = newton_direction(robot, y, lengths)
+        diff, fx, finite = newton_direction(robot, y, lengths, self.lapack)
         _, aux = fn(y, args)  # aux only; the unused residual is eliminated by XLA
         # a non-finite step (a diverging iterate) or one from a tiny pivot is not taken: the iterate stays
         # finite, so the implicit adjoint's linear solve never sees NaN (lineax raises on it), and
@@ -696,7 +701,7 @@ def fixed_newton(
 
     def body(i, carry):
         y, done, bad, steps = carry
-        d, f, ok = newton_direction(robot, y, lengths)
+        d, f, ok = newton_direction(robot, y, lengths, solver.lapack)
         d = jnp.where(ok, d, 0.0)
         y_new = y - d
         small = (jnp.max(jnp.abs(d) / (solver.atol + solver.rtol * jnp.abs(y_new))) < 1.0) & (
@@ -737,7 +742,8 @@ def solve_unknowns(
         return sol.value, sol.result == optx.RESULTS.successful, sol.stats["num_steps"]
 
     if isinstance(solver, Newton):
-        return run(_BlockArrowNewton(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
+        return run(_BlockArrowNewton(rtol=solver.rtol, atol=solver.atol, lapack=solver.lapack),
+                   solver.max_steps)
     if isinstance(solver, FixedNewton):
         return fixed_newton(robot, lengths, y0, solver, budget)
     if isinstance(solver, Dogleg):
@@ -957,7 +963,7 @@ def _staged(robot, lengths, E, guess, solver: Retry, window_tol: float) -> Direc
     if guess is None:
         robot_e = robot if E is None else robot.with_modulus(E)
         guess = rigid_guess(robot_e, jnp.asarray(lengths, dtype=float))
-    stages = solver.stages
+    stages = solver.for_rows(1).stages  # one pose: the compile-cheap elimination (`solvers.COMPILE_ROWS`)
     out = _stage_fn(stages[0], window_tol)(robot, lengths, E, guess)
     for stage in stages[1:]:
         if int(out.status) != Status.NOT_CONVERGED:
