@@ -322,3 +322,28 @@ def test_check_path_flags_every_pose(robot):
     window = np.all((T >= 0.0) & (T <= 10290.0), axis=1)
     assert window[0] and not window[-2]  # the check has something to find
     np.testing.assert_array_equal(np.asarray(c.in_window), window)
+
+
+def test_catalogue_programs_equal_the_functions(robot, short_helix):
+    """`simulate_program` and `check_path_program` (the catalogue's `simulate` and `check_path`, keyed by
+    the trajectory's and law's values) give `simulate`'s and `check_path`'s results; a trapezoid (Python
+    floats in its switching times) works as a constant of the program; another law or trajectory is
+    another program, the same ones are one."""
+    from cdpr_jax.dynamics.ode import check_path_program, simulate_program
+    from cdpr_jax.engine import programs
+
+    ts = jnp.linspace(0.0, 2.0, 5)
+    law = make_law("log")
+    ref = jax.jit(lambda r: simulate(r, short_helix, law, ts))(robot)
+    got = simulate_program(robot, short_helix, law, ts)
+    for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(got), strict=True):
+        np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-12, atol=1e-12)
+    trap = Trapezoid(start_p=(28.86, 0.0, 5.0), accel=(0.3, 0.25, -0.25), v_max=1.0, t_move=7.0)
+    check = check_path_program(robot, trap, jnp.linspace(0.0, 8.0, 9))
+    want = check_path(robot, trap, jnp.linspace(0.0, 8.0, 9))
+    np.testing.assert_array_equal(np.asarray(check.in_window), np.asarray(want.in_window))
+    np.testing.assert_allclose(np.asarray(check.p_d), np.asarray(want.p_d), rtol=1e-12)
+    before = {k for k in programs.built() if k[0] == "simulate"}
+    simulate_program(robot, short_helix, law, ts)  # the same trajectory, law, tolerances: no new program
+    assert {k for k in programs.built() if k[0] == "simulate"} == before
+    assert len({k for k in programs.built() if k[0] == "check_path"}) >= 1

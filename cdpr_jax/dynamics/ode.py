@@ -30,6 +30,8 @@ from jaxtyping import Array, Bool, Float, Int
 from ..cable.tension import CableState, TensionLaw, log_series_valid
 from ..core.explicit_rk import FusedRK, fused_rk
 from ..core.status import Status
+from ..engine.io import digest
+from ..engine.programs import program
 from ..engine.rows import batch_mesh, pad_rows
 from ..model.kinematics import cable_lengths, cable_vectors, wrench_matrix
 from ..model.robot import Robot, check_positive
@@ -570,3 +572,33 @@ def mechanical_energy(robot: Robot, law: TensionLaw, eq: Equilibrium, p, v) -> F
 def _leggauss16():
     x, w = np.polynomial.legendre.leggauss(16)
     return jnp.asarray(x), jnp.asarray(w)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the catalogue's dynamics programs (`engine.programs`): one per trajectory and law, by value
+
+
+def _program(name: str, fn, *constants):
+    """The catalogue's program `name` of `fn(robot, ts)` closing over `constants` (a trajectory, a law,
+    tolerances): they are constants of the program (a trapezoid's switching times are Python floats), so
+    the program is keyed by their values (`engine.io.digest`), and a later process loads it untraced."""
+    return program(name, lambda: jax.jit(fn), static=digest(constants))
+
+
+def simulate_program(robot: Robot, traj: Trajectory, law: TensionLaw, ts, *, rtol: float = 1e-8,
+                     atol: float = 1e-10) -> SimulationResult:
+    """`simulate(robot, traj, law, ts, rtol=, atol=)` through the catalogue's program `simulate` (one
+    compile per trajectory, law and tolerances; the robot and `ts` are its arguments, the robot normalised
+    by `Robot.for_programs`). The same result as `simulate`'s."""
+
+    def run(rob, ts):
+        return simulate(rob, traj, law, ts, rtol=rtol, atol=atol)
+
+    return _program("simulate", run, traj, law, np.asarray([rtol, atol]))(
+        robot.for_programs(), jnp.asarray(ts, dtype=float))
+
+
+def check_path_program(robot: Robot, traj: Trajectory, ts) -> PathCheck:
+    """`check_path(robot, traj, ts)` through the catalogue's program `check_path` (one per trajectory)."""
+    return _program("check_path", lambda rob, ts: check_path(rob, traj, ts), traj)(
+        robot.for_programs(), jnp.asarray(ts, dtype=float))

@@ -34,6 +34,9 @@ CATALOGUE: dict[str, str] = {
     "design_terms": "the design objective's per-pose terms and their gradients (`design.terms_from_roots`)",
     "sensitivities": "dp/dx of the direct model at candidate poses (`calibration.sensitivities`)",
     "calibrate": "one least-squares calibration through the direct model (`calibration.calibrate`)",
+    "simulate": "the dynamics model along one trajectory with one tension law (dyn. Sec. 3; "
+                "`dynamics.ode.simulate_program`, `cdpr-jax simulate`, `run --study dynamics`)",
+    "check_path": "the desired path's checks at the output times (`dynamics.ode.check_path_program`)",
 }
 """Every program of the package, by name: what it computes and who calls it."""
 

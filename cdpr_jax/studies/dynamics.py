@@ -25,7 +25,7 @@ import numpy as np
 from ..cable import material
 from ..cable.tension import LAWS, law_name, make_law
 from ..dynamics.compensated_motion import Compensated
-from ..dynamics.ode import PathCheck, SimulationResult, check_path, simulate
+from ..dynamics.ode import PathCheck, SimulationResult, check_path_program, simulate_program
 from ..model.robot import Robot, check_positive
 from ..model.robot_file import RobotSpec, load_robot
 from ..model.trajectory import REST_FRACTION, SampledLengths, SampledPath, Trajectory, at_rest, from_spec
@@ -223,7 +223,7 @@ def path_report(robot: Robot, check: PathCheck, kind: str) -> dict:
 def check_trajectory(robot: Robot, traj: Trajectory, ts, kind: str) -> dict:
     """`check_path` on every output time, before integrating; a clear error where the path is not
     defined, a warning where it is not ok."""
-    check = jax.jit(lambda rob: check_path(rob, traj, ts))(robot)
+    check = check_path_program(robot, traj, ts)
     report = path_report(robot, check, kind)
     if not report["defined"]:
         bad = np.flatnonzero(~np.asarray(check.defined))
@@ -401,9 +401,8 @@ def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensate
     log.info("simulating %s%s (tracing, and compiling unless the cache holds it) ...", law_name(law),
              " with compensated inputs" if compensated is not None else "")
     t0 = time.perf_counter()
-    # the trajectory stays a constant of the program: a trapezoid's switching times are Python floats
-    run = jax.jit(lambda rob: simulate(rob, inputs, law, ts, rtol=rtol, atol=atol))
-    res = jax.block_until_ready(run(robot))
+    # the catalogue's program of this trajectory and law (declared once, loaded untraced by a later run)
+    res = jax.block_until_ready(simulate_program(robot, inputs, law, ts, rtol=rtol, atol=atol))
     wall = time.perf_counter() - t0
     log.info("simulated %s in %.1f s", law_name(law), wall)
     return res, wall
