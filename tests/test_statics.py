@@ -606,7 +606,9 @@ def test_newton_then_dogleg_recovers_where_newton_fails(newton, hard_case):
 
 
 def test_newton_then_dogleg_keeps_newton_where_it_converges(robots, poses):
-    """Where Newton converges, `NewtonThenDogleg` returns Newton's result (same steps, same root)."""
+    """Where Newton converges, `NewtonThenDogleg` returns Newton's result (same steps, same root; to
+    round-off: the single pose on concrete inputs solves the step by LAPACK's elimination, the jitted
+    chain by the fixed order, `solvers.COMPILE_ROWS`)."""
     robot = robots["elastic"]
     ig = igm(robot, f64(poses["universal"][1]))
     newton = dgm(robot, ig.lengths, robot.E, ig)
@@ -614,7 +616,7 @@ def test_newton_then_dogleg_keeps_newton_where_it_converges(robots, poses):
     both = both(robot, ig.lengths, robot.E, ig)
     assert int(newton.status) == Status.CONVERGED and int(both.status) == Status.CONVERGED
     assert int(both.iterations) == int(newton.iterations) <= 8
-    np.testing.assert_array_equal(np.asarray(both.p), np.asarray(newton.p))
+    np.testing.assert_allclose(np.asarray(both.p), np.asarray(newton.p), rtol=0, atol=1e-13)
 
 
 def test_solver_argument_must_be_a_solver_object(robots, poses):
