@@ -324,26 +324,28 @@ def test_check_path_flags_every_pose(robot):
     np.testing.assert_array_equal(np.asarray(c.in_window), window)
 
 
-def test_catalogue_programs_equal_the_functions(robot, short_helix):
-    """`simulate_program` and `check_path_program` (the catalogue's `simulate` and `check_path`, keyed by
-    the trajectory's and law's values) give `simulate`'s and `check_path`'s results; a trapezoid (Python
-    floats in its switching times) works as a constant of the program; another law or trajectory is
-    another program, the same ones are one."""
-    from cdpr_jax.dynamics.ode import check_path_program, simulate_program
+def test_concrete_calls_run_the_catalogue_programs(robot, short_helix):
+    """`simulate` and `check_path` on concrete inputs run the catalogue's programs `simulate` and
+    `check_path` (keyed by the trajectory's, law's and settings' values) and give what the traced model
+    gives; a trapezoid (Python floats in its switching times) works as a constant of the program; the same
+    trajectory and law again is the same program, another law another one."""
     from cdpr_jax.engine import programs
 
     ts = jnp.linspace(0.0, 2.0, 5)
     law = make_law("log")
-    ref = jax.jit(lambda r: simulate(r, short_helix, law, ts))(robot)
-    got = simulate_program(robot, short_helix, law, ts)
+    ref = jax.jit(lambda r: simulate(r, short_helix, law, ts))(robot)  # traced: the model itself
+    got = simulate(robot, short_helix, law, ts)  # concrete: the catalogue's program
     for a, b in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(got), strict=True):
         np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-12, atol=1e-12)
+    made = {k for k in programs.built() if k[0] == "simulate"}
+    simulate(robot, short_helix, law, ts)
+    assert {k for k in programs.built() if k[0] == "simulate"} == made
+    simulate(robot, short_helix, make_law("linear-frozen"), ts)
+    assert len({k for k in programs.built() if k[0] == "simulate"}) == len(made) + 1
     trap = Trapezoid(start_p=(28.86, 0.0, 5.0), accel=(0.3, 0.25, -0.25), v_max=1.0, t_move=7.0)
-    check = check_path_program(robot, trap, jnp.linspace(0.0, 8.0, 9))
-    want = check_path(robot, trap, jnp.linspace(0.0, 8.0, 9))
+    tt = jnp.linspace(0.0, 8.0, 9)
+    check = check_path(robot, trap, tt)
+    want = jax.jit(lambda r: check_path(r, trap, tt))(robot)
     np.testing.assert_array_equal(np.asarray(check.in_window), np.asarray(want.in_window))
     np.testing.assert_allclose(np.asarray(check.p_d), np.asarray(want.p_d), rtol=1e-12)
-    before = {k for k in programs.built() if k[0] == "simulate"}
-    simulate_program(robot, short_helix, law, ts)  # the same trajectory, law, tolerances: no new program
-    assert {k for k in programs.built() if k[0] == "simulate"} == before
-    assert len({k for k in programs.built() if k[0] == "check_path"}) >= 1
+    assert any(k[0] == "check_path" for k in programs.built())

@@ -109,7 +109,16 @@ class PathCheck(eqx.Module):
 
 def check_path(robot: Robot, traj: Trajectory, ts: Float[Array, " n"]) -> PathCheck:
     """Every pose `p_d(t)` of the trajectory at the times `ts`: reachable by the rigid inverse model,
-    inside the frame, with static tensions in the tension window (a pure, jittable function)."""
+    inside the frame, with static tensions in the tension window (a pure, jittable function; on concrete
+    inputs one compiled program of the catalogue, `check_path`, keyed by the trajectory's values)."""
+    if _traced((robot, traj, ts)):
+        return _check_path(robot, traj, ts)
+    run = _program("check_path", lambda rob, ts: _check_path(rob, traj, ts), traj)
+    return run(robot.for_programs(), jnp.asarray(ts, dtype=float))
+
+
+def _check_path(robot: Robot, traj: Trajectory, ts: Float[Array, " n"]) -> PathCheck:
+    """`check_path`'s model."""
 
     def at(t):
         p = traj.desired(robot, t)
@@ -304,7 +313,10 @@ def simulate(
     """Integrate the point-mass dynamics from the static equilibrium at `p_d(0)` with `solver` (an
     explicit adaptive diffrax solver, default `DOPRI5`, ode45's method; or `FAST`, the fused Tsit5 loop,
     which has no reverse-mode gradients), adaptive steps with the given tolerances. The integrator
-    steps exactly onto the trajectory's non-smooth times (`traj.jump_times`).
+    steps exactly onto the trajectory's non-smooth times (`traj.jump_times`). On concrete inputs it runs
+    as one compiled program of the catalogue (`simulate`, keyed by the trajectory's, law's and settings'
+    values: not one compile per operation, and a later process loads it untraced); traced (under `jit`,
+    `grad`, `vmap`) it is traced into the caller's program.
 
     Parameters:
 
@@ -332,6 +344,17 @@ def simulate(
       succeeded, `Status.NOT_CONVERGED`: it failed, e.g. `max_steps` exhausted). `ok` combines the
       status, the equilibrium's feasibility, `reachable` and finite outputs.
     """
+    settings = dict(rtol=rtol, atol=atol, max_steps=max_steps, dp0=dp0, v0=v0, t1=t1, modal=modal,
+                    solver=solver)
+    if _traced((robot, traj, law, ts, dp0, v0, t1)):
+        return _simulate(robot, traj, law, ts, **settings)
+    run = _program("simulate", lambda rob, ts: _simulate(rob, traj, law, ts, **settings), traj, law,
+                   settings)
+    return run(robot.for_programs(), jnp.asarray(ts, dtype=float))
+
+
+def _simulate(robot, traj, law, ts, *, rtol, atol, max_steps, dp0, v0, t1, modal, solver) -> SimulationResult:
+    """`simulate`'s model (its arguments, traced or not)."""
     ts = jnp.asarray(ts, dtype=float)
     eq, y0 = _initial_state(robot, traj, dp0, v0)
 
@@ -467,11 +490,24 @@ def simulate_batch(
             check_positive(f"params[{name!r}]", params[name])
     ts = jnp.asarray(ts, dtype=float)
     params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
-    n = _batch_size(params)
+    _batch_size(params)
     try:
         mesh = batch_mesh(devices)
     except ValueError as e:
         raise ValueError(f"simulate_batch: {e}") from None
+    settings = dict(rtol=rtol, atol=atol, max_steps=max_steps, t1=t1, modal=modal, solver=solver)
+    if _traced((robot, traj, law, ts, params, t1)) or mesh.devices.size > 1:
+        return _simulate_batch(robot, traj, law, ts, params, mesh, **settings)
+    # concrete inputs on one device: one compiled program (the catalogue's `simulate_batch`)
+    run = _program("simulate_batch", lambda rob, ts, params: _simulate_batch(rob, traj, law, ts, params, mesh,
+                                                                             **settings), traj, law, settings)
+    return run(robot.for_programs(), ts, params)
+
+
+def _simulate_batch(robot, traj, law, ts, params, mesh, *, rtol, atol, max_steps, t1, modal, solver
+                    ) -> SimulationResult:
+    """`simulate_batch`'s model (validated arguments, traced or not) on the devices of `mesh`."""
+    n = _batch_size(params)
     n_dev = mesh.devices.size
     n_pad = -(-n // n_dev) * n_dev
     # the engine's padding, repeating the last sample: it changes no group's step (its twin is in the group)
@@ -578,27 +614,12 @@ def _leggauss16():
 # the catalogue's dynamics programs (`engine.programs`): one per trajectory and law, by value
 
 
+def _traced(tree) -> bool:
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
 def _program(name: str, fn, *constants):
     """The catalogue's program `name` of `fn(robot, ts)` closing over `constants` (a trajectory, a law,
     tolerances): they are constants of the program (a trapezoid's switching times are Python floats), so
     the program is keyed by their values (`engine.io.digest`), and a later process loads it untraced."""
     return program(name, lambda: jax.jit(fn), static=digest(constants))
-
-
-def simulate_program(robot: Robot, traj: Trajectory, law: TensionLaw, ts, *, rtol: float = 1e-8,
-                     atol: float = 1e-10) -> SimulationResult:
-    """`simulate(robot, traj, law, ts, rtol=, atol=)` through the catalogue's program `simulate` (one
-    compile per trajectory, law and tolerances; the robot and `ts` are its arguments, the robot normalised
-    by `Robot.for_programs`). The same result as `simulate`'s."""
-
-    def run(rob, ts):
-        return simulate(rob, traj, law, ts, rtol=rtol, atol=atol)
-
-    return _program("simulate", run, traj, law, np.asarray([rtol, atol]))(
-        robot.for_programs(), jnp.asarray(ts, dtype=float))
-
-
-def check_path_program(robot: Robot, traj: Trajectory, ts) -> PathCheck:
-    """`check_path(robot, traj, ts)` through the catalogue's program `check_path` (one per trajectory)."""
-    return _program("check_path", lambda rob, ts: check_path(rob, traj, ts), traj)(
-        robot.for_programs(), jnp.asarray(ts, dtype=float))

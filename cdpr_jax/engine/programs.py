@@ -35,8 +35,12 @@ CATALOGUE: dict[str, str] = {
     "sensitivities": "dp/dx of the direct model at candidate poses (`calibration.sensitivities`)",
     "calibrate": "one least-squares calibration through the direct model (`calibration.calibrate`)",
     "simulate": "the dynamics model along one trajectory with one tension law (dyn. Sec. 3; "
-                "`dynamics.ode.simulate_program`, `cdpr-jax simulate`, `run --study dynamics`)",
-    "check_path": "the desired path's checks at the output times (`dynamics.ode.check_path_program`)",
+                "`dynamics.ode.simulate` on concrete inputs: `cdpr-jax simulate`, `run --study "
+                "dynamics`)",
+    "simulate_batch": "the dynamics model over a batch of robot parameters (`dynamics.ode.simulate_batch` on "
+                      "concrete inputs, one device)",
+    "check_path": "the desired path's checks at the output times (`dynamics.ode.check_path` on concrete "
+                  "inputs)",
 }
 """Every program of the package, by name: what it computes and who calls it."""
 

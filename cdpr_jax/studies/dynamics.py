@@ -25,7 +25,7 @@ import numpy as np
 from ..cable import material
 from ..cable.tension import LAWS, law_name, make_law
 from ..dynamics.compensated_motion import Compensated
-from ..dynamics.ode import PathCheck, SimulationResult, check_path_program, simulate_program
+from ..dynamics.ode import PathCheck, SimulationResult, check_path, simulate
 from ..model.robot import Robot, check_positive
 from ..model.robot_file import RobotSpec, load_robot
 from ..model.trajectory import REST_FRACTION, SampledLengths, SampledPath, Trajectory, at_rest, from_spec
@@ -223,7 +223,7 @@ def path_report(robot: Robot, check: PathCheck, kind: str) -> dict:
 def check_trajectory(robot: Robot, traj: Trajectory, ts, kind: str) -> dict:
     """`check_path` on every output time, before integrating; a clear error where the path is not
     defined, a warning where it is not ok."""
-    check = check_path_program(robot, traj, ts)
+    check = check_path(robot, traj, ts)
     report = path_report(robot, check, kind)
     if not report["defined"]:
         bad = np.flatnonzero(~np.asarray(check.defined))
@@ -402,7 +402,7 @@ def _simulate(robot: Robot, traj: Trajectory, law, ts, rtol, atol, *, compensate
              " with compensated inputs" if compensated is not None else "")
     t0 = time.perf_counter()
     # the catalogue's program of this trajectory and law (declared once, loaded untraced by a later run)
-    res = jax.block_until_ready(simulate_program(robot, inputs, law, ts, rtol=rtol, atol=atol))
+    res = jax.block_until_ready(simulate(robot, inputs, law, ts, rtol=rtol, atol=atol))
     wall = time.perf_counter() - t0
     log.info("simulated %s in %.1f s", law_name(law), wall)
     return res, wall
