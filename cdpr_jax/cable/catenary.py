@@ -47,6 +47,8 @@ approximation); its derivatives come from the implicit function theorem (`optimi
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -410,6 +412,12 @@ def forces(
       1e-9 L`). Check `converged`: with `w = 0` and a chord shorter than `L` there is no solution.
     """
     _check_span_inputs(X=X, L=L, EA=EA, w=w)
+    return _forces(X, Z, L, EA, w, rtol=rtol, atol=atol, max_steps=max_steps)
+
+
+@functools.partial(jax.jit, static_argnames=("rtol", "atol", "max_steps"))  # one program for a concrete call
+def _forces(X, Z, L, EA, w, *, rtol, atol, max_steps) -> CatenarySolution:
+    """`forces`' model (checked arguments, traced or not)."""
     X, Z, L, EA, w = (jnp.asarray(a, dtype=float) for a in (X, Z, L, EA, w))
     H0, V_A0 = _initial_guess(X, Z, L, EA, w)
     H0 = jax.lax.stop_gradient(H0)

@@ -39,6 +39,7 @@ def axial_stiffness(law: TensionLaw, s: CableState) -> Float[Array, " m"]:
     return jax.jvp(f, (s.l,), (jnp.ones_like(s.l),))[1]
 
 
+@jax.jit  # one compiled program for a concrete call (`jax.jit`), not one per operation
 def natural_modes(
     mass, u: Float[Array, "m 3"], T: Float[Array, " m"], l: Float[Array, " m"], k: Float[Array, " m"]
 ) -> Modes:

@@ -19,6 +19,8 @@ and are `jit`/`vmap`-able over poses, lengths and moduli; batch drivers live in 
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -188,6 +190,8 @@ def _sheave_load_plane(g, tau, robot: Robot):
     return tau[:, None] * (g["t_D"] - has_dead * g["t_K"])
 
 
+# one compiled program for a concrete call (`jax.jit`), not one per operation
+@functools.partial(jax.jit, static_argnames=("rtol", "atol", "max_steps"))
 def inverse_geometry(
     robot: Robot, p: ArrayLike, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 16
 ) -> InverseGeometry:
@@ -920,8 +924,12 @@ def direct_geometry(
       `ok`) before using `p`.
     """
     lengths = check_lengths(robot, lengths)
-    if isinstance(solver, Retry) and budget is None and not _traced((robot, lengths, E, guess)):
-        return _staged(robot, lengths, E, guess, solver, window_tol)
+    if not isinstance(solver, Solver):
+        raise TypeError(f"solver: expected Newton, FixedNewton, Dogleg or Retry, got {solver!r}")
+    if budget is None and not _traced((robot, lengths, E, guess)):  # concrete: compiled stages
+        if isinstance(solver, Retry):
+            return _staged(robot, lengths, E, guess, solver, window_tol)
+        return _stage_fn(solver.for_rows(1), window_tol)(robot, lengths, E, guess)
     lengths = jnp.asarray(lengths, dtype=float)
     if E is not None:
         robot = robot.with_modulus(E)

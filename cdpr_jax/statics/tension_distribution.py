@@ -13,6 +13,8 @@ flagged (`feasible=False`); the returned `tau` is then not a solution and must n
 
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -26,6 +28,8 @@ class TensionDistribution(eqx.Module):
     iterations: Array
 
 
+# one compiled program for a concrete call (`jax.jit`), not one per operation
+@functools.partial(jax.jit, static_argnames=("max_iter", "tol"))
 def distribute_tensions(
     W: Float[Array, "n m"],
     f: Float[Array, " n"],
