@@ -24,8 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=["dynamics", "accuracy"],
         default="accuracy",
         help="accuracy (default): the accuracy paper's study on am15 (Table 1 points, workspace, helix, "
-        "planes, Omega; both dead-length readings: ~35 s on 2 CPU cores from an empty compilation cache, "
-        "~16 s warm); dynamics: the illustrative helix with every tension law",
+        "planes, Omega; both dead-length readings: ~34 s on 2 CPU cores from an empty compilation cache, "
+        "~10 s warm); dynamics: the illustrative helix with every tension law",
     )
     p.add_argument(
         "--dead-length",

@@ -176,30 +176,10 @@ def retry_call(solver, cap: int) -> tuple[int, int]:
     return (cap if ceiling is None else min(cap, ceiling)), (SMALL if floor is None else floor)
 
 
-def solve_rows(
-    make_fn: Callable[[Any], Callable],
-    shared,
-    rows,
-    *,
-    strategy: Retry,
-    cap: int = 4096,
-    sharding: Any = "auto",
-    failures: Callable[[Any], np.ndarray] = lambda out: out.failures,
-    status: Callable[[Any], np.ndarray] = lambda out: out.status,
-    floor: int = SMALL,
-):
-    """The fast solver on every row, then the robust one on the rows that failed, under one rule.
-
-    `make_fn(solver)` returns the jitted, vmapped `fn(shared, rows) -> result` for one
-    `cdpr_jax.core.solvers` object (cache it: the engine calls it once per solver). `failures(result)` counts
-    the failed solves of each row (> 0: rerun), `status(result)` is its `Status`; a retried row replaces
-    the first result where `status.retry_wins`. A `strategy.robust` that is itself a `Retry` is a chain:
-    its stages run in turn, each on the rows the previous ones left failed (compaction: the converged rows
-    leave the batch), in calls sized by each solver's `retry_rows` (`retry_call`). Returns host numpy
-    (`solve_rows_counted` also says how many rows were solved again).
-    """
-    return solve_rows_counted(make_fn, shared, rows, strategy=strategy, cap=cap, sharding=sharding,
-                              failures=failures, status=status, floor=floor)[0]
+def solve_rows(make_fn: Callable[[Any], Callable], shared, rows, **options):
+    """The fast solver on every row, then the robust one on the rows that failed, under one rule:
+    `solve_rows_counted(make_fn, shared, rows, **options)`'s result (host numpy), without the count."""
+    return solve_rows_counted(make_fn, shared, rows, **options)[0]
 
 
 def solve_rows_counted(
@@ -214,9 +194,17 @@ def solve_rows_counted(
     status: Callable[[Any], np.ndarray] = lambda out: out.status,
     floor: int = SMALL,
 ) -> tuple[Any, int]:
-    """`(solve_rows(...), retried)`: the result and the number of rows the fast solver left failed, which
-    the robust stages solved again (0 without `strategy.robust`); the rows still failed after every
-    stage are those of the result whose `failures` are > 0."""
+    """`(result, retried)`: the fast solver on every row, then the robust one on the rows that failed,
+    under one rule, and the number of rows the fast solver left failed, which the robust stages solved
+    again (0 without `strategy.robust`).
+
+    `make_fn(solver)` returns the jitted, vmapped `fn(shared, rows) -> result` for one
+    `cdpr_jax.core.solvers` object (cache it: the engine calls it once per solver). `failures(result)` counts
+    the failed solves of each row (> 0: rerun), `status(result)` is its `Status`; a retried row replaces
+    the first result where `status.retry_wins`. A `strategy.robust` that is itself a `Retry` is a chain:
+    its stages run in turn, each on the rows the previous ones left failed (compaction: the converged rows
+    leave the batch), in calls sized by each solver's `retry_rows` (`retry_call`). The result is host
+    numpy; the rows still failed after every stage are those whose `failures` are > 0."""
     sharding = batch_sharding() if sharding == "auto" else sharding
     out = map_rows(make_fn(strategy.fast), shared, rows, cap=cap, sharding=sharding, floor=floor)
     robust = strategy.robust
