@@ -22,6 +22,7 @@ theirs.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import numpy as np
@@ -270,11 +271,15 @@ ROBUST_RETRY = Dogleg()
 
 
 def _robust_fn(settings: RobustSettings):
-    def one(args, row):
+    def one(settings, args, row):
         robot, box = args
         return robust_compensate(robot, box, row["p"], row["lengths"], settings=settings)
 
-    return program("robust", lambda: jax.jit(_rowwise(one)), static=settings)
+    def rows(args, rows):  # the direct solves' elimination for the call's rows (`solvers.COMPILE_ROWS`)
+        made = dataclasses.replace(settings, solver=settings.solver.for_rows(n_rows(rows)))
+        return _rowwise(functools.partial(one, made))(args, rows)
+
+    return program("robust", lambda: jax.jit(rows), static=settings)
 
 
 def robust_compensate_batch(

@@ -36,6 +36,8 @@ here reads or writes files (the CSV edge is `cdpr_jax.cli.calibrate`).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
@@ -51,7 +53,7 @@ from ..accuracy.search import pose_accuracy
 from ..batch import compensate_batch, direct_batch, inverse_batch
 from ..core.solvers import ROBUST, Dogleg, Newton, Retry
 from ..core.status import Status
-from ..engine import RETRY_SMALL, SMALL, bucket_size, map_rows, take_rows
+from ..engine import RETRY_SMALL, SMALL, bucket_size, map_rows, n_rows, take_rows
 from ..engine.programs import program
 from ..model.robot import Robot, concrete
 from ..statics.equilibrium import WarmStart, check_lengths, direct_geometry, warm_start
@@ -513,7 +515,11 @@ def problem(
 def solve_compiled(settings: LeastSquares = LEAST_SQUARES):
     """`solve` jitted for `settings` (the catalogue's "calibrate" program: a later process loads it
     without tracing)."""
-    return program("calibrate", lambda: jax.jit(lambda pb: solve(pb, settings)), static=settings)
+    def run(pb):  # the direct solves' elimination for the problem's rows (`solvers.COMPILE_ROWS`)
+        rows = dataclasses.replace(settings, direct=settings.direct.for_rows(pb.lengths.shape[0]))
+        return solve(pb, rows)
+
+    return program("calibrate", lambda: jax.jit(run), static=settings)
 
 
 def trim(cal: Calibration, n: int) -> Calibration:
@@ -688,7 +694,7 @@ class Design(eqx.Module):
 
 
 def _sensitivity_fn(solver: Newton):
-    def one(shared, row):
+    def one(solver, shared, row):
         par, x0 = shared
 
         def pos(x):
@@ -698,7 +704,11 @@ def _sensitivity_fn(solver: Newton):
         J, ok = jax.jacfwd(pos, has_aux=True)(x0)
         return {"J": J, "ok": ok}
 
-    return program("sensitivities", lambda: jax.jit(jax.vmap(one, in_axes=(None, 0))), static=solver)
+    def rows(shared, rows):  # the elimination for the call's rows (`solvers.COMPILE_ROWS`)
+        made = functools.partial(one, solver.for_rows(n_rows(rows)))
+        return jax.vmap(made, in_axes=(None, 0))(shared, rows)
+
+    return program("sensitivities", lambda: jax.jit(rows), static=solver)
 
 
 class Sensitivities(NamedTuple):

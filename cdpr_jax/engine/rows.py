@@ -23,7 +23,6 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..core import solvers
@@ -130,7 +129,8 @@ def device_map(fn: Callable, shared, rows, *, sharding=None):
     """`fn(shared, rows)` with the rows (leading axis a multiple of the device count) laid over the mesh;
     the result gathered to host numpy."""
     if sharding is None:
-        out = fn(shared, jax.tree_util.tree_map(jnp.asarray, rows))
+        # `device_put`, not `jnp.asarray`: JAX compiles a small program per shape for the latter
+        out = fn(shared, jax.tree_util.tree_map(jax.device_put, rows))
     else:
         def put(a):
             a = np.asarray(a)

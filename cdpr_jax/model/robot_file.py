@@ -21,7 +21,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import jax.numpy as jnp
+import jax
+import numpy as np
 
 from .robot import AREA_KINDS, DEAD_LENGTH_MODELS, PULLEY_KINDS, Pulley, Robot
 
@@ -501,7 +502,9 @@ def validate_sections(sections: dict[str, dict], origin: str = "<dict>") -> dict
 
 def _arrays(fields: dict) -> dict:
     """Every number (or nested list of numbers) as a float64 array; strings (static fields) unchanged."""
-    return {k: x if isinstance(x, str) else jnp.asarray(x, dtype=jnp.float64) for k, x in fields.items()}
+    # `device_put` of a numpy array: `jnp.asarray` of a list compiles a conversion per shape
+    return {k: x if isinstance(x, str) else jax.device_put(np.asarray(x, dtype=np.float64))
+            for k, x in fields.items()}
 
 
 def build_robot(validated: dict) -> Robot:
