@@ -160,6 +160,7 @@ def vertex_solves(
     return VertexSolves(p, J, T, G, jax.lax.stop_gradient(ws), st)
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def envelope_gradient(
     p: Float[Array, "v 3"], dp_dL: Float[Array, "v 3 m"], p_d: Float[Array, "3"]
 ) -> tuple[Float[Array, ""], Float[Array, " m"], Int[Array, ""]]:
