@@ -340,7 +340,8 @@ def worst_case_batch(
             break
         hist[:, t] = ev.value
         U, state = adam_step(U, jnp.asarray(ev.grad), state)
-        lo, hi = np.minimum(lo, np.min(U, axis=1)), np.maximum(hi, np.max(U, axis=1))
+        U_host = np.asarray(U)  # numpy's reductions of a JAX array would compile one program each
+        lo, hi = np.minimum(lo, U_host.min(axis=1)), np.maximum(hi, U_host.max(axis=1))
     i = np.argmax(best_v.reshape(n, n_starts), axis=1)
     pick = lambda a: a.reshape(n, n_starts, *a.shape[1:])[poses, i]  # noqa: E731
     u_star, v_best, p_best, st_best = pick(best_u), pick(best_v), pick(best_p), pick(best_st)

@@ -111,6 +111,7 @@ def _span_parts(H, V_A, L, EA, w):
     return X, Z
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def span(
     H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: ArrayLike
 ) -> tuple[_Scalar, _Scalar]:
@@ -132,6 +133,7 @@ def span(
     return _span_parts(H, V_A, L, EA, w)
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def span_jacobian(H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: ArrayLike) -> tuple:
     """`(X, Z, (X_H, X_V, X_L), (Z_H, Z_V, Z_L))`: `span` and its partial derivatives in `(H, V_A, L)`
     (`V_B = V_A + w L` follows `L`), in closed form, elementwise over arrays of any shape.
@@ -197,6 +199,8 @@ def span_jacobian(H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: 
     return X, Z, dX, dZ
 
 
+# one compiled program for a concrete call, not one per operation
+@functools.partial(jax.jit, static_argnames="n")
 def profile(
     H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: ArrayLike, n: int
 ) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
@@ -208,6 +212,7 @@ def profile(
     return jax.vmap(lambda si: _span_parts(H, V_A, si, EA, w))(s)
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def stiffness(H: ArrayLike, V_A: ArrayLike, L: ArrayLike, EA: ArrayLike, w: ArrayLike) -> Float[Array, "2 2"]:
     """End stiffness at B, `d(H, V_B) / d(X, Z)` with A fixed (rows H, V_B; columns X, Z).
 

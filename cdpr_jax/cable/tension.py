@@ -23,6 +23,7 @@ range the library log.
 
 from __future__ import annotations
 
+import functools
 from typing import ClassVar
 
 import equinox as eqx
@@ -41,6 +42,8 @@ def log_series(u: Float[Array, "..."]) -> Float[Array, "..."]:
     return 2.0 * u * (1.0 + u2 * (1.0 / 3.0 + u2 * (1.0 / 5.0 + u2 * (1.0 / 7.0 + u2 * (1.0 / 9.0)))))
 
 
+# one compiled program for a concrete call, not one per operation
+@functools.partial(jax.jit, static_argnames="mode")
 def log_ratio(a: Float[Array, "..."], b: Float[Array, "..."], mode: str = "auto") -> Float[Array, "..."]:
     """`ln(a / b)` for positive `a`, `b`: `log_series((a - b) / (a + b))` where the series is valid, the
     library `jnp.log(a / b)` elsewhere. `mode="auto"`: the series alone when every element lies in its

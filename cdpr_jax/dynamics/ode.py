@@ -227,14 +227,24 @@ class SimulationResult(eqx.Module):
     @property
     def reachable(self) -> Bool[Array, ""]:
         """The desired pose reproduces the commanded lengths at every output time (to 1e-9 relative)."""
-        return jnp.all(self.desired_residual <= 1e-9, axis=-1)
+        return _reachable(self.desired_residual)
 
     @property
     def ok(self) -> Bool[Array, ""]:
         """Solver succeeded, the initial equilibrium is in the tension window, the inputs are reachable,
         and every output is finite."""
-        finite = jnp.all(jnp.isfinite(self.p), axis=(-2, -1))
-        return (self.status == Status.CONVERGED) & self.equilibrium_feasible & self.reachable & finite
+        return _ok(self.status, self.equilibrium_feasible, self.desired_residual, self.p)
+
+
+@jax.jit  # one program per shape for a concrete result, not one per operation
+def _reachable(desired_residual):
+    return jnp.all(desired_residual <= 1e-9, axis=-1)
+
+
+@jax.jit
+def _ok(status, feasible, desired_residual, p):
+    finite = jnp.all(jnp.isfinite(p), axis=(-2, -1))
+    return (status == Status.CONVERGED) & feasible & _reachable(desired_residual) & finite
 
 
 DOPRI5 = diffrax.Dopri5()
