@@ -6,6 +6,9 @@ least-squares root with optimistix (Levenberg-Marquardt); with three cables it i
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Float
@@ -13,16 +16,19 @@ from jaxtyping import Array, Float
 from .robot import Robot
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def cable_vectors(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "m 3"]:
     """Vectors `b_i - p` from the platform to each exit point."""
     return robot.exits - p
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def cable_components(robot: Robot, p: Float[Array, "3"]) -> tuple[Float[Array, " m"], ...]:
     """`b_i - p` split by axis into three `(m,)` arrays (a vmapped RHS is ~1.3x faster than with `(m, 3)`)."""
     return tuple(robot.exits[:, k] - p[k] for k in range(3))
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def cable_lengths(robot: Robot, p: Float[Array, "3"]) -> Float[Array, " m"]:
     """Rigid inverse kinematics, dyn. Eq. 6. (One formula everywhere, so that the commanded and the
     geometric lengths of the same pose agree to the last bit and an equilibrium stays one.)"""
@@ -30,17 +36,21 @@ def cable_lengths(robot: Robot, p: Float[Array, "3"]) -> Float[Array, " m"]:
     return jnp.sqrt(dx * dx + dy * dy + dz * dz)
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def unit_vectors(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "m 3"]:
     """Unit vectors `u_i` from the platform towards each exit point (direction of the cable pull)."""
     d = cable_vectors(robot, p)
     return d / jnp.linalg.norm(d, axis=-1, keepdims=True)
 
 
+@jax.jit  # one compiled program for a concrete call, not one per operation
 def wrench_matrix(robot: Robot, p: Float[Array, "3"]) -> Float[Array, "3 m"]:
     """`W` with columns `u_i`: the cable force on the platform is `W tau`."""
     return unit_vectors(robot, p).T
 
 
+# one compiled program for a concrete call, not one per operation
+@functools.partial(jax.jit, static_argnames=("rtol", "atol", "max_steps"))
 def forward_kinematics(
     robot: Robot,
     lengths: Float[Array, " m"],

@@ -37,6 +37,10 @@ class Trajectory(eqx.Module):
     def desired(self, robot: Robot, t) -> Float[Array, "3"]:
         raise NotImplementedError
 
+    # jitted (`eqx.filter_jit`: a Python float of the trajectory is a constant of the program), so that a
+    # concrete call compiles one program, not one per operation; not `lengths_and_rates`, which a
+    # decelerating `Trapezoid` evaluates on concrete switching times
+    @eqx.filter_jit
     def lengths(self, robot: Robot, t) -> Float[Array, " m"]:
         return cable_lengths(robot, self.desired(robot, t))
 
@@ -45,9 +49,11 @@ class Trajectory(eqx.Module):
         t = jnp.asarray(t, dtype=float)
         return jax.jvp(lambda s: self.lengths(robot, s), (t,), (jnp.ones_like(t),))
 
+    @eqx.filter_jit
     def start(self, robot: Robot) -> Float[Array, "3"]:
         return self.desired(robot, 0.0)
 
+    @eqx.filter_jit
     def input_residual(self, robot: Robot, t) -> Float[Array, ""]:
         """How well `p_d(t)` reproduces the commanded inputs (relative): for rigid inputs
         `max_i |l_i(p_d) - l_ref,i| / l_ref,i` (0 for Cartesian trajectories, the forward kinematics'
