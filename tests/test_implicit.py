@@ -38,7 +38,7 @@ def test_linear_solve_and_its_transpose_match_dense():
     m, nx, npl = 4, 7, 3
     J = BlockArrow(A=rng.normal(size=(m, nx, nx)) + 4 * np.eye(nx), C=rng.normal(size=(m, nx, npl)),
                    B=rng.normal(size=(m, npl, nx)), D=rng.normal(size=(npl, npl)) + 4 * np.eye(npl))
-    J = jax.tree_util.tree_map(jnp.asarray, J)
+    J = jax.tree_util.tree_map(jax.device_put, J)
     Jd = np.asarray(J.dense())
     f_b, f_r = rng.normal(size=npl), rng.normal(size=(m, nx))
     flat = lambda b, r: np.concatenate([b, np.asarray(r).reshape(-1)])  # noqa: E731  (cable-major rows)
@@ -61,7 +61,7 @@ def pose_case(am15):
     `ImplicitAdjoint` computes (lineax's dense Jacobian of the residual in the unknowns and its LU, here
     `jax.jacfwd` of `statics.residual` and `jnp.linalg.solve`) at the root the solve returned."""
     inv = batch.inverse_batch(am15, np.asarray([POSE]))  # the other files' program (not traced eagerly)
-    inv = jax.tree_util.tree_map(lambda x: jnp.asarray(x[0]), inv)
+    inv = jax.tree_util.tree_map(lambda x: jax.device_put(np.asarray(x)[0]), inv)
     E = jnp.asarray(np.asarray(am15.E) * E_SCALE)
     leaves = dict(E=E, L=inv.lengths, mass=jnp.asarray(am15.mass), exits=jnp.asarray(am15.exits))
     L0 = np.asarray(inv.lengths)

@@ -60,7 +60,7 @@ STEPS = FixedNewton(8), Newton(max_steps=8)
 
 
 def _rows(inv, k):
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x[k]), inv)
+    return jax.tree_util.tree_map(lambda x: jax.device_put(np.asarray(x)[k]), inv)
 
 
 def _jacobians(robot, inv, n, root=None):

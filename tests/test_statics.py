@@ -45,7 +45,7 @@ E_SPREAD = np.array([1.0, 0.9, 1.1, 0.95])  # per-cable moduli of the second pos
 
 
 def f64(x):
-    return jnp.asarray(np.asarray(x, dtype=np.float64))
+    return jax.device_put(np.asarray(x, dtype=np.float64))
 
 
 def ref_igm(par, p):

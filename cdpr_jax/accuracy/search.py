@@ -24,6 +24,7 @@ Solves that do not converge never count as the maximum; `n_failed` says how many
 
 from __future__ import annotations
 
+import functools
 import logging
 from functools import lru_cache
 
@@ -87,6 +88,12 @@ class WorstCase(eqx.Module):
 
 
 @lru_cache(maxsize=8)
+@functools.partial(jax.jit, static_argnums=1)
+def _uniform(seed: int, shape: tuple[int, ...]):
+    """`jax.random.uniform(PRNGKey(seed), shape)` as one program (eagerly it is several)."""
+    return jax.random.uniform(jax.random.PRNGKey(seed), shape)
+
+
 def _adam(learning_rate: float):
     opt = optax.adam(learning_rate)
 
@@ -302,7 +309,7 @@ def worst_case_batch(
     else:
         v1 = np.linalg.svd(J, full_matrices=False)[2][:, 0]
         cand = np.stack([lin_vertex, (v1 >= 0).astype(float), (v1 < 0).astype(float)], axis=1)
-    rand = np.asarray(jax.random.uniform(jax.random.PRNGKey(S.seed), (S.n_random, k)))
+    rand = np.asarray(_uniform(S.seed, (S.n_random, k)))
     starts = np.concatenate(
         [np.tile(centre, (n, 1, 1)), (0.5 + 0.45 * (2 * lin_vertex - 1))[:, None], np.tile(rand, (n, 1, 1))],
         axis=1,
@@ -317,7 +324,7 @@ def worst_case_batch(
 
     # 3. projected Adam ascent from every start (rows: pose-major, start-minor)
     opt, adam_step = _adam(S.learning_rate)
-    U = jnp.asarray(starts.reshape(-1, k))
+    U = jax.device_put(starts.reshape(-1, k))  # not `jnp.asarray`: no program of its own
     state = opt.init(U)
     pose_s = np.repeat(poses, n_starts)
     best_v = np.full(n * n_starts, -np.inf)

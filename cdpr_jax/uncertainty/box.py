@@ -119,7 +119,7 @@ def make_box(robot: Robot, bounds: Mapping[str, tuple]) -> Box:
             raise ValueError(f"bounds[{k!r}]: must be > 0, got min {a.min():g}")
         if k == "linear_mass" and np.any(a < 0):
             raise ValueError(f"bounds[{k!r}]: must be >= 0, got min {a.min():g}")
-        lo[k], hi[k] = jnp.asarray(a), jnp.asarray(b)
+        lo[k], hi[k] = jax.device_put(a), jax.device_put(b)  # not `jnp.asarray`: no program per shape
     return Box(lo=lo, hi=hi, names=tuple(bounds))
 
 
