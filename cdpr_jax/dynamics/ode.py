@@ -631,5 +631,9 @@ def _traced(tree) -> bool:
 def _program(name: str, fn, *constants):
     """The catalogue's program `name` of `fn(robot, ts)` closing over `constants` (a trajectory, a law,
     tolerances): they are constants of the program (a trapezoid's switching times are Python floats), so
-    the program is keyed by their values (`engine.io.digest`), and a later process loads it untraced."""
-    return program(name, lambda: jax.jit(fn), static=digest(constants))
+    the program is keyed by their values (`engine.io.digest`), and a later process loads it untraced. The
+    result comes back as host numpy, as the batch engine's do (indexing it compiles nothing), unless the
+    call is itself being traced (concrete arguments closed over by a caller's `jit`)."""
+    run = program(name, lambda: jax.jit(fn), static=digest(constants))
+    host = lambda x: x if isinstance(x, jax.core.Tracer) else np.asarray(x)  # noqa: E731
+    return lambda *args: jax.tree_util.tree_map(host, run(*args))
