@@ -107,17 +107,18 @@ def _direct_fn(solver):
 
 
 def _evaluate_fn(solver, grad: bool = True):
-    """`fn((robot, box), rows)`: the evaluate program of `solver`, made for the rows of the call."""
+    """`fn((robot, box), rows)`: the evaluate program of `solver`. It keeps the fixed-order elimination
+    whatever the call size (no `for_rows`): a search calls it ~30 times per pose (its stages, the Adam
+    steps), so its run time outweighs its compile. Measured on 2 cores: with LAPACK in its 256-row calls
+    `cdpr-jax run` took 32.1 s from an empty cache and 10.1-10.4 s warm, with the fixed order 33.7 s and
+    9.4-9.7 s; `worst-case` from an empty cache 6.2 against 8.3 s."""
 
-    def program_for(solver):
-        def one(args, row):
-            robot, box = args
-            return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
-                                solver=solver, grad=grad)
+    def one(args, row):
+        robot, box = args
+        return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
+                            solver=solver, grad=grad)
 
-        return program("evaluate", lambda: jax.jit(_rowwise(one)), static=(solver, grad))
-
-    return lambda shared, rows: program_for(solver.for_rows(n_rows(rows)))(shared, rows)
+    return program("evaluate", lambda: jax.jit(_rowwise(one)), static=(solver, grad))
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:

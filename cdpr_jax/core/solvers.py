@@ -32,10 +32,12 @@ import equinox as eqx
 RETRY_ROWS = 16
 RETRY_SMALL = 32
 COMPILE_ROWS = 256
-"""Calls of at most this many rows (`engine.SMALL`: a single pose, a search stage, a small map) solve the
+"""Calls of at most this many rows (`engine.SMALL`: a single pose, a small map, a calibration) solve the
 Newton step's block-arrow system by LAPACK's partial pivoting (`lapack=True`, `for_rows`): on am15 (2
 cores) the `direct` program then traces and compiles in 2.3 s against 3.8 s with the fixed-order
-elimination, which runs 1024 rows in 10 ms against 13 ms: where few rows run, compiling dominates."""
+elimination, which runs 1024 rows in 10 ms against 13 ms: where few rows run, compiling dominates. The
+programs that apply it: direct, calibrate, sensitivities, robust and a single pose's stages; not the
+search's evaluate, called ~30 times per pose (`batch._evaluate_fn`)."""
 
 
 def _for_rows(solver, n: int):
