@@ -346,7 +346,7 @@ def worst_case_batch(
         if t == S.steps:
             break
         hist[:, t] = ev.value
-        U, state = adam_step(U, jnp.asarray(ev.grad), state)
+        U, state = adam_step(U, jax.device_put(ev.grad), state)
         U_host = np.asarray(U)  # numpy's reductions of a JAX array would compile one program each
         lo, hi = np.minimum(lo, U_host.min(axis=1)), np.maximum(hi, U_host.max(axis=1))
     i = np.argmax(best_v.reshape(n, n_starts), axis=1)

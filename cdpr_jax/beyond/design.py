@@ -759,7 +759,7 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
                  1e3 * ev.error, ev.violation)
         if t == steps:
             break
-        upd, state = opt.update(jnp.asarray(ev.grad), state, u)
+        upd, state = opt.update(jax.device_put(ev.grad), state, u)
         u = optax.projections.projection_box(optax.apply_updates(u, upd), 0.0, 1.0)
     ok = np.array([e.status == Status.CONVERGED and np.isfinite(e.value) for e in evals])
     vals = np.array([e.value if np.isfinite(e.value) else np.inf for e in evals])

@@ -31,6 +31,7 @@ traced; `storage_modulus` and `damping_coefficient` are pure `jnp` and work on t
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib.resources
 import tomllib
 from typing import Literal
@@ -377,8 +378,16 @@ def _interp_table(f, values: np.ndarray, extrapolate: bool) -> Float[Array, "*ba
             raise ValueError(
                 f"f: {f!r} Hz is outside the tested range [{lo:g}, {hi:g}] Hz (extrapolate=False)"
             )
+    nodes, values = np.asarray(nodes, dtype=float), np.asarray(values, dtype=float)
+    return _interp_log(f, nodes, values, lo, hi, extrapolate)
+
+
+@functools.partial(jax.jit, static_argnames="extrapolate")  # one program for a concrete call
+def _interp_log(f, nodes, values, lo, hi, extrapolate: bool):
+    """Linear interpolation of `values` at `log10(f)` over `log10(nodes)`; NaN outside `[lo, hi]` unless
+    `extrapolate` (then NaN where `f <= 0`)."""
     f = jnp.asarray(f, dtype=float)
-    y = jnp.interp(jnp.log10(f), jnp.log10(jnp.asarray(nodes)), jnp.asarray(values))
+    y = jnp.interp(jnp.log10(f), jnp.log10(nodes), values)
     ok = (f > 0.0) if extrapolate else (f >= lo) & (f <= hi)
     return jnp.where(ok, y, jnp.nan)
 

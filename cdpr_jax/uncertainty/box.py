@@ -56,6 +56,7 @@ class Box(eqx.Module):
     def nominal(self) -> dict:
         return {k: 0.5 * (self.lo[k] + self.hi[k]) for k in self.names}
 
+    @eqx.filter_jit  # one program for a concrete call (the search's host side), not one per operation
     def from_unit(self, u: Float[Array, " k"]) -> dict:
         """Parameters at normalised coordinates `u in [0, 1]^k` (flattened in `names` order)."""
         out, i = {}, 0
@@ -66,6 +67,7 @@ class Box(eqx.Module):
             i += n
         return out
 
+    @eqx.filter_jit  # one program for a concrete call (the search's host side), not one per operation
     def to_unit(self, theta: Mapping) -> Float[Array, " k"]:
         parts = []
         for k in self.names:
