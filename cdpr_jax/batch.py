@@ -52,6 +52,14 @@ def _rowwise(one):
     return jax.vmap(one, in_axes=(None, 0))
 
 
+def _points(points) -> np.ndarray:
+    """`points` as a float `(n, 3)` array, one platform position a row (else `ValueError`)."""
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
+    return points
+
+
 def _inverse_fn():
     return program("inverse", lambda: jax.jit(_rowwise(inverse_geometry)))
 
@@ -75,9 +83,7 @@ def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shar
 
     - `Compensation`: host numpy arrays with leading axis `n` (`lengths` (n, m), m, NaN on the rows
       whose `status` is `NOT_CONVERGED`; see `compensate`)."""
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
+    points = _points(points)
     return map_rows(_compensate_fn(), robot.for_programs(), points, cap=cap, sharding=sharding)
 
 
@@ -136,9 +142,7 @@ def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shardin
 
     - `InverseGeometry`: host numpy arrays with leading axis `n` (`lengths` (n, m), m; `status` and
       `accessible` (n,) per row; see `inverse_geometry`)."""
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
+    points = _points(points)
     return map_rows(_inverse_fn(), robot.for_programs(), points, cap=cap, sharding=sharding)
 
 
@@ -314,9 +318,7 @@ def robust_compensate_batch(
 
     - `RobustCompensation`: host numpy arrays with leading axis `n` (see `robust_compensate`; `status`
       `NOT_CONVERGED` on the rows that failed with both solvers)."""
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
+    points = _points(points)
     check_box(box)
     if lengths is None:
         lengths = compensate_batch(robot, points, cap=cap, sharding=sharding).lengths

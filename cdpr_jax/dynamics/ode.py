@@ -34,7 +34,7 @@ from ..engine.io import digest
 from ..engine.programs import program
 from ..engine.rows import batch_mesh, pad_rows
 from ..model.kinematics import cable_lengths, cable_vectors, wrench_matrix
-from ..model.robot import Robot, check_positive
+from ..model.robot import Robot, check_positive, traced
 from ..model.trajectory import Trajectory
 from ..statics.tension_distribution import distribute_tensions
 from .modal import axial_stiffness, natural_modes
@@ -111,7 +111,7 @@ def check_path(robot: Robot, traj: Trajectory, ts: Float[Array, " n"]) -> PathCh
     """Every pose `p_d(t)` of the trajectory at the times `ts`: reachable by the rigid inverse model,
     inside the frame, with static tensions in the tension window (a pure, jittable function; on concrete
     inputs one compiled program of the catalogue, `check_path`, keyed by the trajectory's values)."""
-    if _traced((robot, traj, ts)):
+    if traced((robot, traj, ts)):
         return _check_path(robot, traj, ts)
     run = _program("check_path", lambda rob, ts: _check_path(rob, traj, ts), traj)
     return run(robot.for_programs(), jnp.asarray(ts, dtype=float))
@@ -356,7 +356,7 @@ def simulate(
     """
     settings = dict(rtol=rtol, atol=atol, max_steps=max_steps, dp0=dp0, v0=v0, t1=t1, modal=modal,
                     solver=solver)
-    if _traced((robot, traj, law, ts, dp0, v0, t1)):
+    if traced((robot, traj, law, ts, dp0, v0, t1)):
         return _simulate(robot, traj, law, ts, **settings)
     run = _program("simulate", lambda rob, ts: _simulate(rob, traj, law, ts, **settings), traj, law,
                    settings)
@@ -506,7 +506,7 @@ def simulate_batch(
     except ValueError as e:
         raise ValueError(f"simulate_batch: {e}") from None
     settings = dict(rtol=rtol, atol=atol, max_steps=max_steps, t1=t1, modal=modal, solver=solver)
-    if _traced((robot, traj, law, ts, params, t1)) or mesh.devices.size > 1:
+    if traced((robot, traj, law, ts, params, t1)) or mesh.devices.size > 1:
         return _simulate_batch(robot, traj, law, ts, params, mesh, **settings)
     # concrete inputs on one device: one compiled program (the catalogue's `simulate_batch`)
     run = _program("simulate_batch", lambda rob, ts, params: _simulate_batch(rob, traj, law, ts, params, mesh,
@@ -622,10 +622,6 @@ def _leggauss16():
 
 # ----------------------------------------------------------------------------------------------------------
 # the catalogue's dynamics programs (`engine.programs`): one per trajectory and law, by value
-
-
-def _traced(tree) -> bool:
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
 def _program(name: str, fn, *constants):

@@ -41,6 +41,12 @@ def concrete(x) -> np.ndarray | None:
         return None
 
 
+def traced(tree) -> bool:
+    """Whether any leaf of `tree` is a tracer (under `jit`, `vmap`, `grad`): a concrete call of an entry
+    point runs its compiled program instead of being traced into the caller's."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
 def _as_float(x):
     """`x` as a float64 array (numpy when it has a value, the tracer itself under `jit`/`vmap`)."""
     return x if isinstance(x, jax.core.Tracer) else np.asarray(x, dtype=float)

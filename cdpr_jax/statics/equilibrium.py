@@ -36,7 +36,7 @@ from ..core.solvers import ONE, Dogleg, FixedNewton, Newton, Retry
 from ..core.status import Status, first_failed, retry_wins
 from ..model import pulley as pl
 from ..model.kinematics import forward_kinematics
-from ..model.robot import Robot, concrete
+from ..model.robot import Robot, concrete, traced
 from . import jacobian as statics_jacobian
 from .tension_distribution import distribute_tensions
 
@@ -926,7 +926,7 @@ def direct_geometry(
     lengths = check_lengths(robot, lengths)
     if not isinstance(solver, Solver):
         raise TypeError(f"solver: expected Newton, FixedNewton, Dogleg or Retry, got {solver!r}")
-    if budget is None and not _traced((robot, lengths, E, guess)):  # concrete: compiled stages
+    if budget is None and not traced((robot, lengths, E, guess)):  # concrete: compiled stages
         if isinstance(solver, Retry):
             return _staged(robot, lengths, E, guess, solver, window_tol)
         return _stage_fn(solver.for_rows(1), window_tol)(robot, lengths, E, guess)
@@ -944,10 +944,6 @@ def direct_geometry(
 
     y, solved, steps = implicit_root(solve, block_jacobian, y0, robot, lengths, residual=residual)
     return equilibrium(robot, lengths, y, solved, steps, window_tol=window_tol)
-
-
-def _traced(tree) -> bool:
-    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
 _STAGE_CACHE: dict = {}
