@@ -80,3 +80,39 @@ def test_jax_imported_first_still_configured():
             "print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir is not None)")
     out = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["True", "True"]
+
+
+def test_cpu_fusion_setting_and_its_opt_outs():
+    """On the jaxlib versions it was measured on, importing the package asks XLA for its former CPU fusion
+    code generator (half the compile time); `CDPR_JAX_XLA_FUSION=1` keeps XLA's default, and a user's own
+    `XLA_FLAGS` stay, their own choice of the flag included. A fresh process also compiles and runs with
+    it (an unknown flag would abort XLA)."""
+    import pytest
+
+    from cdpr_jax.engine import cache
+
+    version = cache._jaxlib_version()
+    lo, hi = cache.FAST_COMPILE_JAXLIB
+    if version is None or not lo <= version < hi:
+        pytest.skip(f"jaxlib {version}: the setting is left to XLA's default")
+    code = "import os, cdpr_jax; print(repr(os.environ.get('XLA_FLAGS')))"
+
+    def flags(**extra):
+        env = {k: v for k, v in _env(**extra).items() if k != "XLA_FLAGS" or "XLA_FLAGS" in extra}
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    assert flags() == repr("--xla_cpu_use_fusion_emitters=false")
+    assert flags(CDPR_JAX_XLA_FUSION="1") == "None"
+    other = "--xla_force_host_platform_device_count=2"
+    assert flags(XLA_FLAGS=other) == repr(f"{other} --xla_cpu_use_fusion_emitters=false")
+    own = "--xla_cpu_use_fusion_emitters=true"
+    assert flags(XLA_FLAGS=own) == repr(own)
+    run = ("import cdpr_jax, jax.numpy as jnp; x = jnp.linspace(0.0, 1.0, 5); "
+           "print(float(jnp.sum(jnp.sin(x) ** 2 + x)))")
+    env = {k: v for k, v in _env(CDPR_JAX_CACHE_DIR="off").items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", run], env=env, capture_output=True, text=True, check=True)
+    import numpy as np
+
+    x = np.linspace(0.0, 1.0, 5)
+    assert float(out.stdout) == pytest.approx(float(np.sum(np.sin(x) ** 2 + x)), rel=1e-14)

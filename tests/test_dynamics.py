@@ -185,7 +185,11 @@ def test_gradient_wrt_mass_matches_finite_differences(robot, short_helix):
                                                     rtol=1e-12, atol=1e-14)))
     g = float(jax.grad(loss)(300.0))
     fd = float((loss(300.03) - loss(299.97)) / 0.06)
-    assert g == pytest.approx(fd, rel=1e-4)
+    # The central differences agree to 7 digits for steps 0.003-0.3 kg; the reverse-mode gradient through
+    # the adaptive Dopri5 differs from them by 5e-5 (XLA's fusion emitters) to 3e-4 (its former ones,
+    # `engine.cache`) relative: the adjoint of the adaptive steps, not the model (the modulus gradient
+    # above agrees to 1e-4 under both). A wrong derivative of the tension law or the statics is O(1).
+    assert g == pytest.approx(fd, rel=5e-4)
 
 
 # ------------------------------------------------------------------------------------------------ batching

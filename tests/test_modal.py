@@ -97,6 +97,8 @@ def test_natural_frequencies_vs_finite_differences(robot, pose):
         phi, w2 = np.asarray(modes.shapes), (2 * np.pi * np.asarray(modes.frequency_hz)) ** 2
         np.testing.assert_allclose(phi.T @ (float(robot.mass) * phi), np.eye(3), atol=1e-12)
         np.testing.assert_allclose(phi.T @ K_fd @ phi, np.diag(w2), atol=1e-6 * w2.max())
+        # each shape signed so that its largest component is positive (otherwise arbitrary)
+        assert np.all(phi[np.argmax(np.abs(phi), axis=0), np.arange(3)] > 0)
 
 
 def test_axial_stiffness_of_each_law():

@@ -56,10 +56,13 @@ def natural_modes(
     Returns:
 
     - `Modes`: `frequency_hz` (3,), Hz, ascending (a negative eigenvalue, an unstable pose, is clipped
-      to 0 Hz); `shapes` (3, 3), columns `phi` with `phi^T M phi = I`; `stiffness`, the Cartesian
-      stiffness `K` (3, 3), N/m."""
+      to 0 Hz); `shapes` (3, 3), columns `phi` with `phi^T M phi = I`, each signed so that its largest
+      component is positive (an eigenvector's sign is otherwise arbitrary: it would change with the
+      compiler or the device); `stiffness`, the Cartesian stiffness `K` (3, 3), N/m."""
     K = cartesian_stiffness(u, T, l, k)
     w2, phi = jnp.linalg.eigh(K / mass)
+    lead = jnp.take_along_axis(phi, jnp.argmax(jnp.abs(phi), axis=0)[None], axis=0)
+    phi = phi * jnp.where(lead < 0, -1.0, 1.0)
     return Modes(
         frequency_hz=jnp.sqrt(jnp.clip(w2, 0.0, None)) / (2 * jnp.pi),
         shapes=phi / jnp.sqrt(mass),

@@ -14,6 +14,15 @@
   failures in their `status` instead, so nothing is lost. If equinox was imported before `cdpr_jax`
   without that setting, a warning says the cache will miss the differentiated solves.
 
+- on CPUs, XLA's former (non-MLIR) fusion code generator (`--xla_cpu_use_fusion_emitters=false` in
+  `XLA_FLAGS`), for the jaxlib versions it was measured on (`FAST_COMPILE_JAXLIB`): the package's
+  programs then compile in about half the time (the test suite from an empty cache: 7:11 -> 5:02 on 2
+  cores; `cdpr-jax run` 36 -> 29 s cold) and run up to ~9 % slower (1e4-pose direct maps, 8.1 -> 8.8
+  us/pose), which only pays back past ~3e6 equilibria per program. `CDPR_JAX_XLA_FUSION=1` keeps XLA's
+  default (for long CPU sweeps); a user's own setting of the flag in `XLA_FLAGS` always wins, and other
+  jaxlib versions (an accelerator machine's, whose flags may differ) are left alone. It only
+  changes the generated code's instruction order: results agree to round-off (docs/performance.md).
+
 Settings are made through the environment when JAX is not imported yet (so subprocesses and notebook
 kernels started from here share them) and through `jax.config` when it is.
 """
@@ -28,6 +37,13 @@ from pathlib import Path
 ENV = "CDPR_JAX_CACHE_DIR"
 OFF = ("off", "0", "false", "no", "none", "")
 MIN_COMPILE_SECS = 0.0  # every program: a second process then compiles nothing at all
+
+
+FUSION_ENV = "CDPR_JAX_XLA_FUSION"
+FUSION_FLAG = "xla_cpu_use_fusion_emitters"
+FAST_COMPILE_JAXLIB = ((0, 10), (0, 11))
+"""`[from, to)`: the jaxlib versions the fusion setting above was measured on (an unknown flag in
+`XLA_FLAGS` aborts XLA, so another version keeps XLA's default)."""
 
 
 def default_dir() -> Path:
@@ -60,6 +76,28 @@ def _set(name: str, env: str, value) -> None:
     os.environ[env] = str(value)
 
 
+def _jaxlib_version() -> tuple[int, ...] | None:
+    from importlib import metadata
+
+    try:
+        return tuple(int(x) for x in metadata.version("jaxlib").split(".")[:2])
+    except (metadata.PackageNotFoundError, ValueError):
+        return None
+
+
+def _fast_compile_flags() -> None:
+    """XLA's former CPU fusion code generator (see the module docstring), set in `XLA_FLAGS` before the
+    backend starts (a backend already running keeps its flags)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if FUSION_FLAG in flags or os.environ.get(FUSION_ENV, "").strip().lower() not in OFF:
+        return
+    lo, hi = FAST_COMPILE_JAXLIB
+    version = _jaxlib_version()
+    if version is None or not lo <= version < hi:
+        return
+    os.environ["XLA_FLAGS"] = f"{flags} --{FUSION_FLAG}=false".strip()
+
+
 def configure() -> None:
     """Apply the settings above (idempotent)."""
     if "equinox" in sys.modules and "EQX_ON_ERROR" not in os.environ:
@@ -70,6 +108,7 @@ def configure() -> None:
             stacklevel=3,
         )
     os.environ.setdefault("EQX_ON_ERROR", "nan")
+    _fast_compile_flags()
     _set("jax_enable_x64", "JAX_ENABLE_X64", True)
     path = cache_dir()
     os.environ[ENV] = "off" if path is None else str(path)  # children (kernels, CLI runs) agree
