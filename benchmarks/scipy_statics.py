@@ -10,6 +10,14 @@ lever-arm tilt beta, exact minimum-norm tension distribution), and the direct ge
 In-plane coordinates of cable i are `(rho, z)` from A_i, `rho` along `e_rho = (P - A)_xy / |(P - A)_xy|`.
 Unknowns of the DGM: P, then per cable `(beta, H_u, V_uD, L_u, H_d, V_dC, L_d)`, forces in units of m g.
 
+Rigid-body (6-DOF) platform (a `par` with key "B"; without it, the point mass above): a pose is
+`(x, y, z, roll, pitch, yaw)`, `R = Rz(yaw) Ry(pitch) Rx(roll)` (scipy `from_euler("xyz", degrees=True)`);
+cable i ends at `b_i = p + R B_i`, the centre of mass is at `p + R c`, gravity `(0, 0, -m g)` acts there.
+Each cable's planar model is the point mass's with P replaced by its own `b_i`. Structure matrix
+`W = [u_i ; (b_i - p) x u_i]` (6 x m), `W tau = -[w ; (R c) x w]`, `w = (0, 0, -m g)`. DGM unknowns:
+p, a rotation vector `phi` with `R = exp([phi]x) R_d`, then the 7 per cable; equations: the 7 per cable,
+then the force balance and the moment balance about p (both in units of m g).
+
 Usage: python benchmarks/scipy_statics.py [--robot am15] [--poses 50]
 """
 
@@ -19,7 +27,8 @@ import argparse
 import time
 
 import numpy as np
-from scipy.optimize import minimize, root
+from scipy.optimize import nnls, root
+from scipy.spatial.transform import Rotation
 
 NV = 7  # unknowns per cable
 
@@ -33,6 +42,10 @@ def params_from_robot(robot, dead_length: str | None = None) -> dict:
         return np.broadcast_to(np.asarray(a, dtype=float), (m,)).copy()
 
     pul = robot.pulley
+    rigid = {}
+    if getattr(robot, "attachments", None) is not None:  # rigid-body platform
+        rigid["B"] = np.asarray(robot.attachments, dtype=float).reshape(m, 3)
+        rigid["c"] = np.zeros(3) if robot.cog is None else np.asarray(robot.cog, dtype=float).reshape(3)
     return dict(
         A=A,
         C=np.asarray(robot.winch_exits, dtype=float),
@@ -48,6 +61,7 @@ def params_from_robot(robot, dead_length: str | None = None) -> dict:
         wp=float(pul.weight),
         cog=np.asarray(pul.cog, float),
         dead_length=dead_length or str(robot.dead_length),
+        **rigid,
     )
 
 
@@ -96,13 +110,13 @@ def span_plain(H, V_A, L, EA, w):
 
 # ----------------------------------------------------------------------------- geometry helpers
 def _planes(par, p):
-    """`e_rho` (m, 3), P and C in the cable planes (m, 2)."""
+    """`e_rho` (m, 3), P and C in the cable planes (m, 2); `p` is P (3,) or one end point per cable (m, 3)."""
     A, C = par["A"], par["C"]
-    d = p[:2] - A[:, :2]
+    d = p[..., :2] - A[:, :2]
     rho = np.hypot(d[:, 0], d[:, 1])
     e = np.zeros_like(A)
     e[:, :2] = d / rho[:, None]
-    P2 = np.stack([rho, p[2] - A[:, 2]], 1)
+    P2 = np.stack([rho, p[..., 2] - A[:, 2]], 1)
     C2 = np.stack([np.einsum("ij,ij->i", C[:, :2] - A[:, :2], e[:, :2]), C[:, 2] - A[:, 2]], 1)
     return e, P2, C2
 
@@ -134,11 +148,77 @@ def _dead_fixed(par):
     return np.stack([np.hypot(d[:, 0], d[:, 1]), d[:, 2]], 1)
 
 
+def is_rigid(par) -> bool:
+    """A rigid-body platform (attachments "B", centre of mass "c"); otherwise the point mass."""
+    return "B" in par
+
+
+def rotation_matrix(rpy_deg):
+    """`R = Rz(yaw) Ry(pitch) Rx(roll)` of `(roll, pitch, yaw)` in degrees."""
+    return Rotation.from_euler("xyz", np.asarray(rpy_deg, dtype=float), degrees=True).as_matrix()
+
+
+def roll_pitch_yaw(R):
+    """`(roll, pitch, yaw)` in degrees of `R` (scipy `as_euler("xyz")`, pitch in [-90, 90])."""
+    return Rotation.from_matrix(R).as_euler("xyz", degrees=True)
+
+
+def split_pose(pose):
+    """`(p, R)` of a pose `(x, y, z)` (R the identity) or `(x, y, z, roll, pitch, yaw)` (degrees)."""
+    pose = np.asarray(pose, dtype=float).ravel()
+    if pose.shape[0] == 3:
+        return pose, np.eye(3)
+    if pose.shape[0] != 6:
+        raise ValueError(f"a pose has 3 or 6 numbers, got {pose.shape[0]}")
+    return pose[:3].copy(), rotation_matrix(pose[3:])
+
+
+def _rigid_terms(par, p, R):
+    """Cable end points `b` (m, 3), lever arm `R c` of the weight, the weight `w` (3,)."""
+    return p + par["B"] @ R.T, R @ par["c"], np.array([0.0, 0.0, -par["mg"]])
+
+
+def _ldp(G, h):
+    """Least-distance programming `min |x|_2` s.t. `G x >= h` (Lawson & Hanson 1974, ch. 23), exact.
+
+    The dual is the NNLS `min |E u - e_{n+1}|`, `u >= 0`, `E = [G^T; h^T]` (scipy `nnls`, the
+    Lawson-Hanson active set, finite termination); `x = -r[:n] / r[n]`, `r = E u - e_{n+1}`, and `r = 0`
+    means no feasible x. The result is then polished on its active set (the min-norm solution of the active
+    constraints as equalities, kept if it is feasible and its multipliers are >= 0). Returns (x, feasible).
+    """
+    M, n = G.shape
+    scale = max(1.0, float(np.max(np.abs(h)))) if M else 1.0
+    Gs, hs = G, h / scale
+    E = np.vstack([Gs.T, hs[None, :]])
+    fv = np.zeros(n + 1)
+    fv[n] = 1.0
+    u, _ = nnls(E, fv, maxiter=50 * (M + n + 1))
+    r = E @ u - fv
+    if abs(r[n]) < 1e-14:
+        return np.zeros(n), False
+    x = -r[:n] / r[n]
+    tol = 1e-11 * (1.0 + np.abs(hs))
+    act = np.flatnonzero(Gs @ x - hs <= tol)
+    if act.size:  # polish: x = G_a^T mu, G_a x = h_a, mu >= 0
+        mu = np.linalg.lstsq(Gs[act] @ Gs[act].T, hs[act], rcond=None)[0]
+        xp = Gs[act].T @ mu
+        if np.all(Gs @ xp - hs >= -tol) and np.all(mu >= -1e-12 * (1.0 + np.max(np.abs(mu)))):
+            x = xp
+    else:
+        x = np.zeros(n)
+    return x * scale, bool(np.all(Gs @ x - hs >= -tol))
+
+
 def tension_distribution(W, f, lo, hi):
     """`min |tau|_2` s.t. `W tau = f`, `lo <= tau <= hi` (acc. Eq. 8-10). Returns (tau, feasible).
 
+    `W` may be rank-deficient (e.g. a rigid body with all attachments at one point: rank 3 of 6 rows) if
+    `f` is in its range: `tau0` is the least-squares min-norm solution and the null space is from the SVD.
     Exact for a null space of dimension 0 or 1 (`tau = tau0 + lam n`, `tau0 _|_ n`: clip `lam = 0` into the
-    feasible interval), SLSQP otherwise.
+    feasible interval). Dimension k > 1: `tau = tau0 + N^T lam` with `tau0 _|_ N`, so `|tau|^2 = |tau0|^2 +
+    |lam|^2`, the least-distance problem `min |lam|` s.t. `lo - tau0 <= N^T lam <= hi - tau0`, solved
+    exactly by `_ldp` (NNLS dual, Lawson-Hanson). Infinite bounds are dropped. No feasible point:
+    `tau0` clipped into the window is returned (not balanced), `feasible = False`.
     """
     tau0 = np.linalg.lstsq(W, f, rcond=None)[0]
     N = np.linalg.svd(W)[2][np.linalg.matrix_rank(W) :]
@@ -151,27 +231,35 @@ def tension_distribution(W, f, lo, hi):
         lam_lo, lam_hi = np.nanmax(np.minimum(a, b)), np.nanmin(np.maximum(a, b))
         lam = np.clip(0.0, lam_lo, lam_hi) if lam_lo <= lam_hi else 0.5 * (lam_lo + lam_hi)
         return tau0 + lam * n, bool(lam_lo <= lam_hi)
-    eq = dict(type="eq", fun=lambda t: W @ t - f, jac=lambda t: W)
-    res = minimize(
-        lambda t: 0.5 * t @ t,
-        np.clip(tau0, lo, hi),
-        jac=lambda t: t,
-        method="SLSQP",
-        bounds=list(zip(lo, hi, strict=True)),
-        constraints=[eq],
-        options=dict(ftol=1e-15, maxiter=200),
-    )
-    return res.x, bool(res.success)
+    G = np.vstack([N.T, -N.T])
+    h = np.concatenate([lo - tau0, tau0 - hi])
+    keep = np.isfinite(h)
+    lam, feasible = _ldp(G[keep], h[keep])
+    if not feasible:
+        return np.clip(tau0, lo, hi), False
+    return tau0 + N.T @ lam, True
 
 
 # ----------------------------------------------------------------------------- inverse geometric model
 def inverse_geometry_np(par, p, tol=1e-14, max_iter=100) -> dict:
-    """Rigid IGM at P (acc. Sec. 2.1): fixed point on beta, min-norm tensions, `L_T` (Eq. 11)."""
-    p = np.asarray(p, dtype=float)
+    """Rigid IGM at P (acc. Sec. 2.1): fixed point on beta, min-norm tensions, `L_T` (Eq. 11).
+
+    Rigid-body `par` (key "B"): `p` is the pose `(x, y, z, roll, pitch, yaw)` (degrees; 3 numbers: no
+    rotation); each cable ends at its `b_i`, `W` has the 6 rows `[u_i; (b_i - p) x u_i]`, and the result
+    also has "b" (m, 3), "R" (3, 3) and "pose" (6,); its "p" is the position (3,).
+    """
+    rigid = is_rigid(par)
+    if rigid:
+        p, R = split_pose(p)
+        b, Rc, wvec = _rigid_terms(par, p, R)
+        f_ext = np.concatenate([-wvec, -np.cross(Rc, wvec)])
+    else:
+        p = np.asarray(p, dtype=float)
+        b, f_ext = p, np.array([0, 0, par["mg"]])
     m = par["A"].shape[0]
     point = par["kind"] == "point"
     r, hl, wp, (cx, _, cz) = par["r"], par["h"], par["wp"], par["cog"]
-    e, P2, C2 = _planes(par, p)
+    e, P2, C2 = _planes(par, b)
     beta = np.zeros(m) if point else np.full(m, -np.pi / 2)
     it = 0
     while it < max_iter:
@@ -186,7 +274,9 @@ def inverse_geometry_np(par, p, tol=1e-14, max_iter=100) -> dict:
         l_u, l_d = np.linalg.norm(P2 - D, axis=1), np.linalg.norm(dK, axis=1)
         tD, tK = (P2 - D) / l_u[:, None], dK / l_d[:, None]
         W = -_to_base(tD, e).T  # columns u_i = -t_D: the cables pull P towards the pulleys
-        tau, feasible = tension_distribution(W, np.array([0, 0, par["mg"]]), par["tau_min"], par["tau_max"])
+        if rigid:
+            W = np.vstack([W, np.cross(b - p, W.T).T])
+        tau, feasible = tension_distribution(W, f_ext, par["tau_min"], par["tau_max"])
         fc = tau[:, None] * (tD - tK)  # on the sheave, in plane (point pulleys: dead plane ignored)
         if point:
             break
@@ -200,7 +290,9 @@ def inverse_geometry_np(par, p, tol=1e-14, max_iter=100) -> dict:
     L_T = l_u + r * phi + (0.0 if par["dead_length"] == "none" else l_d)
     tK3 = (par["A"] - par["C"]) / l_d[:, None] if point else _to_base(tK, e)
     fc3 = tau[:, None] * (_to_base(tD, e) - tK3)  # base frame
+    extra = dict(b=b, R=R, pose=np.concatenate([p, roll_pitch_yaw(R)]), W=W, f=f_ext) if rigid else {}
     return dict(
+        **extra,
         p=p,
         L_T=L_T,
         tensions=tau,
@@ -230,15 +322,48 @@ def _dead_model(par, EA):
     return EAd, (np.zeros_like(EA) if dl == "none" else par["w"])
 
 
-def dgm_residual(x, par, L_T, EA):
-    """Scaled residual of the DGM (docs/statics-model.md): per cable 7 rows, then the platform balance."""
+def rotation_basis(par, R_d, rtol=1e-12):
+    """Orthonormal basis Q (3, k) of the rotation directions that move the platform's points at `R_d`.
+
+    A direction n with `n x R_d B_i = 0` for all i and `n x R_d c = 0` moves neither the cable ends nor the
+    weight: its rotation unknown and its moment row vanish identically (all points at p: k = 0, the point
+    mass; all on one line through p: k = 2). The DGM solves for `phi = Q z` and the moment rows `Q^T M`.
+    """
+    q = np.vstack([par["B"], par["c"][None, :]]) @ np.asarray(R_d, float).T
+    z = np.zeros(len(q))
+    S = np.stack([z, -q[:, 2], q[:, 1], q[:, 2], z, -q[:, 0], -q[:, 1], q[:, 0], z], 1).reshape(-1, 3)  # [q]x
+    _, sv, vt = np.linalg.svd(S)
+    k = 0 if sv[0] == 0 else int(np.sum(sv > rtol * sv[0]))
+    return vt[:k].T
+
+
+def _platform(x, par, R_d, Q=None):
+    """Point mass: `(P, P, None, 3)`. Rigid body: `(p, b, R, 3 + k)`, `R = exp([phi]x) R_d`, `phi = Q z`,
+    `z = x[3:3 + k]` (Q default: the identity, `phi = x[3:6]`)."""
+    if not is_rigid(par):
+        return x[:3], x[:3], None, 3
+    Q = np.eye(3) if Q is None else Q
+    k = Q.shape[1]
+    phi = Q @ x[3 : 3 + k]
+    R = Rotation.from_rotvec(phi).as_matrix() @ (np.eye(3) if R_d is None else np.asarray(R_d, float))
+    return x[:3], x[:3] + par["B"] @ R.T, R, 3 + k
+
+
+def dgm_residual(x, par, L_T, EA, R_d=None, Q=None):
+    """Scaled residual of the DGM (docs/statics-model.md): per cable 7 rows, then the platform balance.
+
+    Rigid-body `par`: `x = (p, phi, cables)`, `R = exp([phi]x) R_d` (`R_d` default: identity), the cable
+    rows at each `b_i`, then the force balance (3) and the moment balance about p (3), in units of m g
+    (moments: m g times metres). With `Q` (3, k) (`rotation_basis`): `phi = Q z`, `x = (p, z, cables)`,
+    and the moment rows are `Q^T M` (k rows).
+    """
     m, F0, dl = par["A"].shape[0], par["mg"], par["dead_length"]
     r, hl, wp, (cx, _, cz) = par["r"], par["h"], par["wp"], par["cog"]
     EAd, wd = _dead_model(par, EA)
-    P = x[:3]
-    beta, Hu, Vu, Lu, Hd, Vd, Ld = x[3:].reshape(m, NV).T
+    P, b, R, n0 = _platform(x, par, R_d, Q)
+    beta, Hu, Vu, Lu, Hd, Vd, Ld = x[n0:].reshape(m, NV).T
     Hu, Vu, Hd, Vd = Hu * F0, Vu * F0, Hd * F0, Vd * F0
-    e, P2, C2 = _planes(par, P)
+    e, P2, C2 = _planes(par, b)
     TuD, VdK = np.hypot(Hu, Vu), Vd + wd * Ld
     TdK = np.hypot(Hd, VdK)
     with np.errstate(divide="ignore", invalid="ignore"):  # T_dK = 0: point pulleys without dead length
@@ -269,12 +394,23 @@ def dgm_residual(x, par, L_T, EA):
     if dl == "none" and par["kind"] == "point":
         rows[2:5] = [Hd / F0, Vd / F0, Ld]
     VuP = Vu + par["w"] * Lu
+    if R is not None:  # rigid body: f_i on the platform at b_i, weight at p + R c
+        fi = -Hu[:, None] * e - VuP[:, None] * np.array([0.0, 0.0, 1.0])
+        wvec = np.array([0.0, 0.0, -F0])
+        force = (fi.sum(0) + wvec) / F0
+        moment = (np.cross(b - P, fi).sum(0) + np.cross(R @ par["c"], wvec)) / F0
+        if Q is not None:
+            moment = Q.T @ moment
+        return np.concatenate([np.stack(rows, 1).ravel(), force, moment])
     force = (-(Hu[:, None] * e).sum(0) - np.array([0.0, 0.0, VuP.sum()]) - np.array([0.0, 0.0, F0])) / F0
     return np.concatenate([np.stack(rows, 1).ravel(), force])
 
 
 def dgm_guess(par, ig, EA):
-    """Warm start from the IGM: P = p_ini, straight tensions, unstrained lengths `l / (1 + T / EA)`."""
+    """Warm start from the IGM: P = p_ini, straight tensions, unstrained lengths `l / (1 + T / EA)`.
+
+    Rigid body: `(p_ini, phi = 0, cables)`, to be used with `R_d = ig["R"]`.
+    """
     F0 = par["mg"]
     EAd, wd = _dead_model(par, EA)
     T, tD, tK = ig["tensions"], ig["t_D"], ig["t_K"]
@@ -293,30 +429,59 @@ def dgm_guess(par, ig, EA):
     )
     if par["dead_length"] == "none" and par["kind"] == "point":
         y[:, 4:] = 0.0
+    if is_rigid(par):
+        return np.concatenate([ig["p"], np.zeros(3), y.ravel()])
     return np.concatenate([ig["p"], y.ravel()])
 
 
-def direct_geometry_np(par, L_T, E, guess, xtol=1e-13, tol=1e-10) -> dict:
+def direct_geometry_np(par, L_T, E, guess, xtol=1e-13, tol=1e-10, R_d=None) -> dict:
     """DGM (acc. Sec. 2.2) for unstrained lengths `L_T` and moduli `E`, warm-started from the IGM dict.
 
     `success`: the scaled residual (m, m g) is below `tol` (hybr's own flag is `hybr_success`).
+    Rigid-body `par`: unknowns `(p, phi, cables)` with `R = exp([phi]x) R_d`, `R_d` default `guess["R"]`
+    (the guess's cable unknowns are from the IGM at that orientation); the result also has "R", "rpy"
+    (degrees), "phi", "b", "pose", "moment_residual"; "force_residual" is over force and moment rows.
     """
     m, F0 = par["A"].shape[0], par["mg"]
     EA = np.broadcast_to(np.asarray(E, dtype=float), (m,)) * par["S"]
     L_T = np.asarray(L_T, dtype=float)
+    rigid = is_rigid(par)
+    x0 = dgm_guess(par, guess, EA)
+    if rigid:
+        R_d = np.asarray(guess["R"] if R_d is None else R_d, dtype=float)
+        Q = rotation_basis(par, R_d)
+        k = Q.shape[1]
+        x0 = np.concatenate([x0[:3], np.zeros(k), x0[6:]])
+        args, nb, n0 = (par, L_T, EA, R_d, None if k == 3 else Q), 3 + k, 3 + k
+    else:
+        args, nb, n0 = (par, L_T, EA), 3, 3
     sol = root(
         dgm_residual,
-        dgm_guess(par, guess, EA),
-        args=(par, L_T, EA),
+        x0,
+        args=args,
         method="hybr",
-        options=dict(xtol=xtol, maxfev=200 * (NV * m + 4)),
+        options=dict(xtol=xtol, maxfev=200 * (NV * m + n0 + 1)),
     )
-    res = dgm_residual(sol.x, par, L_T, EA)
-    y = sol.x[3:].reshape(m, NV)
+    res = dgm_residual(sol.x, *args)
+    y = sol.x[n0:].reshape(m, NV)
     Hu, Vu = y[:, 1] * F0, y[:, 2] * F0
     VuP = Vu + par["w"] * y[:, 3]
     rmax = float(np.max(np.abs(res)))
+    extra = {}
+    if rigid:
+        p, b, R, _ = _platform(sol.x, par, R_d, Q)
+        rpy = roll_pitch_yaw(R)
+        extra = dict(
+            R=R,
+            rpy=rpy,
+            phi=Q @ sol.x[3:n0],
+            b=b,
+            pose=np.concatenate([p, rpy]),
+            rotation_rank=k,
+            moment_residual=float(np.max(np.abs(res[len(res) - k :]), initial=0.0)),
+        )
     return dict(
+        **extra,
         p=sol.x[:3],
         tensions=np.hypot(Hu, Vu),
         tensions_P=np.hypot(Hu, VuP),
@@ -330,7 +495,7 @@ def direct_geometry_np(par, L_T, E, guess, xtol=1e-13, tol=1e-10) -> dict:
         L_d=y[:, 6],
         x=sol.x,
         residual=rmax,
-        force_residual=float(np.max(np.abs(res[-3:]))),
+        force_residual=float(np.max(np.abs(res[-nb:]))),
         nfev=int(sol.nfev),
         slack=bool(np.any((VuP > 0) | (Hu <= 0))),
         success=rmax <= tol,

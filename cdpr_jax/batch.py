@@ -52,11 +52,13 @@ def _rowwise(one):
     return jax.vmap(one, in_axes=(None, 0))
 
 
-def _points(points) -> np.ndarray:
-    """`points` as a float `(n, 3)` array, one platform position a row (else `ValueError`)."""
+def _points(points, size: int = 3) -> np.ndarray:
+    """`points` as a float `(n, size)` array, one platform pose a row (else `ValueError`): positions
+    (size 3), or the poses `(x, y, z, roll, pitch, yaw)` of a rigid-body platform (size 6)."""
     points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points: expected shape (n, 3), one platform position a row, got {points.shape}")
+    if points.ndim != 2 or points.shape[1] != size:
+        what = "platform position" if size == 3 else "platform pose (x, y, z, roll, pitch, yaw)"
+        raise ValueError(f"points: expected shape (n, {size}), one {what} a row, got {points.shape}")
     return points
 
 
@@ -133,7 +135,8 @@ def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shardin
     Parameters:
 
     - `robot`: the `Robot`.
-    - `points`: the platform positions (n, 3), m, one a row (else `ValueError`).
+    - `points`: the platform positions (n, 3), m, one a row; for a rigid-body platform its poses (n, 6),
+      `(x, y, z, roll, pitch, yaw)` in m and degrees (else `ValueError`).
     - `cap`: rows per compiled call (default `engine.SMALL`, 256; each call padded to a bucket).
     - `sharding`: `"auto"` (default: split the rows over every device, none with one device), None, or a
       `NamedSharding`.
@@ -142,8 +145,8 @@ def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shardin
 
     - `InverseGeometry`: host numpy arrays with leading axis `n` (`lengths` (n, m), m; `status` and
       `accessible` (n,) per row; see `inverse_geometry`)."""
-    points = _points(points)
-    return map_rows(_inverse_fn(), robot.for_programs(), points, cap=cap, sharding=sharding)
+    points = _points(points, robot.pose_size)
+    return map_rows(_inverse_fn(), robot.for_programs(rigid_body=True), points, cap=cap, sharding=sharding)
 
 
 def direct_batch(

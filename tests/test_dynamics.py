@@ -187,8 +187,9 @@ def test_gradient_wrt_mass_matches_finite_differences(robot, short_helix):
     fd = float((loss(300.03) - loss(299.97)) / 0.06)
     # The central differences agree to 7 digits for steps 0.003-0.3 kg; the reverse-mode gradient through
     # the adaptive Dopri5 differs from them by 5e-5 (XLA's fusion emitters) to 3e-4 (its former ones,
-    # `engine.cache`) relative: the adjoint of the adaptive steps, not the model (the modulus gradient
-    # above agrees to 1e-4 under both). A wrong derivative of the tension law or the statics is O(1).
+    # `engine.cache`) relative: it moves with the compiler, so it is not the model's (most likely the
+    # gradient through the adaptive steps; the modulus gradient above agrees to 1e-4 under both). A wrong
+    # derivative of the tension law or the statics is O(1).
     assert g == pytest.approx(fd, rel=5e-4)
 
 

@@ -52,6 +52,43 @@ def _as_float(x):
     return x if isinstance(x, jax.core.Tracer) else np.asarray(x, dtype=float)
 
 
+def _optional_float(x):
+    return None if x is None else _as_float(x)
+
+
+def _check_platform(robot, m: int) -> None:
+    """The rigid-body platform's fields: attachments (m, 3) and a centre of mass (3,), finite; a symmetric
+    positive-definite inertia (3, 3)."""
+    B, c, J = (None if x is None else concrete(x) for x in (robot.attachments, robot.cog, robot.inertia))
+    if robot.attachments is None and (robot.cog is not None or robot.inertia is not None):
+        raise ValueError("Robot.attachments: a centre of mass or an inertia needs the attachment points "
+                         "of a rigid-body platform")
+    for name, a, shape in (("attachments", B, (m, 3)), ("cog", c, (3,)), ("inertia", J, (3, 3))):
+        if a is None:
+            continue
+        if a.shape != shape:
+            raise ValueError(f"Robot.{name}: expected shape {shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"Robot.{name}: must be finite, got {a.tolist()}")
+    if J is not None:
+        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(np.abs(J).max(), 1e-300)):
+            raise ValueError(f"Robot.inertia: must be symmetric, got {J.tolist()}")
+        if np.linalg.eigvalsh(J).min() <= 0:
+            raise ValueError(f"Robot.inertia: must be positive definite, eigenvalues "
+                             f"{np.linalg.eigvalsh(J).tolist()}")
+
+
+def require_point_mass(robot, what: str) -> None:
+    """Raise `ValueError` for a rigid-body platform where `what` models the point mass only (so far: every
+    model but the inverse geometric one)."""
+    if robot.rigid_body:
+        raise ValueError(
+            f"{what}: not available yet for a rigid-body platform (platform.attachments_m): the inverse "
+            "geometric model is; the direct model, compensation, uncertainty and dynamics of a rigid body "
+            "are being built"
+        )
+
+
 def check_positive(name: str, x) -> None:
     """Raise `ValueError` unless every value of `x` is finite and > 0 (skipped for tracers)."""
     a = concrete(x)
@@ -120,7 +157,8 @@ def _check_pulley(pulley: Pulley) -> None:
 
 
 class Robot(eqx.Module):
-    """A point-mass cable-driven parallel robot with `m` cables.
+    """A cable-driven parallel robot with `m` cables: a point-mass platform, or a rigid body when
+    `attachments` are given (`cdpr_jax.model.pose`).
 
     Array fields (leaves) are float64 and carry one value per cable where the shape says `m`.
     `E` is Young's modulus on the area `area`, whose meaning (`metallic` A_c of ISO 12076, or `apparent`
@@ -150,6 +188,14 @@ class Robot(eqx.Module):
     """Internal, set by `batch` only: 1 makes the dead segments of `dead_length = "elastic"` rigid. The
     batched programs see the rigid reading in this form, so that both readings (which differ only in the
     dead segments' stiffness, `EA` or infinite) share one compiled program; users set `dead_length`."""
+    attachments: Float[Array, "m 3"] | None = eqx.field(default=None, converter=_optional_float)
+    """A rigid-body platform: cable `i` pulls at `b_i = p + R B_i`, `B_i` this row, in the platform frame
+    (m; `cdpr_jax.model.pose`). None: the point mass (every cable at `p`)."""
+    cog: Float[Array, "3"] | None = eqx.field(default=None, converter=_optional_float)
+    """The centre of mass in the platform frame (m; None: the origin)."""
+    inertia: Float[Array, "3 3"] | None = eqx.field(default=None, converter=_optional_float)
+    """The inertia tensor about the centre of mass, in platform axes (kg m^2; symmetric positive definite;
+    None where only statics are asked for)."""
 
     def __check_init__(self):
         _check_choice("Robot.area_kind", self.area_kind, AREA_KINDS)
@@ -172,6 +218,8 @@ class Robot(eqx.Module):
                 raise ValueError(f"Robot.{name}: expected a scalar, got shape {a.shape}")
         for name in ("E", "area", "mass", "g"):
             check_positive(f"Robot.{name}", getattr(self, name))
+        if exits.ndim == 2:
+            _check_platform(self, m)
         if exits.ndim == 2:
             for i in range(m):
                 for j in range(i):
@@ -197,6 +245,22 @@ class Robot(eqx.Module):
         return self.exits.shape[-2]
 
     @property
+    def rigid_body(self) -> bool:
+        """A rigid-body platform (attachment points given), whose pose is `(x, y, z, roll, pitch, yaw)`;
+        else the point mass, whose pose is `(x, y, z)`."""
+        return self.attachments is not None
+
+    @property
+    def pose_size(self) -> int:
+        """The numbers of a pose: 6 for a rigid body, 3 for the point mass."""
+        return 6 if self.rigid_body else 3
+
+    @property
+    def centre_of_mass(self) -> Float[Array, "3"]:
+        """`c`, the centre of mass in the platform frame (the origin where none is given)."""
+        return jnp.zeros(3) if self.cog is None else self.cog
+
+    @property
     def gravity(self) -> Float[Array, "3"]:
         """Gravity acceleration vector `g u` with `u = -z` (dynamics paper, Eq. 5)."""
         return jnp.array([0.0, 0.0, -1.0]) * self.g
@@ -211,11 +275,14 @@ class Robot(eqx.Module):
         """Axial rigidity `E S` of each cable (N)."""
         return self.E * self.area
 
-    def for_programs(self) -> Robot:
+    def for_programs(self, rigid_body: bool = False) -> Robot:
         """The robot as compiled programs see it (the one normalisation, `engine.programs`): without its
         `name` (it changes nothing they compute), and the rigid dead-length reading as the elastic one
         with `dead_rigid = 1` (a leaf, not a static field), so that a user's robot of a preset's
-        structure, and both readings of the dead length, share programs."""
+        structure, and both readings of the dead length, share programs. `rigid_body`: the program
+        models a rigid-body platform (else `require_point_mass`)."""
+        if not rigid_body:
+            require_point_mass(self, "this model")
         rigid = self.dead_length == "rigid" or float(np.asarray(self.dead_rigid)) > 0
         dead_length = "elastic" if self.dead_length in ("elastic", "rigid") else self.dead_length
         return dataclasses.replace(self, name="", dead_length=dead_length,

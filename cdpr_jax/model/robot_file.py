@@ -76,7 +76,7 @@ _KEYS = {
         "winch",
         "trajectory",
     ),
-    "platform": ("mass_kg", "g_m_s2"),
+    "platform": ("mass_kg", "g_m_s2", "attachments_m", "cog_m", "inertia_kgm2"),
     "frame": ("min_m", "max_m"),
     "geometry": ("exits_m",),
     "cable": (
@@ -339,8 +339,34 @@ def validate_header(raw: dict, origin: str = "<dict>") -> dict:
 
 
 def validate_platform(raw: dict, origin: str = "<dict>") -> dict:
-    """`[platform]`: the point mass (kg, > 0) and gravity (m/s^2, > 0, default 9.81)."""
+    """`[platform]`: the mass (kg, > 0) and gravity (m/s^2, > 0, default 9.81)."""
     return _Section(raw, "platform", origin).read(_PLATFORM)
+
+
+def validate_rigid_body(raw: dict, m: int, origin: str = "<dict>") -> dict:
+    """`[platform]`'s rigid-body keys (none: the point mass): `attachments_m`, one [x, y, z] row per
+    cable in the platform frame; `cog_m` (default the origin); `inertia_kgm2`, 3 rows, symmetric positive
+    definite (optional: statics need none)."""
+    sec = _Section(raw, "platform", origin)
+    if "attachments_m" not in raw:
+        for key in ("cog_m", "inertia_kgm2"):
+            if key in raw:
+                sec.fail(key, "needs attachments_m (a rigid-body platform); a point mass has neither")
+        return {}
+    out = {"attachments": sec.points("attachments_m", m), "cog": sec.vec("cog_m") if "cog_m" in raw else
+           (0.0, 0.0, 0.0)}
+    if "inertia_kgm2" in raw:
+        rows = sec.raw("inertia_kgm2")
+        if not isinstance(rows, list) or len(rows) != 3:
+            sec.fail("inertia_kgm2", f"must be 3 rows of 3 numbers (kg m^2), got {rows!r}")
+        J = np.array([sec.vec(f"inertia_kgm2[{i}]", value=r) for i, r in enumerate(rows)])
+        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(np.abs(J).max(), 1e-300)):
+            sec.fail("inertia_kgm2", f"must be symmetric, got {J.tolist()}")
+        if np.linalg.eigvalsh(J).min() <= 0:
+            sec.fail("inertia_kgm2", f"must be positive definite, got eigenvalues "
+                     f"{np.round(np.linalg.eigvalsh(J), 12).tolist()}")
+        out["inertia"] = J.tolist()
+    return out
 
 
 def validate_frame(raw: dict, origin: str = "<dict>") -> dict:
@@ -490,6 +516,7 @@ def validate_sections(sections: dict[str, dict], origin: str = "<dict>") -> dict
     }
     v["geometry"] = validate_geometry(sections["geometry"], v["frame"], origin)
     m = len(v["geometry"]["exits"])
+    v["platform"] |= validate_rigid_body(sections["platform"], m, origin)
     v["cable"] = validate_cable(sections["cable"], m, origin)
     v["pulley"] = validate_pulley(sections["pulley"], origin, frame=v["frame"])
     v["winch"] = validate_winch(sections["winch"], v["pulley"]["kind"], v["geometry"]["exits"], origin)
@@ -642,7 +669,7 @@ def robot_dict(
         "description": like.description if like else "",
         "source": like.source if like else "",
         "provenance": dict(like.provenance if like else {}) | dict(provenance or {}),
-        "platform": table(_PLATFORM),
+        "platform": table(_PLATFORM) | _rigid_body_table(robot),
         "frame": table(_FRAME),
         "geometry": table(_GEOMETRY),
         "cable": table(_CABLE) | table(_TENSION),
@@ -673,6 +700,16 @@ def robot_dict(
     if trajectories:
         d["trajectory"] = trajectories
     return d
+
+
+def _rigid_body_table(robot: Robot) -> dict:
+    """`[platform]`'s rigid-body keys of `robot` (none for the point mass)."""
+    if not robot.rigid_body:
+        return {}
+    out = {"attachments_m": _plain(robot.attachments), "cog_m": _plain(robot.centre_of_mass)}
+    if robot.inertia is not None:
+        out["inertia_kgm2"] = _plain(robot.inertia)
+    return out
 
 
 def _toml_value(v: Any, indent: str = "") -> str:

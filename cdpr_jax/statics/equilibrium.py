@@ -36,7 +36,8 @@ from ..core.solvers import ONE, Dogleg, FixedNewton, Newton, Retry
 from ..core.status import Status, first_failed, retry_wins
 from ..model import pulley as pl
 from ..model.kinematics import forward_kinematics
-from ..model.robot import Robot, concrete, traced
+from ..model.pose import attachment_points, split_pose
+from ..model.robot import Robot, concrete, require_point_mass, traced
 from . import jacobian as statics_jacobian
 from .tension_distribution import distribute_tensions
 
@@ -46,7 +47,9 @@ _EZ = jnp.array([0.0, 0.0, 1.0])
 class InverseGeometry(eqx.Module):
     """Result of `inverse_geometry` (per-cable arrays have a leading axis `m`; base-frame vectors `m 3`)."""
 
-    p: Float[Array, "3"]
+    p: Float[Array, "3"]  # the platform frame's origin (the point mass itself)
+    rotation: Float[Array, "3 3"]  # R, platform to base frame (the identity for the point mass)
+    attachment: Float[Array, "m 3"]  # b_i = p + R B_i, where cable i pulls (p for the point mass)
     lengths: Float[Array, " m"]  # L_T (Eq. 11)
     tension: Float[Array, " m"]  # tau_u (Eq. 10)
     useful_length: Float[Array, " m"]  # l_u = |D_i P|
@@ -149,6 +152,12 @@ def _alphas(robot: Robot, e_rho: Float[Array, "m 3"]) -> Float[Array, " m"]:
     return jax.vmap(pl.azimuth)(pl.zero_directions(robot), e_rho)
 
 
+def _pose_message(robot: Robot, shape) -> str:
+    what = ("(x, y, z, roll, pitch, yaw): a rigid-body platform" if robot.rigid_body else
+            "(x, y, z): a point-mass platform")
+    return f"pose: expected {robot.pose_size} numbers {what}, got shape {tuple(shape)}"
+
+
 def _in_frame(robot: Robot, p, tol: float = 1e-9):
     return jnp.all((p >= robot.frame_min - tol) & (p <= robot.frame_max + tol))
 
@@ -157,14 +166,15 @@ def _in_frame(robot: Robot, p, tol: float = 1e-9):
 # Inverse geometric model (Sec. 2.1)
 
 
-def _straight_cables(robot: Robot, p, beta):
-    """Rigid straight segments for lever elevations `beta`: per-cable in-plane geometry."""
+def _straight_cables(robot: Robot, b, beta):
+    """Rigid straight segments to the attachment points `b` (m, 3) for lever elevations `beta`: per-cable
+    in-plane geometry."""
     pul = robot.pulley
     Cz = robot.winch_exits[:, 2] - robot.exits[:, 2]
 
-    def one(A, cz, b):
-        P, e_rho = pl.cable_plane(A, p)
-        H, _, _ = pl.lever(b, pul.lever_arm)
+    def one(A, cz, b_i, beta_i):
+        P, e_rho = pl.cable_plane(A, b_i)
+        H, _, _ = pl.lever(beta_i, pul.lever_arm)
         D, l_u = pl.tangent_from(H, pul.radius, P, True)
         C = jnp.stack([0.0 * cz, cz])
         K, l_d = pl.tangent_from(H, pul.radius, C, False)
@@ -172,16 +182,31 @@ def _straight_cables(robot: Robot, p, beta):
         t_K = (K - C) / jnp.where(l_d > 0, l_d, 1.0)
         return dict(P=P, e_rho=e_rho, H=H, D=D, K=K, l_u=l_u, l_d=l_d, t_D=t_D, t_K=t_K)
 
-    g = jax.vmap(one)(robot.exits, Cz, beta)
+    g = jax.vmap(one)(robot.exits, Cz, b, beta)
     if pul.kind == "point":
         l_d = jnp.linalg.norm(robot.exits - robot.winch_exits, axis=-1)
         g["l_d"] = l_d if robot.dead_length != "none" else jnp.zeros_like(l_d)
     return g
 
 
-def _distribution(robot: Robot, g):
-    u = -jax.vmap(pl.to_base)(g["t_D"], g["e_rho"])  # unit pull on P per unit tension
-    return distribute_tensions(u.T, -robot.weight, robot.tension_min, robot.tension_max)
+def structure_matrix(
+    robot: Robot, u: Float[Array, "m 3"], p: Float[Array, "3"], b: Float[Array, "m 3"], R: Float[Array, "3 3"]
+) -> tuple[Float[Array, "n m"], Float[Array, " n"]]:
+    """`(W, f)`: the structure matrix of the unit pulls `u` at the attachment points `b` and the wrench the
+    tensions must balance, `W tau = f`. The point mass: `W = [u_i]` (3 x m), `f = -m g` (acc. Eq. 7-8).
+    A rigid body: `W = [u_i; (b_i - p) x u_i]` (6 x m, moments about the platform origin `p`) and
+    `f = -[m g; (R c) x m g]`, gravity acting at the centre of mass `p + R c`."""
+    if not robot.rigid_body:
+        return u.T, -robot.weight
+    W = jnp.concatenate([u.T, jnp.cross(b - p, u).T])
+    w = robot.weight
+    return W, -jnp.concatenate([w, jnp.cross(R @ robot.centre_of_mass, w)])
+
+
+def _distribution(robot: Robot, g, p, b, R):
+    u = -jax.vmap(pl.to_base)(g["t_D"], g["e_rho"])  # unit pull on b_i per unit tension
+    W, f = structure_matrix(robot, u, p, b, R)
+    return distribute_tensions(W, f, robot.tension_min, robot.tension_max)
 
 
 def _sheave_load_plane(g, tau, robot: Robot):
@@ -195,7 +220,7 @@ def _sheave_load_plane(g, tau, robot: Robot):
 def inverse_geometry(
     robot: Robot, p: ArrayLike, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 16
 ) -> InverseGeometry:
-    """Inverse geometric model at platform position `p` (acc. Sec. 2.1): straight cables, the tensions of
+    """Inverse geometric model at the platform pose `p` (acc. Sec. 2.1): straight cables, the tensions of
     the minimum-norm distribution, the pulley elevations `beta` by fixed-point iteration.
 
     The fixed point in `beta` contracts by ~`|h| / l` per sweep: 6-8 sweeps reach `rtol`; `max_steps` is
@@ -205,7 +230,9 @@ def inverse_geometry(
     Parameters:
 
     - `robot`: the `Robot` (its exits, pulleys, dead-length model, tension window).
-    - `p`: the platform position (3,), m, in the base frame.
+    - `p`: the platform position (3,), m, in the base frame; for a rigid-body platform
+      (`robot.rigid_body`) the pose `(x, y, z, roll, pitch, yaw)` (6,): the platform frame's origin (m)
+      and its orientation (degrees, `cdpr_jax.model.pose`).
     - `rtol`, `atol`: the tolerances of the fixed point in `beta` (rad; default 1e-12 both).
     - `max_steps`: the most sweeps of the fixed point (default 16).
 
@@ -218,13 +245,17 @@ def inverse_geometry(
       `OUTSIDE_FRAME`, `TENSION_WINDOW` where no tensions in the window exist, `PULLEY_LIMIT`, the first
       in `CHECK_ORDER`; `accessible` is all of them passed). Never raises on a bad pose.
     """
-    p = jnp.asarray(p, dtype=float)
+    pose = jnp.asarray(p, dtype=float)
+    if pose.shape != (robot.pose_size,):
+        raise ValueError(_pose_message(robot, pose.shape))
     pul = robot.pulley
     m = robot.n_cables
+    p, R = split_pose(pose)
+    b = attachment_points(p, R, robot.attachments) if robot.rigid_body else jnp.broadcast_to(p, (m, 3))
 
     def step(beta, robot):
-        g = _straight_cables(robot, p, beta)
-        td = _distribution(robot, g)
+        g = _straight_cables(robot, b, beta)
+        td = _distribution(robot, g, p, b, R)
         f = _sheave_load_plane(g, td.tau, robot)
         return jax.vmap(pl.lever_elevation, in_axes=(0, None, None, None))(
             f, pul.lever_arm, pul.weight, pul.cog
@@ -245,8 +276,8 @@ def inverse_geometry(
         beta, converged = sol.value, sol.result == optx.RESULTS.successful
         iterations = sol.stats["num_steps"]
 
-    g = _straight_cables(robot, p, beta)
-    td = _distribution(robot, g)
+    g = _straight_cables(robot, b, beta)
+    td = _distribution(robot, g, p, b, R)
     tau = td.tau
     _, _, counted = _dead_terms(robot)
     if pul.kind == "universal":
@@ -260,7 +291,7 @@ def inverse_geometry(
     A = robot.exits
     f_plane = _sheave_load_plane(g, tau, robot)
     if pul.kind == "point":
-        e_P = (p - A) / jnp.linalg.norm(p - A, axis=-1, keepdims=True)
+        e_P = (b - A) / jnp.linalg.norm(b - A, axis=-1, keepdims=True)
         dC = robot.winch_exits - A
         nC = jnp.linalg.norm(dC, axis=-1, keepdims=True)
         e_C = jnp.where(nC > 0, dC / jnp.where(nC > 0, nC, 1.0), 0.0)
@@ -274,6 +305,8 @@ def inverse_geometry(
     status = _status(converged, inside, jnp.asarray(False), td.feasible, pulley_ok)
     return InverseGeometry(
         p=p,
+        rotation=R,
+        attachment=b,
         lengths=lengths,
         tension=tau,
         useful_length=g["l_u"],
@@ -322,6 +355,7 @@ def _unpack(y, m):
 
 def _cable_state(robot: Robot, P, rest, lengths):
     """Per-cable residuals and quantities for the unknowns `(beta, h_u, v_u, L_u, h_d, v_d, L_d)`."""
+    require_point_mass(robot, "the direct geometrico-catenary model")
     pul = robot.pulley
     F = _force_scale(robot)
     w = robot.linear_mass * robot.g

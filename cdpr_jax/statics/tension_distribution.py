@@ -63,14 +63,30 @@ def distribute_tensions(
     s = W0.T @ lam
     free = jax.lax.stop_gradient((s > lo0) & (s < hi0))
     fixed = jnp.where(s <= lo0, tau_min, tau_max)
-    Wf = W * free
-    J = Wf @ W.T + jnp.where(jnp.sum(free) < n, 1.0, 0.0) * jnp.eye(n)
-    lam_f = jnp.linalg.solve(J, f - W @ jnp.where(free, 0.0, fixed))
-    tau = jnp.where(free, W.T @ lam_f, fixed)
-    tau = jnp.where(jnp.sum(free) < n, jnp.clip(W.T @ lam, tau_min, tau_max), tau)
     scale = jnp.maximum(jnp.linalg.norm(f0), 1.0)
+    # the free cables' tensions `W_f^T lam_f` with `(W_f W_f^T) lam_f = f - W tau_fixed`, consistent once the
+    # loop has converged; `W_f W_f^T` is singular where fewer than n cables are free or W has less than full
+    # rank (a rigid body with every B_i = 0: the moment rows vanish), so it is solved with a tiny
+    # regularisation and two refinement steps (exact to round-off on the consistent system: the tensions
+    # are unique even where the multipliers are not)
+    Wf = W * free
+    G = Wf @ W.T
+    J = G + _ridge(W0) * jnp.eye(n)
+    rhs = f - W @ jnp.where(free, 0.0, fixed)
+    lam_f = jnp.linalg.solve(J, rhs)
+    for _ in range(2):
+        lam_f = lam_f + jnp.linalg.solve(J, rhs - G @ lam_f)
+    tau = jnp.where(free, W.T @ lam_f, fixed)
+    converged = jnp.linalg.norm(W0 @ jnp.clip(W0.T @ lam, lo0, hi0) - f0) <= tol * scale
+    tau = jnp.where(converged & jnp.all(jnp.isfinite(tau)), tau, jnp.clip(W.T @ lam, tau_min, tau_max))
     r = jnp.linalg.norm(W @ tau - f)
     return TensionDistribution(tau=tau, feasible=r <= 1e-8 * scale, residual=r, iterations=k)
+
+
+def _ridge(W):
+    """A regularisation far below `W W^T`'s eigenvalues (1e-12 of their mean): it only lifts the zero ones."""
+    n = W.shape[0]
+    return 1e-12 * jnp.trace(W @ W.T) / n + 1e-300
 
 
 def _dual_newton(W, f, tau_min, tau_max, max_iter, tol):
@@ -110,5 +126,7 @@ def _dual_newton(W, f, tau_min, tau_max, max_iter, tol):
         lam, k = carry
         return (jnp.linalg.norm(res(lam)) > tol * scale) & (k < max_iter)
 
-    lam0 = jnp.linalg.solve(W @ W.T, f)
+    G = W @ W.T
+    lam0 = jnp.linalg.solve(G + _ridge(W) * eye, f)
+    lam0 = lam0 + jnp.linalg.solve(G + _ridge(W) * eye, f - G @ lam0)  # refined: G's own solve to round-off
     return jax.lax.while_loop(cond, body, (lam0, 0))

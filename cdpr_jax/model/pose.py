@@ -1,0 +1,79 @@
+"""Platform poses of a rigid-body platform: position and orientation.
+
+A pose is `(x, y, z, roll, pitch, yaw)`: the platform frame's origin in the base frame (m) and its
+orientation in degrees, `R = Rz(yaw) Ry(pitch) Rx(roll)` (rotations about the fixed base axes X, then Y,
+then Z; the matrix of scipy's `Rotation.from_euler("xyz", (roll, pitch, yaw), degrees=True)`). Cable `i`
+pulls on the platform at `b_i = p + R B_i`, with `B_i` its attachment point in the platform frame; the
+centre of mass is at `p + R c`. A point-mass platform is the case `B_i = 0`, `c = 0`, whose pose is
+`(x, y, z)` alone.
+
+Inside the solvers an orientation is a rotation vector `phi` about the desired one: `R = exp([phi]x) R_d`
+(Rodrigues' formula, smooth through `phi = 0`), so that the unknowns stay small and the equations have
+no singularity near the desired pose (Euler angles have one at pitch = +-90 deg). The orientation error of
+a pose against the desired one is the angle of `R_d^T R` (`angle_between`).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+
+def rotation_matrix(rpy_deg: ArrayLike) -> Float[Array, "3 3"]:
+    """`R = Rz(yaw) Ry(pitch) Rx(roll)` of `rpy_deg = (roll, pitch, yaw)` in degrees."""
+    r, p, y = jnp.deg2rad(jnp.asarray(rpy_deg, dtype=float))
+    cr, sr, cp, sp, cy, sy = jnp.cos(r), jnp.sin(r), jnp.cos(p), jnp.sin(p), jnp.cos(y), jnp.sin(y)
+    return jnp.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def roll_pitch_yaw(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
+    """The `(roll, pitch, yaw)` in degrees of `R` (the inverse of `rotation_matrix`, pitch in [-90, 90])."""
+    pitch = jnp.arcsin(jnp.clip(-R[2, 0], -1.0, 1.0))
+    roll = jnp.arctan2(R[2, 1], R[2, 2])
+    yaw = jnp.arctan2(R[1, 0], R[0, 0])
+    return jnp.rad2deg(jnp.stack([roll, pitch, yaw]))
+
+
+def skew(v: Float[Array, "3"]) -> Float[Array, "3 3"]:
+    """`[v]x`, the matrix of `x -> v x x`."""
+    return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def exp_rotation(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
+    """`exp([phi]x)`: the rotation by the angle `|phi|` about `phi` (Rodrigues), smooth through 0 (the
+    series of `sin(t)/t` and `(1 - cos t)/t^2` below t = 1e-4 rad, exact to round-off there)."""
+    t2 = jnp.dot(phi, phi)
+    small = t2 < 1e-8
+    t = jnp.sqrt(jnp.where(small, 1.0, t2))
+    a = jnp.where(small, 1.0 - t2 / 6.0, jnp.sin(t) / t)
+    b = jnp.where(small, 0.5 - t2 / 24.0, (1.0 - jnp.cos(t)) / (t * t))
+    K = skew(phi)
+    return jnp.eye(3) + a * K + b * (K @ K)
+
+
+def angle_between(R_d: Float[Array, "3 3"], R: Float[Array, "3 3"]) -> Float[Array, ""]:
+    """The angle (rad) of the rotation `R_d^T R`, accurate at small angles too (`atan2` of its sine and
+    cosine parts, not `arccos` of the trace)."""
+    Q = R_d.T @ R
+    s = 0.5 * jnp.sqrt((Q[2, 1] - Q[1, 2]) ** 2 + (Q[0, 2] - Q[2, 0]) ** 2 + (Q[1, 0] - Q[0, 1]) ** 2)
+    c = 0.5 * (jnp.trace(Q) - 1.0)
+    return jnp.arctan2(s, c)
+
+
+def split_pose(pose: ArrayLike) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
+    """`(p, R)` of a pose `(x, y, z)` (R the identity) or `(x, y, z, roll, pitch, yaw)` (degrees)."""
+    pose = jnp.asarray(pose, dtype=float)
+    if pose.shape[-1] == 3:
+        return pose, jnp.eye(3)
+    return pose[:3], rotation_matrix(pose[3:])
+
+
+def attachment_points(
+    p: Float[Array, "3"], R: Float[Array, "3 3"], attachments: Float[Array, "m 3"]
+) -> Float[Array, "m 3"]:
+    """`b_i = p + R B_i` in the base frame, one row per cable."""
+    return p + attachments @ R.T

@@ -1,0 +1,193 @@
+"""A rigid-body platform (issue 19, first part): the robot file's `[platform]` keys `attachments_m`, `cog_m`,
+`inertia_kgm2` and their one-line errors, and the inverse geometric model of a rigid body (the 6 x m
+structure matrix, the minimum-norm tensions in the window, `L_T`).
+
+The references are independent of the package's statics: the unit pulls are recomputed here from the
+exits and the attachment points `p + R B_i` (scipy's rotation), force and moment balance are summed
+directly, the tensions are checked against the QP's optimality conditions (and against the minimum-norm
+solution where it lies inside the window), and a rigid body with every
+`B_i = 0` and `c = 0` must be the point mass of the same robot (universal-joint pulleys, elastic dead
+lengths: am15)."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import cdpr_jax as cj
+from cdpr_jax import RobotFileError
+from cdpr_jax.batch import inverse_batch
+from cdpr_jax.core.status import Status
+from cdpr_jax.model.robot_file import load_robot_dict
+
+
+def _box8() -> dict:
+    """An 8-cable suspended robot in the style of the presets (CoGiRo-like layout: two exits near each top
+    corner of a 15 x 11 x 6 m frame, crossed to the top and bottom corners of a 1 x 1 x 0.5 m platform)."""
+    exits, attach = [], []
+    for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
+        exits += [[7.3 * sx, 5.5 * sy, 5.5], [7.5 * sx, 5.3 * sy, 5.5]]
+        attach += [[0.5 * sx, 0.5 * sy, 0.25], [0.5 * sx, 0.5 * sy, -0.25]]
+    return {
+        "name": "box8-test",
+        "platform": {"mass_kg": 50.0, "attachments_m": attach, "cog_m": [0.0, 0.0, -0.1],
+                     "inertia_kgm2": [[5.0, 0.0, 0.1], [0.0, 5.0, 0.0], [0.1, 0.0, 8.0]]},
+        "frame": {"min_m": [-7.5, -5.5, 0.0], "max_m": [7.5, 5.5, 6.0]},
+        "geometry": {"exits_m": exits},
+        "cable": {"E_pa": 100e9, "area_m2": 3e-6, "area_kind": "metallic", "breaking_load_n": 5000.0,
+                  "tension_min_n": 10.0,
+                  "tension_max_n": 2500.0},
+    }
+
+
+@pytest.fixture(scope="module")
+def box8():
+    return load_robot_dict(_box8(), origin="box8").robot
+
+
+POSES = np.array([[0.0, 0.0, 2.0, 0.0, 0.0, 0.0], [0.3, -0.2, 2.0, 2.0, -3.0, 5.0],
+                  [-1.84, 2.63, 2.98, -2.93, 0.47, 2.42]])  # the last: two cables at the lower bound
+
+
+def test_rigid_body_file_loads_and_round_trips(box8, tmp_path):
+    assert box8.rigid_body and box8.pose_size == 6 and box8.n_cables == 8
+    attach = np.array(_box8()["platform"]["attachments_m"])
+    np.testing.assert_array_equal(np.asarray(box8.attachments), attach)
+    back = cj.load_robot(cj.write_robot(tmp_path / "box8.toml", box8)).robot
+    for name in ("attachments", "cog", "inertia", "exits", "mass"):
+        np.testing.assert_array_equal(np.asarray(getattr(back, name)), np.asarray(getattr(box8, name)))
+    point = cj.load_robot("am15").robot
+    assert not point.rigid_body and point.pose_size == 3 and point.attachments is None
+
+
+@pytest.mark.parametrize("change, key, words", [
+    (lambda d: d["platform"].update(attachments_m=d["platform"]["attachments_m"][:7]), "attachments_m",
+     "8 (one per cable)"),
+    (lambda d: d["platform"].update(inertia_kgm2=[[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]]),
+     "inertia_kgm2", "positive definite"),
+    (lambda d: d["platform"].update(inertia_kgm2=[[1.0, 0.2, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+     "inertia_kgm2", "symmetric"),
+    (lambda d: d["platform"].update(inertia_kgm2=[[1.0, 0.0], [0.0, 1.0]]), "inertia_kgm2", "3 rows"),
+    (lambda d: d["platform"].update(cog_m=[0.0, float("nan"), 0.0]), "cog_m", "finite"),
+    (lambda d: d["platform"].pop("attachments_m"), "cog_m", "needs attachments_m"),
+    (lambda d: d["platform"].update(anchors_m=[]), "anchors_m", "unknown key"),
+])
+def test_rigid_body_file_errors_name_the_key(change, key, words):
+    d = copy.deepcopy(_box8())
+    change(d)
+    with pytest.raises(RobotFileError) as e:
+        load_robot_dict(d, origin="box8")
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(f"platform.{key}") and words in msg, msg
+
+
+def test_pose_size_is_checked(box8):
+    with pytest.raises(ValueError, match="expected 6 numbers"):
+        cj.inverse_geometry(box8, np.zeros(3))
+    with pytest.raises(ValueError, match=r"points: expected shape \(n, 6\)"):
+        inverse_batch(box8, np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="rigid-body platform"):
+        cj.direct_geometry(box8, np.full(8, 5.0))
+
+
+def _reference(robot, pose):
+    """Unit pulls, attachment points, the structure matrix and the unconstrained minimum-norm tensions."""
+    A, B = np.asarray(robot.exits), np.asarray(robot.attachments)
+    R = Rotation.from_euler("xyz", pose[3:], degrees=True).as_matrix()
+    p = pose[:3]
+    b = p + B @ R.T
+    chord = A - b
+    L = np.linalg.norm(chord, axis=1)
+    u = chord / L[:, None]
+    W = np.vstack([u.T, np.cross(b - p, u).T])
+    w = np.array([0.0, 0.0, -float(robot.mass) * float(robot.g)])
+    f = -np.concatenate([w, np.cross(R @ np.asarray(robot.cog), w)])
+    tau = np.linalg.lstsq(W, f, rcond=None)[0]  # the minimum-norm solution (exact where inside the window)
+    return dict(b=b, R=R, L=L, u=u, w=w, W=W, f=f, tau=tau)
+
+
+@pytest.mark.parametrize("k", range(len(POSES)))
+def test_inverse_model_balances_forces_and_moments(box8, k):
+    pose = POSES[k]
+    ig = cj.inverse_geometry(box8, pose)
+    ref = _reference(box8, pose)
+    assert int(ig.status) == Status.CONVERGED and bool(ig.accessible)
+    np.testing.assert_allclose(np.asarray(ig.attachment), ref["b"], atol=1e-14)
+    np.testing.assert_allclose(np.asarray(ig.rotation), ref["R"], atol=1e-15)
+    tau = np.asarray(ig.tension)
+    # straight, massless cables to point pulleys without dead length: L_T is the chord
+    np.testing.assert_allclose(np.asarray(ig.lengths), ref["L"], rtol=1e-14)
+    force = (tau[:, None] * ref["u"]).sum(0) + ref["w"]
+    moment = np.cross(ref["b"] - pose[:3], tau[:, None] * ref["u"]).sum(0) + np.cross(
+        ref["R"] @ np.asarray(box8.cog), ref["w"])
+    scale = float(box8.mass) * float(box8.g)
+    assert np.abs(force).max() < 1e-10 * scale and np.abs(moment).max() < 1e-10 * scale
+    assert np.all(tau >= 10.0 - 1e-9) and np.all(tau <= 2500.0 + 1e-9)
+    lo, hi = np.asarray(box8.tension_min), np.asarray(box8.tension_max)
+    if np.all((ref["tau"] > lo) & (ref["tau"] < hi)):  # inside the window: the minimum-norm solution
+        np.testing.assert_allclose(tau, ref["tau"], rtol=1e-10)
+    # the QP's optimality (KKT): tau_free = W_f^T lam, and W^T lam below the lower bound where tau sits on it
+    free = (tau > lo + 1e-9) & (tau < hi - 1e-9)
+    lam = np.linalg.lstsq(ref["W"][:, free].T, tau[free], rcond=None)[0]
+    s = ref["W"].T @ lam
+    np.testing.assert_allclose(s[free], tau[free], rtol=1e-9)
+    assert np.all(s[tau <= lo + 1e-9] <= lo[tau <= lo + 1e-9] + 1e-6)
+    assert np.all(s[tau >= hi - 1e-9] >= hi[tau >= hi - 1e-9] - 1e-6)
+
+
+def test_inverse_batch_is_the_single_pose_model(box8):
+    inv = inverse_batch(box8, POSES)
+    for k, pose in enumerate(POSES):
+        one = cj.inverse_geometry(box8, pose)
+        np.testing.assert_allclose(inv.tension[k], np.asarray(one.tension), rtol=1e-12)
+        np.testing.assert_allclose(inv.lengths[k], np.asarray(one.lengths), rtol=1e-14)
+
+
+def test_infeasible_pose_is_flagged(box8):
+    ig = cj.inverse_geometry(box8, np.array([3.0, 2.0, 1.5, 0.0, 0.0, 10.0]))  # off-centre, twisted
+    assert not bool(ig.feasible) and int(ig.status) == Status.TENSION_WINDOW
+
+
+def test_point_mass_limit(am15):
+    """Every `B_i = 0`, `c = 0`: the rigid body's inverse model is the point mass's (universal-joint
+    pulleys, elastic dead lengths), whatever the orientation; its moment rows vanish (W of rank 3)."""
+    rigid = dataclasses.replace(am15, attachments=np.zeros((4, 3)), cog=np.zeros(3))
+    for p in ([0.0, 0.0, 13.25], [1.0, -2.0, 8.0], [-5.0, 4.0, 3.0]):
+        a = cj.inverse_geometry(am15, np.array(p))
+        for angles in ([0.0, 0.0, 0.0], [10.0, -5.0, 30.0]):
+            b = cj.inverse_geometry(rigid, np.array(p + angles))
+            assert int(b.status) == int(a.status)
+            if not bool(a.feasible):  # no tensions in the window: none to compare
+                continue
+            np.testing.assert_allclose(np.asarray(b.lengths), np.asarray(a.lengths), rtol=1e-13)
+            np.testing.assert_allclose(np.asarray(b.tension), np.asarray(a.tension), rtol=1e-10)
+            np.testing.assert_allclose(np.asarray(b.beta), np.asarray(a.beta), atol=1e-12)
+
+
+def test_inverse_model_with_universal_pulleys_matches_the_numpy_reference(box8, am15):
+    """Universal-joint pulleys (am15's), elastic dead segments from winches 4 m below the exits and heavy
+    cables: the inverse model against the independent numpy model (`benchmarks/scipy_statics.py`, each
+    cable's plane through its own attachment point, the 6-row structure matrix, an exact active-set QP)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "scipy_statics", Path(__file__).resolve().parents[1] / "benchmarks" / "scipy_statics.py")
+    ref = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ref)
+    robot = dataclasses.replace(
+        box8, pulley=am15.pulley, dead_length="elastic", linear_mass=np.full(8, 0.03),
+        winch_exits=np.asarray(box8.exits) - np.array([0.0, 0.0, 4.0]))
+    par = ref.params_from_robot(robot)
+    for pose in POSES:
+        ig = cj.inverse_geometry(robot, pose)
+        rf = ref.inverse_geometry_np(par, pose)
+        assert bool(ig.feasible) == bool(rf["feasible"]) and bool(ig.converged)
+        np.testing.assert_allclose(np.asarray(ig.attachment), rf["b"], atol=1e-14)
+        np.testing.assert_allclose(np.asarray(ig.beta), rf["beta"], atol=1e-10)
+        np.testing.assert_allclose(np.asarray(ig.lengths), rf["L_T"], rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(ig.tension), rf["tensions"], rtol=1e-8)
