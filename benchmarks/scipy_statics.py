@@ -469,12 +469,13 @@ def direct_geometry_np(par, L_T, E, guess, xtol=1e-13, tol=1e-10, R_d=None) -> d
     rmax = float(np.max(np.abs(res)))
     extra = {}
     if rigid:
-        p, b, R, _ = _platform(sol.x, par, R_d, Q)
+        Q_used = args[4]  # the basis the solve used (None: phi = z, the full rotation)
+        p, b, R, _ = _platform(sol.x, par, R_d, Q_used)
         rpy = roll_pitch_yaw(R)
         extra = dict(
             R=R,
             rpy=rpy,
-            phi=Q @ sol.x[3:n0],
+            phi=(np.eye(3) if Q_used is None else Q_used) @ sol.x[3:n0],
             b=b,
             pose=np.concatenate([p, rpy]),
             rotation_rank=k,

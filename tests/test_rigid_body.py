@@ -191,3 +191,118 @@ def test_inverse_model_with_universal_pulleys_matches_the_numpy_reference(box8, 
         np.testing.assert_allclose(np.asarray(ig.beta), rf["beta"], atol=1e-10)
         np.testing.assert_allclose(np.asarray(ig.lengths), rf["L_T"], rtol=1e-12)
         np.testing.assert_allclose(np.asarray(ig.tension), rf["tensions"], rtol=1e-8)
+
+
+def _universal(box8, am15):
+    return dataclasses.replace(
+        box8, pulley=am15.pulley, dead_length="elastic", linear_mass=np.full(8, 0.03),
+        winch_exits=np.asarray(box8.exits) - np.array([0.0, 0.0, 4.0]))
+
+
+def _numpy_reference():
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "scipy_statics", Path(__file__).resolve().parents[1] / "benchmarks" / "scipy_statics.py")
+    ref = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ref)
+    return ref
+
+
+def _platform_forces(robot, d):
+    """Each cable's force on the platform at its attachment point, from the solution's end forces: the
+    useful catenary's horizontal force along the cable plane (towards the exit) and its vertical force at
+    the platform end (acc. Eq. 15)."""
+    A, b = np.asarray(robot.exits), np.asarray(d.attachment)
+    e = np.zeros_like(A)
+    e[:, :2] = (b - A)[:, :2] / np.linalg.norm((b - A)[:, :2], axis=1, keepdims=True)
+    return -np.asarray(d.H_u)[:, None] * e - np.asarray(d.V_uP)[:, None] * np.array([0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("k", range(len(POSES)))
+def test_direct_model_matches_the_numpy_reference_and_balances(box8, am15, k):
+    """The direct geometrico-catenary model of a rigid body (6 + 7 m unknowns) at the inverse model's
+    lengths: position, orientation and tensions against scipy's `root` on the independent equations (to
+    round-off), force and moment balance summed here from the end forces."""
+    robot = _universal(box8, am15)
+    ref = _numpy_reference()
+    par = ref.params_from_robot(robot)
+    pose = POSES[k]
+    ig = cj.inverse_geometry(robot, pose)
+    d = cj.direct_geometry(robot, ig.lengths, None, ig)
+    rf = ref.direct_geometry_np(par, np.asarray(ig.lengths), par["E"], ref.inverse_geometry_np(par, pose))
+    assert rf["success"] and int(d.status) == Status.CONVERGED
+    np.testing.assert_allclose(np.asarray(d.p), rf["p"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(d.rotation), rf["R"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(d.tension), rf["tensions"], rtol=1e-10)
+    f = _platform_forces(robot, d)
+    w = np.array([0.0, 0.0, -float(robot.mass) * float(robot.g)])
+    R = np.asarray(d.rotation)
+    c = R @ np.asarray(robot.cog)
+    force = f.sum(0) + w
+    moment = np.cross(np.asarray(d.attachment) - np.asarray(d.p), f).sum(0) + np.cross(c, w)
+    assert np.abs(force).max() < 1e-9 * abs(w[2]) and np.abs(moment).max() < 1e-9 * abs(w[2])
+    # the orientation error is the angle of R_d^T R (scipy)
+    want = (Rotation.from_euler("xyz", pose[3:], degrees=True).inv() * Rotation.from_matrix(R)).magnitude()
+    from cdpr_jax.model.pose import angle_between, rotation_matrix
+
+    assert float(angle_between(rotation_matrix(pose[3:]), R)) == pytest.approx(want, abs=1e-12)
+
+
+def test_closed_form_jacobian_of_a_rigid_body_is_forward_modes(box8, am15):
+    from cdpr_jax.statics import equilibrium as st
+
+    for robot in (box8, _universal(box8, am15)):
+        ig = cj.inverse_geometry(robot, POSES[1])
+        d = cj.direct_geometry(robot, ig.lengths, None, ig)
+        for y in (st.initial_unknowns(robot, ig), st.initial_unknowns(robot, d)):
+            a, b = st.block_jacobian(robot, y, ig.lengths), st.block_jacobian_forward(robot, y, ig.lengths)
+            for x, z in zip(jax_leaves(a), jax_leaves(b), strict=True):
+                np.testing.assert_allclose(x, z, rtol=1e-9, atol=1e-9 * max(np.abs(z).max(), 1.0))
+
+
+def jax_leaves(tree):
+    import jax
+
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def test_direct_model_point_mass_limit(am15):
+    """Every `B_i = 0`, `c = 0`: the rotation moves nothing (its Schur block is singular and takes no step)
+    and the rigid body's direct model is the point mass's, to round-off."""
+    rigid = dataclasses.replace(am15, attachments=np.zeros((4, 3)), cog=np.zeros(3))
+    for p in ([0.0, 0.0, 13.25], [1.0, -2.0, 8.0]):
+        ig = cj.inverse_geometry(am15, np.array(p))
+        a = cj.direct_geometry(am15, ig.lengths, None, ig)
+        ig6 = cj.inverse_geometry(rigid, np.array(p + [5.0, -3.0, 10.0]))
+        b = cj.direct_geometry(rigid, ig6.lengths, None, ig6)
+        assert int(a.status) == int(b.status) == Status.CONVERGED
+        np.testing.assert_allclose(np.asarray(b.p), np.asarray(a.p), rtol=0, atol=1e-11)
+        np.testing.assert_allclose(np.asarray(b.tension), np.asarray(a.tension), rtol=1e-9)
+
+
+def test_direct_model_gradients_match_finite_differences(box8, am15):
+    """d(p, R)/dE of the rigid body by the implicit function theorem (the block-arrow Jacobian) against
+    central differences of the solves."""
+    import jax
+    import jax.numpy as jnp
+
+    robot = _universal(box8, am15)
+    ig = cj.inverse_geometry(robot, POSES[1])
+    L = ig.lengths
+
+    def out(E):
+        d = cj.direct_geometry(robot, L, E, ig)
+        return jnp.concatenate([d.p, d.rotation.reshape(-1)])
+
+    E0 = np.asarray(robot.E) * np.linspace(0.8, 1.2, 8)
+    J = np.asarray(jax.jit(jax.jacfwd(out))(jnp.asarray(E0)))
+    f = jax.jit(out)
+    for i in (0, 5):
+        h = 1e-4 * E0[i]
+        e = np.zeros(8)
+        e[i] = h
+        fd = (np.asarray(f(E0 + e)) - np.asarray(f(E0 - e))) / (2 * h)
+        np.testing.assert_allclose(J[:, i], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
+        assert np.abs(fd).max() > 0

@@ -80,11 +80,17 @@ class BlockArrow(eqx.Module):
 def solve_dense(J: BlockArrow, f_b: Float[Array, " p"], f_r: Float[Array, "m x"]) -> tuple[
         Float[Array, " p"], Float[Array, "m x"]]:
     """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)`: LAPACK solves with `A_i` (partial pivoting), Schur
-    complement on `P`."""
+    complement on the platform unknowns (3: LAPACK's solve; 6, a rigid body: the least-squares solution,
+    exact where the Schur complement is regular, and the minimum-norm one where a rotation moves nothing,
+    as in the point-mass limit `B_i = 0`)."""
     X = jnp.linalg.solve(J.A, jnp.concatenate([f_r[..., None], J.C], -1))  # (m, x, 1 + p)
     u, U = X[..., 0], X[..., 1:]
     S = J.D - jnp.einsum("mij,mjk->ik", J.B, U)
-    d_b = jnp.linalg.solve(S, f_b - jnp.einsum("mij,mj->i", J.B, u))
+    g = f_b - jnp.einsum("mij,mj->i", J.B, u)
+    if S.shape[0] == 3:
+        d_b = jnp.linalg.solve(S, g)
+    else:  # a rigid body: least squares, so that directions that move nothing (every B_i = 0) take no step
+        d_b = jnp.linalg.lstsq(S, g, rcond=1e-13)[0]
     d_r = u - jnp.einsum("mij,j->mi", U, d_b)
     return d_b, d_r
 

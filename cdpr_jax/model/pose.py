@@ -77,3 +77,26 @@ def attachment_points(
 ) -> Float[Array, "m 3"]:
     """`b_i = p + R B_i` in the base frame, one row per cable."""
     return p + attachments @ R.T
+
+
+def log_rotation(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
+    """The rotation vector `phi` with `exp_rotation(phi) = R` (|phi| < pi; the series near 0)."""
+    s_vec = 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = jnp.sqrt(jnp.dot(s_vec, s_vec))
+    c = 0.5 * (jnp.trace(R) - 1.0)
+    t = jnp.arctan2(s, c)
+    small = s < 1e-8
+    factor = jnp.where(small, 1.0 + t * t / 6.0, t / jnp.where(small, 1.0, s))
+    return factor * s_vec
+
+
+def left_jacobian(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
+    """`J_l(phi)`: `exp([phi + d]x) = exp([J_l d]x) exp([phi]x)` to first order, so that
+    `d(exp([phi]x) v) = -[exp([phi]x) v]x J_l(phi) d` (series below 1e-4 rad)."""
+    t2 = jnp.dot(phi, phi)
+    small = t2 < 1e-8
+    t = jnp.sqrt(jnp.where(small, 1.0, t2))
+    a = jnp.where(small, 0.5 - t2 / 24.0, (1.0 - jnp.cos(t)) / (t * t))
+    b = jnp.where(small, 1.0 / 6.0 - t2 / 120.0, (t - jnp.sin(t)) / (t * t * t))
+    K = skew(phi)
+    return jnp.eye(3) + a * K + b * (K @ K)

@@ -36,7 +36,7 @@ from ..core.solvers import ONE, Dogleg, FixedNewton, Newton, Retry
 from ..core.status import Status, first_failed, retry_wins
 from ..model import pulley as pl
 from ..model.kinematics import forward_kinematics
-from ..model.pose import attachment_points, split_pose
+from ..model.pose import attachment_points, exp_rotation, left_jacobian, log_rotation, skew, split_pose
 from ..model.robot import Robot, concrete, require_point_mass, traced
 from . import jacobian as statics_jacobian
 from .tension_distribution import distribute_tensions
@@ -83,6 +83,8 @@ class DirectGeometry(eqx.Module):
     """Result of `direct_geometry` (forces as in `cdpr_jax.cable.catenary`: useful D -> P, dead C -> K)."""
 
     p: Float[Array, "3"]  # NaN (as every float field but `residual`) where the solve did not converge
+    rotation: Float[Array, "3 3"]  # R, platform to base frame (the identity for the point mass)
+    attachment: Float[Array, "m 3"]  # b_i = p + R B_i (p for the point mass)
     tension: Float[Array, " m"]  # at the sheave exit D (= at K, frictionless)
     tension_platform: Float[Array, " m"]  # at P
     H_u: Float[Array, " m"]
@@ -347,15 +349,36 @@ def _force_scale(robot: Robot):
     return robot.mass * robot.g
 
 
-def _unpack(y, m):
-    P = y[:3]
-    rest = y[3:].reshape(7, m)
-    return P, rest
+def _unpack(robot: Robot, y):
+    """`(q, rest)`: the platform unknowns (`p`, or `(p, phi)` of a rigid body: `robot.pose_size`) and the
+    per-cable ones (7, m)."""
+    k = robot.pose_size
+    return y[:k], y[k:].reshape(7, robot.n_cables)
 
 
-def _cable_state(robot: Robot, P, rest, lengths):
-    """Per-cable residuals and quantities for the unknowns `(beta, h_u, v_u, L_u, h_d, v_d, L_d)`."""
-    require_point_mass(robot, "the direct geometrico-catenary model")
+def _platform(robot: Robot, q):
+    """`(p, R, b)` of the platform unknowns `q`: the point mass `p` (R the identity, every `b_i = p`), or a
+    rigid body's `(p, phi)` with `R = exp([phi]x)` (a rotation vector) and `b_i = p + R B_i`."""
+    if not robot.rigid_body:
+        return q, jnp.eye(3), jnp.broadcast_to(q, (robot.n_cables, 3))
+    p, R = q[:3], exp_rotation(q[3:])
+    return p, R, attachment_points(p, R, robot.attachments)
+
+
+def _balance(robot: Robot, p, R, b, pull):
+    """The platform's balance over `m g`: the forces (acc. Eq. 15), and for a rigid body the moments about
+    `p`, gravity acting at `p + R c`."""
+    F = _force_scale(robot)
+    force = (jnp.sum(pull, axis=0) + robot.weight) / F
+    if not robot.rigid_body:
+        return force
+    moment = jnp.sum(jnp.cross(b - p, pull), axis=0) + jnp.cross(R @ robot.centre_of_mass, robot.weight)
+    return jnp.concatenate([force, moment / F])
+
+
+def _cable_state(robot: Robot, b, rest, lengths):
+    """Per-cable residuals and quantities for the unknowns `(beta, h_u, v_u, L_u, h_d, v_d, L_d)`, cable `i`
+    ending at `b[i]` (the platform point of a point mass, its attachment point on a rigid body)."""
     pul = robot.pulley
     F = _force_scale(robot)
     w = robot.linear_mass * robot.g
@@ -366,8 +389,8 @@ def _cable_state(robot: Robot, P, rest, lengths):
     point = pul.kind == "point"
     no_dead = robot.dead_length == "none"
 
-    def one(A, cz, xp, zp, EA_i, w_i, EAd_i, wd_i, LT, beta, hu, vu, Lu, hd, vd, Ld):
-        Pp, e_rho = pl.cable_plane(A, P)
+    def one(A, b_i, cz, xp, zp, EA_i, w_i, EAd_i, wd_i, LT, beta, hu, vu, Lu, hd, vd, Ld):
+        Pp, e_rho = pl.cable_plane(A, b_i)
         H, _, _ = pl.lever(beta, pul.lever_arm)
         Hu, VuD, Hd, VdC = hu * F, vu * F, hd * F, vd * F
         TuD = jnp.hypot(Hu, VuD)
@@ -421,7 +444,7 @@ def _cable_state(robot: Robot, P, rest, lengths):
         )
         return res, pull, out
 
-    return jax.vmap(one)(robot.exits, Cz, Xp, Zp, EA, w, EA_d, w_d, lengths, *rest)
+    return jax.vmap(one)(robot.exits, b, Cz, Xp, Zp, EA, w, EA_d, w_d, lengths, *rest)
 
 
 def cable_equations(robot: Robot, p: Float[Array, "3"], rest: Float[Array, "7 m"]) -> tuple:
@@ -433,9 +456,10 @@ def cable_equations(robot: Robot, p: Float[Array, "3"], rest: Float[Array, "7 m"
     unstrained length the unknowns make: `L_u + L_d + wrap`, Eq. 11) and the tensions `T_P` at the platform
     and `T_D` at the sheave. The inverse elasto-catenary model (`compensation.compensate`) solves these for
     `rest` at a given `p`; the direct model solves them with the lengths for `p` and `rest`."""
+    require_point_mass(robot, "the inverse elasto-catenary model (compensation)")
     m = robot.n_cables
     _, _, counted = _dead_terms(robot)
-    res, pull, out = _cable_state(robot, p, rest, jnp.zeros(m))
+    res, pull, out = _cable_state(robot, jnp.broadcast_to(p, (m, 3)), rest, jnp.zeros(m))
     balance = (jnp.sum(pull, axis=0) + robot.weight) / _force_scale(robot)
     L_T = rest[3] + counted * rest[6] + out["wrap_len"]
     return balance, res[:, :6], {"L_T": L_T, "T_P": out["TuP"], "T_D": out["TuD"]}
@@ -443,11 +467,10 @@ def cable_equations(robot: Robot, p: Float[Array, "3"], rest: Float[Array, "7 m"
 
 def _residual(y, args):
     robot, lengths = args
-    m = robot.n_cables
-    P, rest = _unpack(y, m)
-    res, pull, _ = _cable_state(robot, P, rest, lengths)
-    balance = (jnp.sum(pull, axis=0) + robot.weight) / _force_scale(robot)
-    return jnp.concatenate([balance, res.reshape(-1)])
+    q, rest = _unpack(robot, y)
+    p, R, b = _platform(robot, q)
+    res, pull, _ = _cable_state(robot, b, rest, lengths)
+    return jnp.concatenate([_balance(robot, p, R, b, pull), res.reshape(-1)])
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -458,47 +481,83 @@ _NX = 7  # per-cable unknowns (beta, h_u, v_u, L_u, h_d, v_d, L_d)
 
 def block_jacobian_forward(
     robot: Robot, y, lengths
-) -> tuple[Float[Array, "3"], Float[Array, "m 7"], BlockArrow]:
+) -> tuple[Float[Array, " k"], Float[Array, "m 7"], BlockArrow]:
     """`(r_b, r, J)`: residual (platform balance `r_b`, per-cable `r`) and block-arrow Jacobian
     (`cdpr_jax.core.block_arrow.BlockArrow`) of the direct model's equations at `y` (one pose), by forward
-    mode
-    in 10 directions.
+    mode in k + 7 directions (k = 3 platform unknowns of a point mass, 6 of a rigid body).
 
-    Cable i's 7 equations and its pull on P depend only on P and its own 7 unknowns, so the directions
-    e_P0..2 and "unknown j of every cable at once" give all blocks: A (m,7,7) = dr_i/dx_i,
-    C (m,7,3) = dr_i/dP, B (m,3,7) = dr_b/dx_i, D (3,3) = dr_b/dP.
+    Cable i's 7 equations and its pull depend only on the platform unknowns and its own 7 unknowns, so the
+    directions e_q0..k-1 and "unknown j of every cable at once" give all blocks: A (m,7,7) = dr_i/dx_i,
+    C (m,7,k) = dr_i/dq, B (m,k,7) = dr_b/dx_i (the pull's and, on a rigid body, its moment's, per cable),
+    D (k,k) = dr_b/dq.
     """
     m = robot.n_cables
+    k = robot.pose_size
     F = _force_scale(robot)
-    P, rest = _unpack(y, m)
+    q, rest = _unpack(robot, y)
 
-    def f(P, rest):
-        res, pull, _ = _cable_state(robot, P, rest, lengths)
-        return res, pull
+    def f(q, rest):
+        p, R, b = _platform(robot, q)
+        res, pull, _ = _cable_state(robot, b, rest, lengths)
+        return res, pull, _balance(robot, p, R, b, pull)
 
-    (res, pull), lin = jax.linearize(f, P, rest)
-    tP = jnp.concatenate([jnp.eye(3), jnp.zeros((_NX, 3))])
-    tR = jnp.concatenate([jnp.zeros((3, _NX, m)), jnp.broadcast_to(jnp.eye(_NX)[:, :, None], (_NX, _NX, m))])
-    dres, dpull = jax.vmap(lin)(tP, tR)  # (10, m, 7), (10, m, 3)
-    r_b = (jnp.sum(pull, 0) + robot.weight) / F
+    (res, pull, r_b), lin = jax.linearize(f, q, rest)
+    tq = jnp.concatenate([jnp.eye(k), jnp.zeros((_NX, k))])
+    tR = jnp.concatenate([jnp.zeros((k, _NX, m)), jnp.broadcast_to(jnp.eye(_NX)[:, :, None], (_NX, _NX, m))])
+    dres, dpull, dbal = jax.vmap(lin)(tq, tR)  # (k+7, m, 7), (k+7, m, 3), (k+7, k)
+    B = jnp.transpose(dpull[k:], (1, 2, 0)) / F  # (m, 3, 7): the pull of cable i in its own unknowns
+    if robot.rigid_body:
+        p, _, b = _platform(robot, q)
+        B = jnp.concatenate([B, jnp.cross((b - p)[:, :, None], B, axis=1)], axis=1)
     J = BlockArrow(
-        A=jnp.transpose(dres[3:], (1, 2, 0)),
-        C=jnp.transpose(dres[:3], (1, 2, 0)),
-        B=jnp.transpose(dpull[3:], (1, 2, 0)) / F,
-        D=jnp.sum(dpull[:3], 1).T / F,
+        A=jnp.transpose(dres[k:], (1, 2, 0)),
+        C=jnp.transpose(dres[:k], (1, 2, 0)),
+        B=B,
+        D=dbal[:k].T,
     )
     return r_b, res, J
 
 
-def block_jacobian(robot: Robot, y, lengths) -> tuple[Float[Array, "3"], Float[Array, "m 7"], BlockArrow]:
+def block_jacobian(robot: Robot, y, lengths) -> tuple[Float[Array, " k"], Float[Array, "m 7"], BlockArrow]:
     """`(r_b, r, J)` of `block_jacobian_forward` (same scaling and layouts) in closed form
     (`cdpr_jax.statics.jacobian`: hand-derived derivatives, elementwise over the cables), equal to it to
-    round-off and several times faster."""
-    P, rest = _unpack(y, robot.n_cables)
+    round-off and several times faster. A rigid body's platform blocks follow from each cable's by the
+    chain rule through `b_i = p + exp([phi]x) B_i` (`_rigid_blocks`)."""
+    q, rest = _unpack(robot, y)
     EA_d, w_d, counted = _dead_terms(robot)
-    return statics_jacobian.block_jacobian(
-        robot, P, rest, lengths, _force_scale(robot), EA_d, w_d, counted, _point_dead_chord(robot)
+    args = (lengths, _force_scale(robot), EA_d, w_d, counted, _point_dead_chord(robot))
+    if not robot.rigid_body:
+        return statics_jacobian.block_jacobian(robot, q, rest, *args)
+    p, R, b = _platform(robot, q)
+    res, A, C, B, pull, dpull = statics_jacobian.block_jacobian(robot, b, rest, *args, parts=True)
+    return _rigid_blocks(robot, q, p, R, b, res, A, C, B, pull, dpull)
+
+
+def _rigid_blocks(robot: Robot, q, p, R, b, res, A, C, B, pull, dpull):
+    """The block arrow of a rigid body from each cable's blocks in its end point `b_i`: with
+    `G_i = db_i/dq = [I, -[R B_i]x J_l(phi)]`, `C_i G_i`; the pull's rows `B_i` and its moment's
+    `[b_i - p]x B_i`; `D` the force and moment balances' derivatives in `q`
+    (`d(r x f) = [r]x df - [f]x dr`, gravity's moment `(R c) x w`). All over `F = m g`, as `_balance`."""
+    F = _force_scale(robot)
+    r = b - p  # R B_i
+    Jl = left_jacobian(q[3:])
+    rot = -jnp.einsum("mij,jk->mik", jax.vmap(skew)(r), Jl)  # d r_i / d phi (m, 3, 3)
+    G = jnp.concatenate([jnp.broadcast_to(jnp.eye(3), rot.shape), rot], axis=2)  # (m, 3, 6)
+    Sr, Sf = jax.vmap(skew)(r), jax.vmap(skew)(pull)
+    dforce = jnp.einsum("mij,mjk->ik", dpull, G)
+    dmoment = (jnp.einsum("mij,mjk,mkl->il", Sr, dpull, G)
+               - jnp.einsum("mij,mjk->ik", Sf, jnp.concatenate([jnp.zeros_like(rot), rot], axis=2)))
+    c = R @ robot.centre_of_mass
+    dc = jnp.concatenate([jnp.zeros((3, 3)), -skew(c) @ Jl], axis=1)
+    dmoment = dmoment - skew(robot.weight / F) @ dc
+    r_b = _balance(robot, p, R, b, pull * F)
+    J = BlockArrow(
+        A=A,
+        C=jnp.einsum("mij,mjk->mik", C, G),
+        B=jnp.concatenate([B, jnp.einsum("mij,mjk->mik", Sr, B)], axis=1),
+        D=jnp.concatenate([dforce, dmoment], axis=0),
     )
+    return r_b, res, J
 
 
 def residual(robot: Robot, y, lengths) -> Float[Array, " n"]:
@@ -522,7 +581,10 @@ PIVOTS_NO_DEAD = ((5, 0), (2, 4), (3, 5), (4, 6), (0, 1), (6, 3), (1, 2))
 
 def newton_pivots(robot: Robot):
     """The fixed pivot order of the Newton step for `robot`'s structure, or None (LAPACK's partial pivoting:
-    point pulleys with a dead segment, whose chord `C_i -> A_i` may lie at any angle)."""
+    point pulleys with a dead segment, whose chord `C_i -> A_i` may lie at any angle; a rigid body, whose
+    6 x 6 Schur complement `block_arrow.factor` does not write out)."""
+    if robot.rigid_body:
+        return None
     if robot.pulley.kind == "universal":
         return PIVOTS
     return PIVOTS_NO_DEAD if robot.dead_length == "none" else None
@@ -590,11 +652,12 @@ class WarmStart(eqx.Module):
     H_d: Float[Array, " m"]
     V_dC: Float[Array, " m"]
     dead_length: Float[Array, " m"]
+    rotation: Float[Array, "3 3"] | None = None  # a rigid body's orientation R (None: the point mass)
 
 
 def warm_start(d: DirectGeometry) -> WarmStart:
     """The unknowns of `d` alone, to start the solve of a nearby problem (other moduli, mass, ...)."""
-    return WarmStart(d.p, d.beta, d.H_u, d.V_uD, d.useful_length, d.H_d, d.V_dC, d.dead_length)
+    return WarmStart(d.p, d.beta, d.H_u, d.V_uD, d.useful_length, d.H_d, d.V_dC, d.dead_length, d.rotation)
 
 
 def rigid_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
@@ -615,7 +678,8 @@ def rigid_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
     VdC = T * t_K[:, 1] - w_d * Ld
     if robot.pulley.kind == "point" and robot.dead_length == "none":
         Hd, VdC, Ld = jnp.zeros_like(Hd), jnp.zeros_like(VdC), jnp.zeros_like(Ld)
-    return WarmStart(inv.p, inv.beta, T * inv.t_useful[:, 0], T * inv.t_useful[:, 1], Lu, Hd, VdC, Ld)
+    return WarmStart(inv.p, inv.beta, T * inv.t_useful[:, 0], T * inv.t_useful[:, 1], Lu, Hd, VdC, Ld,
+                     inv.rotation if robot.rigid_body else None)
 
 
 def elastic_prediction(
@@ -668,7 +732,10 @@ def elastic_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
     Returns:
 
     - `WarmStart`: the start of the direct model's unknowns (position, end forces, unstrained segment
-      lengths), for `direct_geometry(..., guess=)` or `initial_unknowns`."""
+      lengths), for `direct_geometry(..., guess=)` or `initial_unknowns`. A rigid body starts from
+      `rigid_start` (the prediction is the point mass's)."""
+    if robot.rigid_body:
+        return rigid_start(robot, inv)
     p, T = elastic_prediction(robot, inv)
     base = rigid_start(robot, inv)
     d = p - inv.exit
@@ -700,7 +767,13 @@ def initial_unknowns(robot: Robot, guess: InverseGeometry | DirectGeometry | War
     guess = as_warm_start(robot, guess)
     F = _force_scale(robot)
     rest = [guess.beta, guess.H_u / F, guess.V_uD / F, guess.useful_length, guess.H_d / F, guess.V_dC / F]
-    return jnp.concatenate([guess.p, jnp.stack([*rest, guess.dead_length]).reshape(-1)])
+    q = guess.p
+    if robot.rigid_body:
+        if guess.rotation is None:
+            raise ValueError("guess: a rigid-body platform starts from an orientation (an InverseGeometry, a "
+                             "DirectGeometry or a WarmStart with its rotation)")
+        q = jnp.concatenate([q, log_rotation(guess.rotation)])
+    return jnp.concatenate([q, jnp.stack([*rest, guess.dead_length]).reshape(-1)])
 
 
 def rigid_guess(robot: Robot, lengths: ArrayLike, *, sweeps: int = 4) -> InverseGeometry:
@@ -821,8 +894,9 @@ def equilibrium(
 ) -> DirectGeometry:
     """The `DirectGeometry` (forces, angles, pulley loads, checks and status) at the unknowns `y`."""
     m = robot.n_cables
-    P, rest = _unpack(y, m)
-    _, _, out = _cable_state(robot, P, rest, lengths)
+    q, rest = _unpack(robot, y)
+    P, R, b = _platform(robot, q)
+    _, _, out = _cable_state(robot, b, rest, lengths)
     residual = jax.lax.stop_gradient(jnp.max(jnp.abs(_residual(y, (robot, lengths)))))
     # a solve that stalls on round-off (very stiff cables make the step criterion unreachable) with the
     # equations met to 1e-12 (m, m g) counts as converged
@@ -855,6 +929,8 @@ def equilibrium(
     inside = _in_frame(robot, P)
     d = DirectGeometry(
         p=P,
+        rotation=R,
+        attachment=b,
         tension=out["TuD"],
         tension_platform=out["TuP"],
         H_u=out["Hu"],
@@ -958,6 +1034,9 @@ def direct_geometry(
       `ok`) before using `p`.
     """
     lengths = check_lengths(robot, lengths)
+    if guess is None and robot.rigid_body:
+        raise ValueError("guess: the direct model of a rigid-body platform needs a start, e.g. "
+                         "inverse_geometry(robot, pose) at the expected pose")
     if not isinstance(solver, Solver):
         raise TypeError(f"solver: expected Newton, FixedNewton, Dogleg or Retry, got {solver!r}")
     if budget is None and not traced((robot, lengths, E, guess)):  # concrete: compiled stages

@@ -63,13 +63,17 @@ def block_jacobian(
     w_d: _M,
     counted: float,
     dead_chord: tuple[_M, _M],
+    parts: bool = False,
 ) -> tuple[Float[Array, "3"], Float[Array, "m 7"], BlockArrow]:
     """`(r_b, r, J)` of `statics.block_jacobian_forward` in closed form: platform balance over `F = m g`,
     the per-cable residuals (rows `useful X, Z; dead X, Z, T_dK - T_uD; moment; length`) at the scaled
     unknowns `rest` (rows `beta, h_u, v_u, L_u, h_d, v_d, L_d`) and the block-arrow Jacobian.
 
     `EA_d, w_d, counted` are the dead segments' terms of the robot's dead-length model and `dead_chord` the
-    fixed dead span `(X, Z)` of point pulleys (`statics.block_jacobian` passes them)."""
+    fixed dead span `(X, Z)` of point pulleys (`statics.block_jacobian` passes them). `P` may be one point
+    (3,) or one end point per cable (m, 3) (a rigid body's attachment points); `parts`: return instead
+    `(res, A, C, B, pull, dpull)`, the per-cable blocks, each cable's pull over `F` (m, 3) and its
+    derivative in the cable's end point (m, 3, 3), for the rigid body's platform blocks."""
     pul = robot.pulley
     point = pul.kind == "point"
     no_dead = robot.dead_length == "none"
@@ -82,11 +86,12 @@ def block_jacobian(
 
     # cable plane through A_i and P
     A = robot.exits
-    dx, dy = P[0] - A[:, 0], P[1] - A[:, 1]
+    P = jnp.broadcast_to(P, A.shape)
+    dx, dy = P[:, 0] - A[:, 0], P[:, 1] - A[:, 1]
     rho = jnp.sqrt(dx * dx + dy * dy)
     rho_s = jnp.where(rho > 0, rho, 1.0)
     ex, ey = dx / rho_s, dy / rho_s
-    zP = P[2] - A[:, 2]
+    zP = P[:, 2] - A[:, 2]
 
     # lever arm: sheave centre H and dH / dbeta
     cb, sb = jnp.cos(beta), jnp.sin(beta)
@@ -193,6 +198,11 @@ def block_jacobian(
     Bblk = _stack_rows(B_rows)  # (m, 3, 7)
     # d e_rho / d P_xy = (I - e e^T) / rho, times -H_u / F
     k = -hu / rho_s
+    if parts:
+        pull = jnp.stack([-Hu * ex, -Hu * ey, -VuP], -1) / F
+        dpull = _stack_rows([(k * (1 - ex * ex), -k * ex * ey, zero), (-k * ex * ey, k * (1 - ey * ey), zero),
+                             (zero, zero, zero)])
+        return res, Ablk, Cblk, Bblk, pull, dpull
     Dxy = jnp.stack([
         jnp.stack([jnp.sum(k * (1 - ex * ex)), jnp.sum(-k * ex * ey)]),
         jnp.stack([jnp.sum(-k * ex * ey), jnp.sum(k * (1 - ey * ey))]),
