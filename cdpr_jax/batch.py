@@ -95,7 +95,7 @@ def _rigid_start_fn():
 
 def rigid_start_batch(robot: Robot, inv: InverseGeometry, *, cap: int = SMALL, sharding="auto") -> WarmStart:
     """`statics.rigid_start` of every row of `inv` for `robot`'s moduli (host arrays)."""
-    return map_rows(_rigid_start_fn(), robot.for_programs(), inv, cap=cap, sharding=sharding)
+    return map_rows(_rigid_start_fn(), robot.for_programs(rigid_body=True), inv, cap=cap, sharding=sharding)
 
 
 def _direct_program(solver):
@@ -207,8 +207,8 @@ def direct_batch_counted(
         raise ValueError(f"E: expected a shape that broadcasts to (rows, cables) = {(n, m)}, got "
                          f"{np.shape(E)}") from None
     rows = {"lengths": lengths, "E": E, "guess": guess}
-    return solve_rows_counted(_direct_fn, robot.for_programs(), rows, strategy=strategy, cap=cap,
-                              sharding=sharding)
+    return solve_rows_counted(_direct_fn, robot.for_programs(rigid_body=True), rows, strategy=strategy,
+                              cap=cap, sharding=sharding)
 
 
 EVALUATE = Retry(Newton(), None)

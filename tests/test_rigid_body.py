@@ -306,3 +306,33 @@ def test_direct_model_gradients_match_finite_differences(box8, am15):
         fd = (np.asarray(f(E0 + e)) - np.asarray(f(E0 - e))) / (2 * h)
         np.testing.assert_allclose(J[:, i], fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
         assert np.abs(fd).max() > 0
+
+
+@pytest.mark.parametrize("dead", ["elastic", "rigid"])
+def test_cli_statics_of_a_rigid_body_matches_the_numpy_reference(box8, am15, dead, tmp_path, capsys):
+    """`cdpr-jax statics --robot R.toml --at x,y,z,roll,pitch,yaw --dead-length D --json`: `dp_n_mm` and
+    `dtheta_n_deg` against the independent numpy model (relative 1e-6), both dead-length readings; the
+    wrong number of pose values is a one-line error."""
+    import json
+
+    from cdpr_jax.cli import main
+    from cdpr_jax.model.pose import angle_between, rotation_matrix
+
+    robot = _universal(box8, am15)
+    path = cj.write_robot(tmp_path / "box8u.toml", robot)
+    pose = POSES[1]
+    assert main(["statics", "--robot", str(path), "--at", ",".join(map(str, pose)), "--dead-length", dead,
+                 "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    ref = _numpy_reference()
+    par = ref.params_from_robot(robot, dead_length=dead)
+    ig = ref.inverse_geometry_np(par, pose)
+    rf = ref.direct_geometry_np(par, ig["L_T"], par["E"], ig)
+    assert rf["success"]
+    dp = 1e3 * np.linalg.norm(rf["p"] - pose[:3])
+    dth = np.degrees(float(angle_between(rotation_matrix(pose[3:]), rf["R"])))
+    assert rep["dp_n_mm"]["norm"] == pytest.approx(dp, rel=1e-6)
+    assert rep["dtheta_n_deg"] == pytest.approx(dth, rel=1e-6)
+    assert main(["statics", "--robot", str(path), "--at", "0,0,2"]) == 2
+    err = capsys.readouterr().err
+    assert "--at: expected 6 numbers x,y,z,roll,pitch,yaw" in err

@@ -55,6 +55,20 @@ def parse_floats(text: str, name: str, n: int | tuple[int, ...] | None = None) -
     return vals
 
 
+def parse_pose(robot: Robot, text: str, name: str = "--at") -> list[float]:
+    """`--at`: `x,y,z` for a point-mass robot, `x,y,z,roll,pitch,yaw` (m, degrees) for a rigid body; any
+    other count is an error naming the robot's kind; the position inside the frame."""
+    want = robot.pose_size
+    vals = parse_floats(text, name)
+    if len(vals) != want:
+        kind = ("x,y,z,roll,pitch,yaw (m, degrees): a rigid-body platform" if robot.rigid_body else
+                "x,y,z (m): a point-mass platform")
+        raise ValueError(f"{name}: expected {want} numbers {kind} for robot {robot.name!r}, got "
+                         f"{len(vals)} in {text!r}")
+    check_inside(robot, vals[:3], name)
+    return vals
+
+
 def robot_from_args(args) -> tuple[RobotSpec, Robot, np.ndarray | None]:
     """The robot with the `--dead-length` override and the `--E` moduli (validated)."""
     from ..model.robot_file import load_robot

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core import status
-from .common import check, check_inside, json_text, parse_floats, report_failures, robot_from_args
+from .common import check, json_text, parse_pose, report_failures, robot_from_args
 from .options import statics_args
 
 if TYPE_CHECKING:
@@ -30,7 +30,9 @@ HELP = "inverse and direct geometrico-catenary models at one pose"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of `cdpr-jax statics` (no JAX: `--help` does not import it)."""
     statics_args(p)
-    p.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    p.add_argument("--at", required=True, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
+                   help="desired platform pose p_ini: x,y,z (m) for a point mass, x,y,z,roll,pitch,yaw (m, "
+                        "degrees, R = Rz Ry Rx) for a rigid-body platform")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
@@ -60,7 +62,8 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     E_b = None if E is None else np.asarray(E, dtype=float)[None]
     dg_b = direct_batch(robot, inv_b.lengths, E_b, inv_b)
     inv, dg = first(inv_b), first(dg_b)
-    dp = 1e3 * (np.asarray(dg.p) - np.asarray(p_ini, dtype=float))  # NaN where the solve failed
+    pose = np.asarray(p_ini, dtype=float)
+    dp = 1e3 * (np.asarray(dg.p) - pose[:3])  # NaN where the solve failed
     checks = [
         check("inverse model at p_ini (not accessible)", inv.status, warn=False),
         check("direct model", dg.status),
@@ -91,14 +94,24 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
             "status": status.name(dg.status),
         },
         "dp_n_mm": {"vector": dp.tolist(), "norm": float(np.linalg.norm(dp))},
+        **(_orientation(pose, dg) if robot.rigid_body else {}),
         "failed_checks": [c for c in checks if c is not None],
     }
 
 
+def _orientation(pose, dg) -> dict:
+    """A rigid body's orientation at the direct model's pose and its error `dtheta_n`, the angle of
+    `R_d^T R` (degrees)."""
+    from ..model.pose import angle_between, roll_pitch_yaw, rotation_matrix
+
+    R = np.asarray(dg.rotation)
+    return {"rpy_deg": np.asarray(roll_pitch_yaw(R)).tolist(),
+            "dtheta_n_deg": float(np.degrees(angle_between(rotation_matrix(pose[3:]), R)))}
+
+
 def handle(args) -> int:
     _, robot, E = robot_from_args(args)
-    p_ini = parse_floats(args.at, "--at", 3)
-    check_inside(robot, p_ini)
+    p_ini = parse_pose(robot, args.at)
     rep = statics_report(robot, p_ini, E)
     if args.json:
         print(json_text(rep))
@@ -122,4 +135,7 @@ def handle(args) -> int:
         print(f"p           {f(dg['p_m'], 6)} m   status {dg['status']} ({dg['iterations']} Newton steps)")
         d = rep["dp_n_mm"]
         print(f"dp_n_mm     {f(d['vector'])}   norm {d['norm']:.3f}")
+        if "dtheta_n_deg" in rep:
+            print(f"orientation {f(rep['rpy_deg'], 4)} deg (roll, pitch, yaw)   dtheta_n "
+                  f"{rep['dtheta_n_deg']:.4f} deg")
     return report_failures(rep["failed_checks"], args.strict)
