@@ -114,7 +114,7 @@ def _direct_fn(solver):
     return lambda robot, rows: _direct_program(template.for_rows(n_rows(rows)))((robot, budget), rows)
 
 
-def _evaluate_fn(solver, grad: bool = True):
+def _evaluate_fn(solver, grad: bool = True, quantity: str = "position"):
     """`fn((robot, box), rows)`: the evaluate program of `solver`. It keeps the fixed-order elimination
     whatever the call size (no `for_rows`): a search calls it ~30 times per pose (its stages, the Adam
     steps), so its run time outweighs its compile. Measured on 2 cores: with LAPACK in its 256-row calls
@@ -124,9 +124,10 @@ def _evaluate_fn(solver, grad: bool = True):
     def one(args, row):
         robot, box = args
         return unc.evaluate(robot, box, row["lengths"], row["warm"], row["p_ref"], row["u"], row["w"],
-                            solver=solver, grad=grad)
+                            solver=solver, grad=grad, quantity=quantity)
 
-    return program("evaluate", lambda: jax.jit(_rowwise(one)), static=(solver, grad))
+    static = (solver, grad) if quantity == "position" else (solver, grad, quantity)
+    return program("evaluate", lambda: jax.jit(_rowwise(one)), static=static)
 
 
 def inverse_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, sharding="auto") -> InverseGeometry:
@@ -226,6 +227,7 @@ def evaluate_batch(
     sharding="auto",
     grad: bool = True,
     retry_grad: bool = False,
+    quantity: str = "position",
 ) -> unc.Evaluation:
     """`uncertainty.evaluate` over rows `{"lengths" (n, m), "warm" (WarmStart, n), "p_ref" (n, 3),
     "u" (n, k), "w" (n, 4)}` (host arrays out). The fast pass computes gradients when `grad`; the robust
@@ -248,6 +250,8 @@ def evaluate_batch(
       `NamedSharding`.
     - `grad`: compute the gradient in `u` in the fast pass (default True).
     - `retry_grad`: compute it in the retry passes too (default False).
+    - `quantity`: `"position"` (default) or `"orientation"` (a rigid body: `p_ref` rows are rotation
+      vectors; see `uncertainty.evaluate`).
 
     Returns:
 
@@ -262,9 +266,10 @@ def evaluate_batch(
     fast_grad = grad or small
 
     def make(solver):
-        return _evaluate_fn(solver, fast_grad if solver == strategy.fast else retry_grad)
+        return _evaluate_fn(solver, fast_grad if solver == strategy.fast else retry_grad, quantity)
 
-    out = solve_rows(make, (robot.for_programs(), box), rows, strategy=strategy, cap=cap, sharding=sharding)
+    out = solve_rows(make, (robot.for_programs(rigid_body=True), box), rows, strategy=strategy, cap=cap,
+                     sharding=sharding)
     if fast_grad and not grad:
         out = dataclasses.replace(out, grad=np.zeros_like(np.asarray(out.grad)))
     return out

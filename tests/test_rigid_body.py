@@ -336,3 +336,42 @@ def test_cli_statics_of_a_rigid_body_matches_the_numpy_reference(box8, am15, dea
     assert main(["statics", "--robot", str(path), "--at", "0,0,2"]) == 2
     err = capsys.readouterr().err
     assert "--at: expected 6 numbers x,y,z,roll,pitch,yaw" in err
+
+
+def test_cli_worst_case_of_a_rigid_body_matches_the_numpy_reference(box8, am15, tmp_path, capsys):
+    """`cdpr-jax worst-case --robot R.toml --at x,y,z,roll,pitch,yaw --json` with the default box
+    `E_nom x [0.7, 1.3]`: `dp_max_mm`, `dtheta_max_deg` and `delta_p_mm` against the independent numpy
+    model at the box's 256 vertices (the worst cases lie at vertices here: the search's own certificate
+    agrees), to a relative 1e-6; `dp_n_mm` and `dtheta_n_deg` at the nominal moduli."""
+    import itertools
+    import json
+
+    from cdpr_jax.cli import main
+    from cdpr_jax.model.pose import angle_between, rotation_matrix
+
+    robot = _universal(box8, am15)
+    path = cj.write_robot(tmp_path / "box8u.toml", robot)
+    pose = POSES[1]
+    assert main(["worst-case", "--robot", str(path), "--at", ",".join(map(str, pose)), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    ref = _numpy_reference()
+    par = ref.params_from_robot(robot)
+    ig = ref.inverse_geometry_np(par, pose)
+    R_d = rotation_matrix(pose[3:])
+
+    def solve(E):
+        rf = ref.direct_geometry_np(par, ig["L_T"], E, ig)
+        assert rf["success"]
+        return rf["p"], float(angle_between(R_d, rf["R"]))
+
+    E0 = par["E"]
+    p_n, th_n = solve(E0)
+    V = [solve(E0 * np.array(s)) for s in itertools.product((0.7, 1.3), repeat=8)]
+    dp = np.array([np.linalg.norm(p - pose[:3]) for p, _ in V])
+    th = np.array([t for _, t in V])
+    assert rep["dp_n_mm"] == pytest.approx(1e3 * np.linalg.norm(p_n - pose[:3]), rel=1e-6)
+    assert rep["dtheta_n_deg"] == pytest.approx(np.degrees(th_n), rel=1e-6)
+    assert rep["dp_max_mm"] == pytest.approx(1e3 * dp.max(), rel=1e-6)
+    assert rep["dtheta_max_deg"] == pytest.approx(np.degrees(th.max()), rel=1e-6)
+    assert rep["delta_p_mm"] == pytest.approx(1e3 * np.linalg.norm(V[int(np.argmax(dp))][0] - p_n), rel=1e-6)
+    assert rep["status"] in ("converged", "outside_frame") and not rep["search_problems_orientation"]

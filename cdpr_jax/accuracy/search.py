@@ -116,6 +116,7 @@ class _Context(eqx.Module):
     W: np.ndarray
     settings: SearchSettings = eqx.field(static=True)
     sharding: object = eqx.field(static=True)
+    quantity: str = eqx.field(static=True, default="position")
 
     def evaluate(self, pose: np.ndarray, U: np.ndarray, W: np.ndarray | None = None, *,
                  grad: bool = True) -> unc.Evaluation:
@@ -131,7 +132,7 @@ class _Context(eqx.Module):
         strategy = Retry(self.settings.solver, None)
         return in_stage_calls(
             lambda part, cap: evaluate_batch(self.robot, self.box, part, strategy=strategy, cap=cap,
-                                             sharding=self.sharding, grad=grad),
+                                             sharding=self.sharding, grad=grad, quantity=self.quantity),
             rows, self.settings)
 
 
@@ -179,6 +180,8 @@ def solve_at(
     settings: SearchSettings = DEFAULT,
     sharding="auto",
     grad: bool = True,
+    p_ref=None,
+    quantity: str = "position",
 ) -> unc.Evaluation:
     """The direct model at normalised parameters `u` (`(k,)`, the same for every pose of `inv`, host
     arrays) from the inverse model's rigid start, by `strategy` (Newton, then Dogleg where it failed),
@@ -190,12 +193,13 @@ def solve_at(
     rows = {
         "lengths": np.asarray(inv.lengths),
         "warm": rigid_start_batch(robot_u, inv, sharding=sharding),
-        "p_ref": np.asarray(inv.p),
+        "p_ref": np.asarray(inv.p) if p_ref is None else np.asarray(p_ref, dtype=float).reshape(n, 3),
         "u": np.tile(u, (n, 1)),
         "w": np.tile(np.asarray(unc.objective_weights()), (n, 1)),
     }
     def run(part, c):
-        return evaluate_batch(robot, box, part, strategy=strategy, cap=c, sharding=sharding, grad=grad)
+        return evaluate_batch(robot, box, part, strategy=strategy, cap=c, sharding=sharding, grad=grad,
+                              quantity=quantity)
 
     return run(rows, cap) if cap else in_stage_calls(run, rows, settings)
 
@@ -210,7 +214,14 @@ def nominal_solve(robot: Robot, box: unc.Box, inv: InverseGeometry, **kw) -> unc
         return solve_at(robot, box, inv, u, **kw)
     d = direct_batch(robot, np.asarray(inv.lengths), None, inv, strategy=ROBUST)
     n = len(np.asarray(inv.lengths))
-    return unc.Evaluation(np.zeros(n), np.zeros((n, box.size)), d.p, d.status, warm_start(d))
+    q = np.asarray(d.p)
+    if kw.get("quantity") == "orientation":  # as `uncertainty.evaluate` reports it: p_ref + log(R_ref^T R)
+        from ..model.pose import exp_rotation, log_rotation
+
+        ref = np.asarray(kw["p_ref"], dtype=float).reshape(n, 3)
+        q = ref + np.stack([np.asarray(log_rotation(exp_rotation(r).T @ R))
+                            for r, R in zip(ref, np.asarray(d.rotation), strict=True)])
+    return unc.Evaluation(np.zeros(n), np.zeros((n, box.size)), q, d.status, warm_start(d))
 
 
 def stage_cap(settings: SearchSettings = DEFAULT) -> int:
@@ -246,9 +257,11 @@ def worst_case_batch(
     *,
     settings: SearchSettings = DEFAULT,
     sharding="auto",
+    quantity: str = "position",
 ) -> WorstCase:
     """The worst-case search over the box at every pose of `inv`, maximising `w . (|d|, d)` with
-    `d = p - p_ref`.
+    `d = p - p_ref` (`quantity="orientation"`, a rigid body: `d = log(R_ref^T R)`, `p_ref` the reference
+    rotation vectors; `p_star` is then `p_ref + d` at the maximiser, `uncertainty.evaluate`).
 
     Parameters:
 
@@ -289,7 +302,7 @@ def worst_case_batch(
     centre = np.full(k, 0.5)
     d_c = solve_at(robot, box, inv, centre, strategy=S.centre, settings=S, sharding=sharding, grad=False)
     n_failed = failed(d_c.status).astype(np.int64)
-    ctx = _Context(robot, box, np.asarray(inv.lengths), d_c.warm, p_ref, W, S, sharding)
+    ctx = _Context(robot, box, np.asarray(inv.lengths), d_c.warm, p_ref, W, S, sharding, quantity)
 
     # 1. linearisation at the centre: row c of J = gradient of (p - p_ref)_c
     lin = ctx.evaluate(np.repeat(poses, 3), np.tile(centre, (3 * n, 1)),
@@ -430,6 +443,7 @@ def positions(
     *,
     strategy: Retry = ROBUST,
     cap: int | None = None,
+    quantity: str = "position",
 ) -> tuple[np.ndarray, np.ndarray]:
     """`(p, status)` of the direct model at every row of normalised parameters `U` for one pose (its
     `lengths`, a warm start `warm`: e.g. `WorstCase.centre` or the inverse model), through the search's
@@ -447,14 +461,17 @@ def positions(
         "u": U,
         "w": np.tile(np.asarray(unc.objective_weights()), (r, 1)),
     }
-    ev = evaluate_batch(robot, box, rows, strategy=strategy, cap=cap or stage_cap())
+    ev = evaluate_batch(robot, box, rows, strategy=strategy, cap=cap or stage_cap(), quantity=quantity)
     return ev.p, ev.status
 
 
-def vertex_values(robot: Robot, box: unc.Box, lengths, warm, p_ref, *, component=None, sign=1.0):
-    """Objective at every vertex of the box (exhaustive): `(values, positions, status)`."""
+def vertex_values(robot: Robot, box: unc.Box, lengths, warm, p_ref, *, component=None, sign=1.0,
+                  quantity: str = "position"):
+    """Objective at every vertex of the box (exhaustive): `(values, positions, status)` (`quantity`:
+    `"orientation"` for a rigid body's orientation error, `p_ref` its reference rotation vector)."""
     w = np.asarray(unc.objective_weights(component, sign))
-    p, st = positions(robot, box, unc.vertices(box.size), lengths, warm)
+    p, st = positions(robot, box, unc.vertices(box.size), lengths, warm,
+                      p_ref if quantity == "orientation" else None, quantity=quantity)
     d = p - np.asarray(p_ref, dtype=float)
     return w[0] * np.linalg.norm(d, axis=-1) + d @ w[1:], p, st
 
@@ -510,9 +527,14 @@ def pose_accuracy(
       points); `search_problems` (why this is no worst case, `search_problems`) and `status`
       (`NOT_CONVERGED` where there are search problems, else `status_star`).
     """
-    p_ini = np.asarray(p_ini, dtype=float).reshape(3)
-    log.info("pose %s: inverse model and nominal direct model", p_ini.tolist())
-    inv = inverse_batch(robot, p_ini[None])
+    pose = np.asarray(p_ini, dtype=float).reshape(-1)
+    if pose.shape != (robot.pose_size,):
+        raise ValueError(f"p_ini: expected {robot.pose_size} numbers (a "
+                         f"{'rigid-body pose x, y, z, roll, pitch, yaw' if robot.rigid_body else 'position'}"
+                         f"), got {pose.shape[0]}")
+    p_ini = pose[:3]
+    log.info("pose %s: inverse model and nominal direct model", pose.tolist())
+    inv = inverse_batch(robot, pose[None])
     if lengths is not None:
         lengths = np.asarray(lengths, dtype=float).reshape(1, -1)
         if lengths.shape != np.shape(inv.lengths):
@@ -556,7 +578,46 @@ def pose_accuracy(
         out["vertex_max"] = float(np.max(vals[vok])) if vok.any() else float("nan")
         out["gap"] = out["vertex_max"] - out["dp_max"]
     out["search_problems"] = search_problems(robot, box, out)
-    out["status"] = int(Status.NOT_CONVERGED) if out["search_problems"] else out["status_star"]
+    if robot.rigid_body:
+        out |= _orientation_accuracy(robot, box, pose, inv, wc, settings, certificate)
+    problems = out["search_problems"] + out.get("search_problems_orientation", [])
+    out["status"] = int(Status.NOT_CONVERGED) if problems else out["status_star"]
+    return out
+
+
+def _orientation_accuracy(robot: Robot, box: unc.Box, pose, inv, wc, settings, certificate) -> dict:
+    """A rigid body's orientation errors at `pose`: `dtheta_n` (the nominal robot's, rad), `dtheta_max`
+    (the worst case over the box of the angle of `R_d^T R`, the same search as `dp_max` on the
+    orientation error vector), its maximiser `theta_star_orientation`, and with the certificate
+    `vertex_max_orientation` and `gap_orientation`; `search_problems_orientation` as `search_problems`."""
+    from ..model.pose import log_rotation, rotation_matrix
+
+    ref = np.asarray(log_rotation(rotation_matrix(pose[3:])))[None]
+    one = lambda tree: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], tree)  # noqa: E731
+    d_n = one(nominal_solve(robot, box, inv, p_ref=ref, quantity="orientation"))
+    wo = one(worst_case_batch(robot, box, inv, ref, settings=settings, quantity="orientation"))
+    out = {
+        "dtheta_n": float(np.linalg.norm(np.asarray(d_n.p) - ref[0])),
+        "dtheta_max": float(wo.value),
+        "theta_star_orientation": {k: np.asarray(v) for k, v in box.from_unit(wo.u_star).items()},
+        "status_star_orientation": int(wo.status),
+        "n_failed_orientation": int(wo.n_failed),
+    }
+    problems = []
+    if not np.isfinite(out["dtheta_max"]):
+        problems.append("no solve of the orientation search converged "
+                        f"({out['n_failed_orientation']} failed)")
+    if certificate and box.size <= unc.SCREEN_MAX_PARAMS:
+        vals, _, st = vertex_values(robot, box, np.asarray(inv.lengths)[0], wc.centre, ref[0],
+                                    quantity="orientation")
+        ok = ~failed(st)
+        vmax = float(np.max(vals[ok])) if ok.any() else float("nan")
+        out["vertex_max_orientation"] = vmax
+        out["gap_orientation"] = vmax - out["dtheta_max"]
+        if np.isfinite(vmax) and out["dtheta_max"] < vmax - (SEARCH_RTOL * vmax + 1e-9):
+            problems.append(f"the orientation search's maximum {np.degrees(out['dtheta_max']):.4g} deg is "
+                            f"below its own vertex check {np.degrees(vmax):.4g} deg")
+    out["search_problems_orientation"] = problems
     return out
 
 

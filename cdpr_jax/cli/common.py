@@ -113,8 +113,7 @@ def pose_robot_box(args):
     _, robot, E = robot_from_args(args)
     if E is not None:
         robot = robot.with_modulus(E)
-    p = np.asarray(parse_floats(args.at, "--at", 3))
-    check_inside(robot, p)
+    p = np.asarray(parse_pose(robot, args.at))
     return robot, p, box_from_args(robot, args)
 
 

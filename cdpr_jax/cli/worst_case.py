@@ -25,7 +25,9 @@ HELP = "worst-case error Delta p_max over a modulus box at one pose"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of `cdpr-jax worst-case` (no JAX: `--help` does not import it)."""
     statics_args(p)
-    p.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_ini (m)")
+    p.add_argument("--at", required=True, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
+                   help="desired platform pose p_ini: x,y,z (m) for a point mass, x,y,z,roll,pitch,yaw (m, "
+                        "degrees, R = Rz Ry Rx) for a rigid-body platform")
     modulus_box_args(p)
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
@@ -72,7 +74,21 @@ def handle(args) -> int:
         check("nominal direct model", r["dgm_status_nominal"]),
         check("direct model at the worst-case moduli", r["status_star"]),
     ]
-    checks += [problem("worst-case search", text) for text in r["search_problems"]]
+    if robot.rigid_body:
+        deg = np.degrees
+        rep |= {
+            "dtheta_n_deg": float(deg(r["dtheta_n"])),
+            "dtheta_max_deg": _finite(deg(r["dtheta_max"])),
+            "vertex_max_orientation_deg": (float(deg(r["vertex_max_orientation"]))
+                                           if "vertex_max_orientation" in r else None),
+            "E_star_orientation_pa": np.asarray(r["theta_star_orientation"]["E"]).tolist(),
+            "failed_solves_orientation": r["n_failed_orientation"],
+            "search_problems_orientation": r["search_problems_orientation"],
+        }
+        checks.append(check("direct model at the orientation's worst-case moduli",
+                            r["status_star_orientation"]))
+    checks += [problem("worst-case search", text)
+               for text in r["search_problems"] + r.get("search_problems_orientation", [])]
     if r["n_failed"] and not r["search_problems"]:
         checks.append(problem("worst-case search", f"{r['n_failed']} of its solves did not converge (never "
                               "taken as the maximum; the vertex check agrees)", severity="warning"))
@@ -98,6 +114,10 @@ def handle(args) -> int:
             f"max |delta p| over Omega {rep['delta_p_max_mm']:.3f}"
         )
         print(f"E_star_pa   {', '.join(f'{e:.4g}' for e in rep['E_star_pa'])}")
+        if "dtheta_max_deg" in rep:
+            vm = rep["vertex_max_orientation_deg"]
+            print(f"dtheta_max  {rep['dtheta_max_deg']:.4f} deg" + (f"  (vertex max {vm:.4f})" if vm else "")
+                  + f"   dtheta_n {rep['dtheta_n_deg']:.4f} deg")
         print(
             f"omega_volume_m3 {rep['omega_volume_m3']:.4e}   iterations {rep['iterations']}   "
             f"failed solves {rep['failed_solves']}   status {rep['status']}"

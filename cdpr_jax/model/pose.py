@@ -82,7 +82,8 @@ def attachment_points(
 def log_rotation(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
     """The rotation vector `phi` with `exp_rotation(phi) = R` (|phi| < pi; the series near 0)."""
     s_vec = 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    s = jnp.sqrt(jnp.dot(s_vec, s_vec))
+    ss = jnp.dot(s_vec, s_vec)
+    s = jnp.sqrt(jnp.where(ss > 0, ss, 1.0)) * (ss > 0)  # a finite derivative at R = I too
     c = 0.5 * (jnp.trace(R) - 1.0)
     t = jnp.arctan2(s, c)
     small = s < 1e-8

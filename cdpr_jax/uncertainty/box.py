@@ -28,6 +28,7 @@ from jaxtyping import Array, Float, Int
 
 from ..core.solvers import Dogleg, Newton
 from ..core.status import Status
+from ..model.pose import exp_rotation, log_rotation
 from ..model.robot import Robot
 from ..statics.equilibrium import (
     DirectGeometry,
@@ -185,6 +186,8 @@ class Evaluation(eqx.Module):
 
 
 NEWTON = Newton()
+QUANTITIES = ("position", "orientation")
+"""What a worst case is of (`evaluate`): the platform's position, or a rigid body's orientation."""
 
 
 def evaluate(
@@ -198,17 +201,32 @@ def evaluate(
     *,
     solver: Newton | Dogleg = NEWTON,
     grad: bool = True,
+    quantity: str = "position",
 ) -> Evaluation:
     """The worst-case objective at normalised parameters `u` (the robot's leaves in `box` set to
     `box.from_unit(u)`, cables at unstrained lengths `lengths`, solve started from `warm`), with its
     gradient by the implicit adjoint (`grad=False`: no adjoint, the gradient is 0). A solve that did not
     converge has status `NOT_CONVERGED`, NaN `p` and value, a zero gradient, and its own start as `warm`
-    (a continuation from it starts where it started)."""
+    (a continuation from it starts where it started).
+
+    `quantity`: what `d` is. `"position"`: `d = p - p_ref` (m). `"orientation"` (a rigid-body platform):
+    `d = log(R_ref^T R)`, the orientation error as a rotation vector (rad; `|d|` is the angle of
+    `R_ref^T R`), with `R_ref = exp([p_ref]x)` (`p_ref` a rotation vector); the returned `p` is then
+    `p_ref + d`, so that a search reads `p - p_ref` the same way for both."""
+    if quantity not in QUANTITIES:
+        raise ValueError(f"quantity: expected one of {QUANTITIES}, got {quantity!r}")
     u = jnp.asarray(u, dtype=float)
+
+    def error(d):
+        if quantity == "position":
+            return d.p - p_ref
+        return log_rotation(exp_rotation(p_ref).T @ d.rotation)
 
     def f(u):
         d = direct_geometry(apply(robot, box.from_unit(u)), lengths, None, warm, solver=solver)
-        return objective_value(w, d.p - p_ref), (d.p, d.status, d.converged, warm_start(d))
+        e = error(d)
+        q = d.p if quantity == "position" else p_ref + e
+        return objective_value(w, e), (q, d.status, d.converged, warm_start(d))
 
     if grad:
         (v, (p, st, ok, ws)), g = jax.value_and_grad(f, has_aux=True)(u)
