@@ -83,7 +83,7 @@ class DirectGeometry(eqx.Module):
     """Result of `direct_geometry` (forces as in `cdpr_jax.cable.catenary`: useful D -> P, dead C -> K)."""
 
     p: Float[Array, "3"]  # NaN (as every float field but `residual`) where the solve did not converge
-    rotation: Float[Array, "3 3"]  # R, platform to base frame (the identity for the point mass)
+    rotation: Float[Array, "3 3"] | None  # R, platform to base frame (None for the point mass)
     attachment: Float[Array, "m 3"]  # b_i = p + R B_i (p for the point mass)
     tension: Float[Array, " m"]  # at the sheave exit D (= at K, frictionless)
     tension_platform: Float[Array, " m"]  # at P
@@ -929,7 +929,7 @@ def equilibrium(
     inside = _in_frame(robot, P)
     d = DirectGeometry(
         p=P,
-        rotation=R,
+        rotation=R if robot.rigid_body else None,
         attachment=b,
         tension=out["TuD"],
         tension_platform=out["TuP"],
