@@ -251,13 +251,16 @@ def test_direct_model_matches_the_numpy_reference_and_balances(box8, am15, k):
 
 
 def test_closed_form_jacobian_of_a_rigid_body_is_forward_modes(box8, am15):
+    import jax
+
     from cdpr_jax.statics import equilibrium as st
 
+    closed, forward = jax.jit(st.block_jacobian), jax.jit(st.block_jacobian_forward)
     for robot in (box8, _universal(box8, am15)):
         ig = cj.inverse_geometry(robot, POSES[1])
         d = cj.direct_geometry(robot, ig.lengths, None, ig)
         for y in (st.initial_unknowns(robot, ig), st.initial_unknowns(robot, d)):
-            a, b = st.block_jacobian(robot, y, ig.lengths), st.block_jacobian_forward(robot, y, ig.lengths)
+            a, b = closed(robot, y, ig.lengths), forward(robot, y, ig.lengths)
             for x, z in zip(jax_leaves(a), jax_leaves(b), strict=True):
                 np.testing.assert_allclose(x, z, rtol=1e-9, atol=1e-9 * max(np.abs(z).max(), 1.0))
 
@@ -298,7 +301,7 @@ def test_direct_model_gradients_match_finite_differences(box8, am15):
 
     E0 = np.asarray(robot.E) * np.linspace(0.8, 1.2, 8)
     J = np.asarray(jax.jit(jax.jacfwd(out))(jnp.asarray(E0)))
-    f = jax.jit(out)
+    f = out  # concrete: the single pose's compiled stages
     for i in (0, 5):
         h = 1e-4 * E0[i]
         e = np.zeros(8)

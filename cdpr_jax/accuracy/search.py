@@ -274,6 +274,8 @@ def worst_case_batch(
       `ValueError`); default None, the norm `|d|`.
     - `settings`: the `SearchSettings` (starts, ascent steps, learning rate, solvers, call sizes).
     - `sharding`: `"auto"` (default, every device), None or a `NamedSharding`.
+    - `quantity`: `"position"` (default) or `"orientation"` (a rigid body's orientation error; `p_ref`
+      the reference rotation vectors, `value` in rad).
 
     Returns:
 
