@@ -15,10 +15,12 @@ a pose against the desired one is the angle of `R_d^T R` (`angle_between`).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def rotation_matrix(rpy_deg: ArrayLike) -> Float[Array, "3 3"]:
     """`R = Rz(yaw) Ry(pitch) Rx(roll)` of `rpy_deg = (roll, pitch, yaw)` in degrees."""
     r, p, y = jnp.deg2rad(jnp.asarray(rpy_deg, dtype=float))
@@ -30,6 +32,7 @@ def rotation_matrix(rpy_deg: ArrayLike) -> Float[Array, "3 3"]:
     ])
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def roll_pitch_yaw(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
     """The `(roll, pitch, yaw)` in degrees of `R` (the inverse of `rotation_matrix`, pitch in [-90, 90])."""
     pitch = jnp.arcsin(jnp.clip(-R[2, 0], -1.0, 1.0))
@@ -38,11 +41,13 @@ def roll_pitch_yaw(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
     return jnp.rad2deg(jnp.stack([roll, pitch, yaw]))
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def skew(v: Float[Array, "3"]) -> Float[Array, "3 3"]:
     """`[v]x`, the matrix of `x -> v x x`."""
     return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def exp_rotation(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
     """`exp([phi]x)`: the rotation by the angle `|phi|` about `phi` (Rodrigues), smooth through 0 (the
     series of `sin(t)/t` and `(1 - cos t)/t^2` below t = 1e-4 rad, exact to round-off there)."""
@@ -55,6 +60,7 @@ def exp_rotation(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
     return jnp.eye(3) + a * K + b * (K @ K)
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def angle_between(R_d: Float[Array, "3 3"], R: Float[Array, "3 3"]) -> Float[Array, ""]:
     """The angle (rad) of the rotation `R_d^T R`, accurate at small angles too (`atan2` of its sine and
     cosine parts, not `arccos` of the trace)."""
@@ -64,6 +70,7 @@ def angle_between(R_d: Float[Array, "3 3"], R: Float[Array, "3 3"]) -> Float[Arr
     return jnp.arctan2(s, c)
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def split_pose(pose: ArrayLike) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]:
     """`(p, R)` of a pose `(x, y, z)` (R the identity) or `(x, y, z, roll, pitch, yaw)` (degrees)."""
     pose = jnp.asarray(pose, dtype=float)
@@ -72,6 +79,7 @@ def split_pose(pose: ArrayLike) -> tuple[Float[Array, "3"], Float[Array, "3 3"]]
     return pose[:3], rotation_matrix(pose[3:])
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def attachment_points(
     p: Float[Array, "3"], R: Float[Array, "3 3"], attachments: Float[Array, "m 3"]
 ) -> Float[Array, "m 3"]:
@@ -79,6 +87,7 @@ def attachment_points(
     return p + attachments @ R.T
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def log_rotation(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
     """The rotation vector `phi` with `exp_rotation(phi) = R` (|phi| < pi; the series near 0)."""
     s_vec = 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
@@ -91,6 +100,7 @@ def log_rotation(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
     return factor * s_vec
 
 
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def left_jacobian(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
     """`J_l(phi)`: `exp([phi + d]x) = exp([J_l d]x) exp([phi]x)` to first order, so that
     `d(exp([phi]x) v) = -[exp([phi]x) v]x J_l(phi) d` (series below 1e-4 rad)."""
