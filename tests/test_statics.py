@@ -581,11 +581,14 @@ def hard_case(robots):
     return robot, ig
 
 
-@pytest.mark.parametrize("newton", [Newton(max_steps=6), Newton()], ids=["newton6", "newton32"])
-def test_newton_then_dogleg_recovers_where_newton_fails(newton, hard_case):
+def test_newton_then_dogleg_recovers_where_newton_fails(hard_case):
     robot, ig = hard_case
     L = ig.lengths
     ig = st.rigid_start(robot, ig)  # the rigid start (an `InverseGeometry` guess starts from the elastic one)
+    # the full budget (32 steps) fails there too (concrete: the single pose's stage program)
+    full = st.direct_geometry(robot, L, robot.E, ig, solver=Newton())
+    assert not bool(full.converged) and int(full.iterations) == Newton().max_steps
+    newton = Newton(max_steps=6)
     fast = jax.jit(functools.partial(st.direct_geometry, solver=newton))(robot, L, robot.E, ig)
     assert not bool(fast.converged) and status.failed(fast.status)
     assert int(fast.iterations) == newton.max_steps
