@@ -220,7 +220,7 @@ def _platform_forces(robot, d):
     return -np.asarray(d.H_u)[:, None] * e - np.asarray(d.V_uP)[:, None] * np.array([0.0, 0.0, 1.0])
 
 
-@pytest.mark.parametrize("k", range(len(POSES)))
+@pytest.mark.parametrize("k", range(2))  # (the third pose's cables at the lower bound: see the inverse tests)
 def test_direct_model_matches_the_numpy_reference_and_balances(box8, am15, k):
     """The direct geometrico-catenary model of a rigid body (6 + 7 m unknowns) at the inverse model's
     lengths: position, orientation and tensions against scipy's `root` on the independent equations (to
@@ -295,8 +295,10 @@ def test_direct_model_gradients_match_finite_differences(box8, am15):
     ig = cj.inverse_geometry(robot, POSES[1])
     L = ig.lengths
 
-    def out(E):
-        d = cj.direct_geometry(robot, L, E, ig)
+    from cdpr_jax.core.solvers import ONE
+
+    def out(E):  # Newton alone (it converges here): no Dogleg stage in the differentiated program
+        d = cj.direct_geometry(robot, L, E, ig, solver=ONE.fast)
         return jnp.concatenate([d.p, d.rotation.reshape(-1)])
 
     E0 = np.asarray(robot.E) * np.linspace(0.8, 1.2, 8)
