@@ -1,6 +1,8 @@
 """Inverse geometric model and direct geometrico-catenary model (accuracy paper, Sec. 2.1-2.2, Eq. 1-20).
 
-This file owns the two static models of a point-mass CDPR with universal-joint (or point) pulleys:
+This file owns the two static models of a CDPR with universal-joint (or point) pulleys, for a point-mass
+platform and, beyond the paper, a rigid body whose cables pull at `b_i = p + R B_i` (the same code path:
+the point mass is the case of 3 platform unknowns; `docs/statics-model.md`, "Rigid-body platforms"):
 
 - `inverse_geometry(robot, p)`: rigid, weightless, straight cables; tensions from the tension distribution
   (Eq. 7-10), pulley angles from the moment balance (Eq. 6), total unstrained lengths
@@ -1024,7 +1026,9 @@ def direct_geometry(
 
     Returns:
 
-    - `DirectGeometry`: the platform position `p` (3,), m; the tensions at the sheave exits `tension` and
+    - `DirectGeometry`: the platform position `p` (3,), m (a rigid body's origin, with its `rotation`
+      (3, 3; None for the point mass) and attachment points `attachment` (m, 3), m; a rigid body needs a
+      `guess`); the tensions at the sheave exits `tension` and
       at the platform `tension_platform` (m,), N; the end forces of the useful and dead catenaries (N),
       the unstrained segment lengths (m), the pulley angles (rad), `slack`, `window_ok`, `pulley_ok`, the
       scaled `residual`, `iterations`, `converged` and `status` (a `cdpr_jax.core.status.Status`, the
