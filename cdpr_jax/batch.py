@@ -30,7 +30,7 @@ import numpy as np
 from .core.solvers import MAPS, Dogleg, Newton, Retry
 from .engine import SMALL, map_rows, n_rows, solve_rows, solve_rows_counted
 from .engine.programs import program
-from .model.robot import Robot, check_positive
+from .model.robot import Robot, check_positive, require_point_mass
 from .statics.compensation import Compensation, compensate
 from .statics.equilibrium import (
     DirectGeometry,
@@ -85,6 +85,7 @@ def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shar
 
     - `Compensation`: host numpy arrays with leading axis `n` (`lengths` (n, m), m, NaN on the rows
       whose `status` is `NOT_CONVERGED`; see `compensate`)."""
+    require_point_mass(robot, "compensation")
     points = _points(points)
     return map_rows(_compensate_fn(), robot.for_programs(), points, cap=cap, sharding=sharding)
 
@@ -326,6 +327,7 @@ def robust_compensate_batch(
 
     - `RobustCompensation`: host numpy arrays with leading axis `n` (see `robust_compensate`; `status`
       `NOT_CONVERGED` on the rows that failed with both solvers)."""
+    require_point_mass(robot, "compensation")
     points = _points(points)
     check_box(box)
     if lengths is None:

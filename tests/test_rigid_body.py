@@ -380,3 +380,18 @@ def test_cli_worst_case_of_a_rigid_body_matches_the_numpy_reference(box8, am15, 
     assert rep["dtheta_max_deg"] == pytest.approx(np.degrees(th.max()), rel=1e-6)
     assert rep["delta_p_mm"] == pytest.approx(1e3 * np.linalg.norm(V[int(np.argmax(dp))][0] - p_n), rel=1e-6)
     assert rep["status"] in ("converged", "outside_frame") and not rep["search_problems_orientation"]
+
+
+def test_point_mass_models_refuse_a_rigid_body_clearly(box8):
+    """What is not built for rigid bodies yet says so in one line, before compiling anything."""
+    from cdpr_jax.accuracy import maps
+    from cdpr_jax.batch import compensate_batch
+    from cdpr_jax.model.trajectory import Stationary
+
+    for call in (lambda: compensate_batch(box8, POSES[:1]),
+                 lambda: maps.statics_map(box8, np.zeros((2, 3)), progress=False),
+                 lambda: cj.simulate(box8, Stationary(p=np.array([0.0, 0.0, 2.0])), cj.make_law("log"),
+                                     np.linspace(0.0, 1.0, 3))):
+        with pytest.raises(ValueError, match="not available yet for a rigid-body platform") as e:
+            call()
+        assert "\n" not in str(e.value)

@@ -26,7 +26,7 @@ from ..batch import compensate_batch, direct_batch, inverse_batch
 from ..core.solvers import MAPS, Retry
 from ..core.status import Status, counts, failed
 from ..engine import SweepEstimate, cache, check_fits, digest, estimate_sweep, run_chunked, take_rows
-from ..model.robot import Robot
+from ..model.robot import Robot, require_point_mass
 from ..uncertainty import box as unc
 from .search import DEFAULT, SearchSettings, worst_case_batch
 
@@ -208,6 +208,7 @@ def statics_map(
       the direct model's `p`, `tension`, `dgm_status`, `iterations`, `residual` (NaN and
       `NOT_COMPUTED` outside the accessible workspace; `NOT_CONVERGED` where every solver failed); `dp_n`
       (N, 3), m, and `dp_n_mm` (mm). `summarise_map` condenses it."""
+    require_point_mass(robot, "the maps")
     return _map(lambda pts: statics_chunk(robot, pts, chunk=chunk), robot, points, key, out_dir, chunk,
                 progress, "statics")
 
@@ -537,6 +538,7 @@ def worst_case_map(
       converge), with `z_range` `dp_z_min_mm`, `dp_z_max_mm`; for the compensated lengths the same names
       by `commanded_field` (`dp_max_comp_mm`, ...) beside `comp_lengths`, `comp_status`,
       `comp_residual_mm` (see `worst_case_chunk`)."""
+    require_point_mass(robot, "the maps")
     readings = commanded_readings(commanded)
     return _map(
         lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk,

@@ -79,13 +79,13 @@ def _check_platform(robot, m: int) -> None:
 
 
 def require_point_mass(robot, what: str) -> None:
-    """Raise `ValueError` for a rigid-body platform where `what` models the point mass only (so far: every
-    model but the inverse geometric one)."""
+    """Raise `ValueError` for a rigid-body platform where `what` models the point mass only (so far: all but
+    the statics and the worst case)."""
     if robot.rigid_body:
         raise ValueError(
-            f"{what}: not available yet for a rigid-body platform (platform.attachments_m): the inverse "
-            "geometric model is; the direct model, compensation, uncertainty and dynamics of a rigid body "
-            "are being built"
+            f"{what}: not available yet for a rigid-body platform (platform.attachments_m), which so far "
+            "has the statics (the inverse and direct models: `statics`) and the worst case over the moduli "
+            "(`worst-case`); this model is the point mass's"
         )
 
 
