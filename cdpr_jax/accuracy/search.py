@@ -216,11 +216,10 @@ def nominal_solve(robot: Robot, box: unc.Box, inv: InverseGeometry, **kw) -> unc
     n = len(np.asarray(inv.lengths))
     q = np.asarray(d.p)
     if kw.get("quantity") == "orientation":  # as `uncertainty.evaluate` reports it: p_ref + log(R_ref^T R)
-        from ..model.pose import exp_rotation, log_rotation
+        from ..model.pose import orientation_error
 
         ref = np.asarray(kw["p_ref"], dtype=float).reshape(n, 3)
-        q = ref + np.stack([np.asarray(log_rotation(exp_rotation(r).T @ R))
-                            for r, R in zip(ref, np.asarray(d.rotation), strict=True)])
+        q = ref + np.asarray(jax.vmap(orientation_error)(ref, np.asarray(d.rotation)))
     return unc.Evaluation(np.zeros(n), np.zeros((n, box.size)), q, d.status, warm_start(d))
 
 

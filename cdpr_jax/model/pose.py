@@ -7,10 +7,10 @@ pulls on the platform at `b_i = p + R B_i`, with `B_i` its attachment point in t
 centre of mass is at `p + R c`. A point-mass platform is the case `B_i = 0`, `c = 0`, whose pose is
 `(x, y, z)` alone.
 
-Inside the solvers an orientation is a rotation vector `phi` about the desired one: `R = exp([phi]x) R_d`
-(Rodrigues' formula, smooth through `phi = 0`), so that the unknowns stay small and the equations have
-no singularity near the desired pose (Euler angles have one at pitch = +-90 deg). The orientation error of
-a pose against the desired one is the angle of `R_d^T R` (`angle_between`).
+Inside the solvers an orientation is a rotation vector `phi`, `R = exp([phi]x)` (Rodrigues' formula,
+smooth through `phi = 0`, singular only at a half turn; Euler angles have a singularity at pitch = +-90
+deg). The orientation error of a pose against the desired one is the rotation vector `log(R_d^T R)`
+(`orientation_error`), whose length is the angle of `R_d^T R` (`angle_between`).
 """
 
 from __future__ import annotations
@@ -60,14 +60,20 @@ def exp_rotation(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
     return jnp.eye(3) + a * K + b * (K @ K)
 
 
+def _axis_angle(R):
+    """`(s_vec, s, t)` of a rotation `R`: `s_vec = sin(t) n` from its skew part, `s = |s_vec|` (with a
+    finite derivative at `R = I`), and the angle `t = atan2(s, cos t)`, accurate at small angles too
+    (not `arccos` of the trace)."""
+    s_vec = 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    ss = jnp.dot(s_vec, s_vec)
+    s = jnp.sqrt(jnp.where(ss > 0, ss, 1.0)) * (ss > 0)
+    return s_vec, s, jnp.arctan2(s, 0.5 * (jnp.trace(R) - 1.0))
+
+
 @jax.jit  # a concrete call runs one compiled program, not one per operation
 def angle_between(R_d: Float[Array, "3 3"], R: Float[Array, "3 3"]) -> Float[Array, ""]:
-    """The angle (rad) of the rotation `R_d^T R`, accurate at small angles too (`atan2` of its sine and
-    cosine parts, not `arccos` of the trace)."""
-    Q = R_d.T @ R
-    s = 0.5 * jnp.sqrt((Q[2, 1] - Q[1, 2]) ** 2 + (Q[0, 2] - Q[2, 0]) ** 2 + (Q[1, 0] - Q[0, 1]) ** 2)
-    c = 0.5 * (jnp.trace(Q) - 1.0)
-    return jnp.arctan2(s, c)
+    """The angle (rad) of the rotation `R_d^T R`, accurate at small angles too."""
+    return _axis_angle(R_d.T @ R)[2]
 
 
 @jax.jit  # a concrete call runs one compiled program, not one per operation
@@ -90,14 +96,17 @@ def attachment_points(
 @jax.jit  # a concrete call runs one compiled program, not one per operation
 def log_rotation(R: Float[Array, "3 3"]) -> Float[Array, "3"]:
     """The rotation vector `phi` with `exp_rotation(phi) = R` (|phi| < pi; the series near 0)."""
-    s_vec = 0.5 * jnp.stack([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    ss = jnp.dot(s_vec, s_vec)
-    s = jnp.sqrt(jnp.where(ss > 0, ss, 1.0)) * (ss > 0)  # a finite derivative at R = I too
-    c = 0.5 * (jnp.trace(R) - 1.0)
-    t = jnp.arctan2(s, c)
+    s_vec, s, t = _axis_angle(R)
     small = s < 1e-8
     factor = jnp.where(small, 1.0 + t * t / 6.0, t / jnp.where(small, 1.0, s))
     return factor * s_vec
+
+
+@jax.jit  # a concrete call runs one compiled program, not one per operation
+def orientation_error(phi_ref: Float[Array, "3"], R: Float[Array, "3 3"]) -> Float[Array, "3"]:
+    """`log(R_ref^T R)` with `R_ref = exp([phi_ref]x)`: the orientation error as a rotation vector (rad;
+    its length is the angle of `R_ref^T R`)."""
+    return log_rotation(exp_rotation(phi_ref).T @ R)
 
 
 @jax.jit  # a concrete call runs one compiled program, not one per operation

@@ -70,12 +70,19 @@ def _check_platform(robot, m: int) -> None:
             raise ValueError(f"Robot.{name}: expected shape {shape}, got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"Robot.{name}: must be finite, got {a.tolist()}")
-    if J is not None:
-        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(np.abs(J).max(), 1e-300)):
-            raise ValueError(f"Robot.inertia: must be symmetric, got {J.tolist()}")
-        if np.linalg.eigvalsh(J).min() <= 0:
-            raise ValueError(f"Robot.inertia: must be positive definite, eigenvalues "
-                             f"{np.linalg.eigvalsh(J).tolist()}")
+    problem = None if J is None else inertia_problem(J)
+    if problem:
+        raise ValueError(f"Robot.inertia: {problem}")
+
+
+def inertia_problem(J: np.ndarray) -> str | None:
+    """What is wrong with an inertia tensor `J` (3, 3) (not symmetric, not positive definite), or None."""
+    if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(np.abs(J).max(), 1e-300)):
+        return f"must be symmetric, got {J.tolist()}"
+    eig = np.linalg.eigvalsh(J)
+    if eig.min() <= 0:
+        return f"must be positive definite, got eigenvalues {np.round(eig, 12).tolist()}"
+    return None
 
 
 def require_point_mass(robot, what: str) -> None:

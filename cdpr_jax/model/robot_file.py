@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from .robot import AREA_KINDS, DEAD_LENGTH_MODELS, PULLEY_KINDS, Pulley, Robot
+from .robot import AREA_KINDS, DEAD_LENGTH_MODELS, PULLEY_KINDS, Pulley, Robot, inertia_problem
 
 __all__ = [
     "Field",
@@ -360,11 +360,9 @@ def validate_rigid_body(raw: dict, m: int, origin: str = "<dict>") -> dict:
         if not isinstance(rows, list) or len(rows) != 3:
             sec.fail("inertia_kgm2", f"must be 3 rows of 3 numbers (kg m^2), got {rows!r}")
         J = np.array([sec.vec(f"inertia_kgm2[{i}]", value=r) for i, r in enumerate(rows)])
-        if not np.allclose(J, J.T, rtol=1e-12, atol=1e-12 * max(np.abs(J).max(), 1e-300)):
-            sec.fail("inertia_kgm2", f"must be symmetric, got {J.tolist()}")
-        if np.linalg.eigvalsh(J).min() <= 0:
-            sec.fail("inertia_kgm2", f"must be positive definite, got eigenvalues "
-                     f"{np.round(np.linalg.eigvalsh(J), 12).tolist()}")
+        problem = inertia_problem(J)
+        if problem:
+            sec.fail("inertia_kgm2", problem)
         out["inertia"] = J.tolist()
     return out
 

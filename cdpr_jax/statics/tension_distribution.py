@@ -55,7 +55,6 @@ def distribute_tensions(
     - `TensionDistribution`: the tensions `tau` (m,), N; `feasible` (the residual below `1e-8 max(|f|,
       1)`: tensions in the window balance `f`; where False, `tau` is not a solution and must not be used
       as one), the `residual` `|W tau - f|` (N) and the `iterations` taken."""
-    n = W.shape[0]
     W0, f0, lo0, hi0 = (jax.lax.stop_gradient(x) for x in (W, f, tau_min, tau_max))
     lam, k = _dual_newton(W0, f0, lo0, hi0, max_iter, tol)
     # Differentiable re-solve on the converged active set (implicit function theorem of the KKT system):
@@ -70,17 +69,22 @@ def distribute_tensions(
     # regularisation and two refinement steps (exact to round-off on the consistent system: the tensions
     # are unique even where the multipliers are not)
     Wf = W * free
-    G = Wf @ W.T
-    J = G + _ridge(W0) * jnp.eye(n)
-    rhs = f - W @ jnp.where(free, 0.0, fixed)
-    lam_f = jnp.linalg.solve(J, rhs)
-    for _ in range(2):
-        lam_f = lam_f + jnp.linalg.solve(J, rhs - G @ lam_f)
+    lam_f = _refined_solve(Wf @ W.T, f - W @ jnp.where(free, 0.0, fixed), _ridge(W0), steps=2)
     tau = jnp.where(free, W.T @ lam_f, fixed)
     converged = jnp.linalg.norm(W0 @ jnp.clip(W0.T @ lam, lo0, hi0) - f0) <= tol * scale
     tau = jnp.where(converged & jnp.all(jnp.isfinite(tau)), tau, jnp.clip(W.T @ lam, tau_min, tau_max))
     r = jnp.linalg.norm(W @ tau - f)
     return TensionDistribution(tau=tau, feasible=r <= 1e-8 * scale, residual=r, iterations=k)
+
+
+def _refined_solve(G, rhs, ridge, steps: int):
+    """`G x = rhs` by `(G + ridge I)` and `steps` refinement steps: `G`'s own solution to round-off where it
+    is regular, and a consistent one where it is singular (the zero directions take nothing)."""
+    J = G + ridge * jnp.eye(G.shape[0], dtype=G.dtype)
+    x = jnp.linalg.solve(J, rhs)
+    for _ in range(steps):
+        x = x + jnp.linalg.solve(J, rhs - G @ x)
+    return x
 
 
 def _ridge(W):
@@ -126,7 +130,5 @@ def _dual_newton(W, f, tau_min, tau_max, max_iter, tol):
         lam, k = carry
         return (jnp.linalg.norm(res(lam)) > tol * scale) & (k < max_iter)
 
-    G = W @ W.T
-    lam0 = jnp.linalg.solve(G + _ridge(W) * eye, f)
-    lam0 = lam0 + jnp.linalg.solve(G + _ridge(W) * eye, f - G @ lam0)  # refined: G's own solve to round-off
+    lam0 = _refined_solve(W @ W.T, f, _ridge(W), steps=1)
     return jax.lax.while_loop(cond, body, (lam0, 0))

@@ -28,7 +28,7 @@ from jaxtyping import Array, Float, Int
 
 from ..core.solvers import Dogleg, Newton
 from ..core.status import Status
-from ..model.pose import exp_rotation, log_rotation
+from ..model.pose import orientation_error
 from ..model.robot import Robot
 from ..statics.equilibrium import (
     DirectGeometry,
@@ -220,7 +220,7 @@ def evaluate(
     def error(d):
         if quantity == "position":
             return d.p - p_ref
-        return log_rotation(exp_rotation(p_ref).T @ d.rotation)
+        return orientation_error(p_ref, d.rotation)
 
     def f(u):
         d = direct_geometry(apply(robot, box.from_unit(u)), lengths, None, warm, solver=solver)
