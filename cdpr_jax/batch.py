@@ -76,7 +76,8 @@ def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shar
     Parameters:
 
     - `robot`: the `Robot`.
-    - `points`: the desired positions (n, 3), m, one a row (else `ValueError`).
+    - `points`: the desired positions (n, 3), m, one a row, or a rigid-body platform's poses
+      `(x, y, z, roll, pitch, yaw)` (n, 6) (else `ValueError`).
     - `cap`: rows per compiled call (default `engine.SMALL`, 256; each call padded to a bucket).
     - `sharding`: `"auto"` (default: split the rows over every device, none with one device), None, or a
       `NamedSharding`.
@@ -85,9 +86,8 @@ def compensate_batch(robot: Robot, points: np.ndarray, *, cap: int = SMALL, shar
 
     - `Compensation`: host numpy arrays with leading axis `n` (`lengths` (n, m), m, NaN on the rows
       whose `status` is `NOT_CONVERGED`; see `compensate`)."""
-    require_point_mass(robot, "compensation")
-    points = _points(points)
-    return map_rows(_compensate_fn(), robot.for_programs(), points, cap=cap, sharding=sharding)
+    points = _points(points, robot.pose_size)
+    return map_rows(_compensate_fn(), robot.for_programs(rigid_body=True), points, cap=cap, sharding=sharding)
 
 
 def _rigid_start_fn():
@@ -327,7 +327,7 @@ def robust_compensate_batch(
 
     - `RobustCompensation`: host numpy arrays with leading axis `n` (see `robust_compensate`; `status`
       `NOT_CONVERGED` on the rows that failed with both solvers)."""
-    require_point_mass(robot, "compensation")
+    require_point_mass(robot, "robust compensation")
     points = _points(points)
     check_box(box)
     if lengths is None:

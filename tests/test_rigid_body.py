@@ -385,10 +385,11 @@ def test_cli_worst_case_of_a_rigid_body_matches_the_numpy_reference(box8, am15, 
 def test_point_mass_models_refuse_a_rigid_body_clearly(box8):
     """What is not built for rigid bodies yet says so in one line, before compiling anything."""
     from cdpr_jax.accuracy import maps
-    from cdpr_jax.batch import compensate_batch
+    from cdpr_jax.batch import robust_compensate_batch
     from cdpr_jax.model.trajectory import Stationary
+    from cdpr_jax.uncertainty.box import modulus_box
 
-    for call in (lambda: compensate_batch(box8, POSES[:1]),
+    for call in (lambda: robust_compensate_batch(box8, modulus_box(box8, rel=0.3), POSES[:1]),
                  lambda: maps.statics_map(box8, np.zeros((2, 3)), progress=False),
                  lambda: cj.simulate(box8, Stationary(p=np.array([0.0, 0.0, 2.0])), cj.make_law("log"),
                                      np.linspace(0.0, 1.0, 3))):

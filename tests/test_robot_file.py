@@ -35,7 +35,7 @@ from cdpr_jax.model.robot_file import (
     validate_winch,
 )
 
-PRESETS = ("am15", "caroca3", "fast6", "illustrative3")
+PRESETS = ("am15", "caroca3", "cogiro", "fast6", "illustrative3", "ipanema1")
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "robot-file.md"
 
 

@@ -28,7 +28,9 @@ HELP = ("compensated cable lengths at one pose (the elasto-geometrico-catenary i
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of `cdpr-jax compensate` (no JAX: `--help` does not import it)."""
     statics_args(p)
-    p.add_argument("--at", required=True, metavar="X,Y,Z", help="desired platform position p_d (m)")
+    p.add_argument("--at", required=True, metavar="X,Y,Z[,ROLL,PITCH,YAW]",
+                   help="desired platform pose p_d: x,y,z (m) for a point mass, x,y,z,roll,pitch,yaw (m, "
+                        "degrees, R = Rz Ry Rx) for a rigid-body platform")
     modulus_box_args(p)
     p.add_argument(
         "--robust",
@@ -44,12 +46,15 @@ def handle(args) -> int:
 
     from ..accuracy.search import pose_accuracy
     from ..batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
+    from ..model.robot import require_point_mass
 
     robot, p_d, box = pose_robot_box(args)
+    if args.robust:
+        require_point_mass(robot, "--robust (the robust compensation)")
     c = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], compensate_batch(robot, p_d[None]))
     inv = inverse_batch(robot, p_d[None])
     d = direct_batch(robot, c.lengths[None], None, inv)
-    residual = 1e3 * float(np.linalg.norm(np.asarray(d.p)[0] - p_d))
+    residual = 1e3 * float(np.linalg.norm(np.asarray(d.p)[0] - p_d[:3]))
     after = pose_accuracy(robot, box, p_d, lengths=c.lengths, n_interior=0)
     before = pose_accuracy(robot, box, p_d, n_interior=0)
     mm = lambda v: (1e3 * np.asarray(v)).tolist()  # noqa: E731
@@ -74,6 +79,21 @@ def handle(args) -> int:
         },
         "status": status.name(c.status),
     }
+    if robot.rigid_body:
+        from ..model.pose import angle_between, rotation_matrix
+
+        deg = np.degrees
+        rep |= {
+            "residual_deg": float(deg(angle_between(rotation_matrix(p_d[3:]), np.asarray(d.rotation)[0]))),
+            "dtheta_max_deg": float(deg(after["dtheta_max"])),
+            "dtheta_n_deg": float(deg(after["dtheta_n"])),
+        }
+        rep["uncompensated"] |= {"dtheta_max_deg": float(deg(before["dtheta_max"])),
+                                 "dtheta_n_deg": float(deg(before["dtheta_n"]))}
+    if not np.isfinite(before["dp_n"]).all():
+        # no nominal equilibrium at the rigid lengths (a fully constrained robot's lower cables slack): its
+        # worst case would be an equilibrium of another branch (a turned-over platform), not an error
+        rep["uncompensated"] = dict.fromkeys(rep["uncompensated"])
     checks = [
         check("inverse model at p_d (not accessible)", after["igm_status"], warn=False),
         check("compensation", c.status),
@@ -112,7 +132,10 @@ def handle(args) -> int:
         print(f"lengths_m        {f(rep['lengths_m'], 6)} (compensated)")
         print(f"rigid_lengths_m  {f(rep['rigid_lengths_m'], 6)} (inverse model)")
         print(f"residual_mm      {residual:.2e}   status {rep['status']}")
-        u = rep["uncompensated"]
+        u = {k: float("nan") if v is None else v for k, v in rep["uncompensated"].items()}
+        if robot.rigid_body:
+            print(f"orientation      residual {rep['residual_deg']:.2e} deg; dtheta_max_deg "
+                  f"{rep['dtheta_max_deg']:.4f} compensated vs {u['dtheta_max_deg']:.4f} rigid")
         print(
             f"over E in {np.min(rep['E_min_pa']):.4g} .. {np.max(rep['E_max_pa']):.4g} Pa: dp_max_mm "
             f"{rep['dp_max_mm']:.3f} compensated vs {u['dp_max_mm']:.3f} rigid; dp_n_mm {rep['dp_n_mm']:.3f} "

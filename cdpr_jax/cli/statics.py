@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core import status
-from .common import check, json_text, parse_pose, report_failures, robot_from_args
+from .common import check, json_text, parse_pose, problem, report_failures, robot_from_args
 from .options import statics_args
 
 if TYPE_CHECKING:
@@ -68,9 +68,28 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
         check("inverse model at p_ini (not accessible)", inv.status, warn=False),
         check("direct model", dg.status),
     ]
-    if bool(inv.accessible) and status.name(dg.status) == "slack":
+    straight, slack = None, []
+    name = status.name(dg.status)
+    if bool(inv.accessible) and name in ("slack", "not_converged"):
+        straight = _slack_diagnosis(robot, inv, pose, E)
+        if straight is not None:
+            slack = straight["slack_cables"]
+            checks[-1] = problem("direct model", (
+                f"cables {slack} (numbered from 1) go slack at the inverse model's lengths, so the catenary "
+                "model (every segment taut) has no equilibrium there; the straight elastic cables' "
+                "equilibrium (`straight_elastic`) shows it"))
+            checks[-1]["status"] = "slack"
+    elif bool(inv.accessible) and name in ("slack", "tension_window"):
+        # a converged solve: slack segments, and cables hanging below the window's floor (a cable from below
+        # held only by its own weight's catenary, a fraction of a newton)
+        low = np.asarray(dg.slack) | (np.asarray(dg.tension_platform) < np.asarray(robot.tension_min))
+        slack = (np.flatnonzero(low) + 1).tolist()
+        if slack:
+            checks[-1]["message"] += (f"; cables {slack} (numbered from 1) are slack: below the lower bound "
+                                      "tension_min or pushing")
+    if slack:
         checks[-1]["message"] += (
-            ": the inverse model's lengths L_T are the geometric ones, stretched by the distributed "
+            ". The inverse model's lengths L_T are the geometric ones, stretched by the distributed "
             "tensions; cables that pull against others (from below, fully constrained) carry no "
             "pretension at those lengths and go slack. `cdpr-jax compensate --at ...` gives the lengths "
             "that carry the distributed tensions (as `simulate` starts from them)")
@@ -95,8 +114,33 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
         },
         "dp_n_mm": {"vector": dp.tolist(), "norm": float(np.linalg.norm(dp))},
         **(_orientation(pose, dg) if robot.rigid_body else {}),
+        "slack_cables": slack,
+        **({} if straight is None else {"straight_elastic": straight}),
         "failed_checks": [c for c in checks if c is not None],
     }
+
+
+def _slack_diagnosis(robot: Robot, inv, pose, E) -> dict | None:
+    """Where the catenary model has no equilibrium with every cable taut: the straight elastic cables'
+    equilibrium (`statics.straight`) at the inverse model's lengths, each cable unstrained at its chord to
+    the desired pose with the stiffness `E A / L_T`; its position, tensions and slack cables, or None when
+    no cable goes slack there either."""
+    from ..statics.straight import straight_equilibrium
+
+    r = robot if E is None else robot.with_modulus(E)
+    chord = np.linalg.norm(np.asarray(robot.exits) - np.asarray(inv.attachment), axis=-1)
+    st = straight_equilibrium(r, chord, pose, l0=np.asarray(inv.lengths))
+    slack = np.flatnonzero(np.asarray(st.slack))
+    if status.name(st.status) == "not_converged" or slack.size == 0:
+        return None
+    out = {"p_m": np.asarray(st.p).tolist(), "tension_N": np.asarray(st.tension).tolist(),
+           "slack_cables": (slack + 1).tolist(), "status": status.name(st.status)}
+    if robot.rigid_body:
+        from ..model.pose import angle_between, rotation_matrix
+
+        R = np.asarray(st.rotation)
+        out["dtheta_deg"] = float(np.degrees(angle_between(rotation_matrix(pose[3:]), R)))
+    return out
 
 
 def _orientation(pose, dg) -> dict:

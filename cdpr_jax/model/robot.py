@@ -87,12 +87,12 @@ def inertia_problem(J: np.ndarray) -> str | None:
 
 def require_point_mass(robot, what: str) -> None:
     """Raise `ValueError` for a rigid-body platform where `what` models the point mass only (so far: all but
-    the statics and the worst case)."""
+    the statics, the worst case and the nominal compensation)."""
     if robot.rigid_body:
         raise ValueError(
             f"{what}: not available yet for a rigid-body platform (platform.attachments_m), which so far "
-            "has the statics (the inverse and direct models: `statics`) and the worst case over the moduli "
-            "(`worst-case`); this model is the point mass's"
+            "has the statics (the inverse and direct models: `statics`), the worst case over the moduli "
+            "(`worst-case`) and the nominal compensation (`compensate`); this model is the point mass's"
         )
 
 

@@ -7,15 +7,19 @@ of the useful and dead segments, pulleys; acc. Sec. 2.2) puts the platform at `p
 
 The unknowns are the direct model's own per-cable unknowns (`statics.cable_equations`: lever angle,
 useful and dead end forces and unstrained lengths) with the platform held at `p_d`: its force balance and
-each cable's catenary, sheave and moment equations, `6 m + 3` equations in `7 m` unknowns. For `m > 3`
-cables the `m - 3` missing equations choose the tension level: the platform-end tensions `T_P` keep the
-components of the inverse model's tension distribution (`statics.inverse_geometry`, acc. Eq. 9-10:
-`min |tau|` in the window) along the null space of its structure matrix, `N^T (T_P - tau) = 0`. The
+each cable's catenary, sheave and moment equations, `6 m + k` equations in `7 m` unknowns (`k = 3` for a
+point mass; `k = 6` for a rigid-body pose `(x, y, z, roll, pitch, yaw)`, whose balance adds the moments).
+For `m > k` cables the `m - k` missing equations choose the tension level: the platform-end tensions `T_P`
+keep the components of the inverse model's tension distribution (`statics.inverse_geometry`, acc. Eq.
+9-10: `min |tau|` in the window) along the null space of its structure matrix, `N^T (T_P - tau) = 0`.
+On a fully constrained robot (cables pulling from below) this is what carries the pretension: the inverse
+model's geometric lengths leave the lower cables slack once the upper ones stretch. The
 lengths are then `L_T = L_u + L_d + wrap` (acc. Eq. 11). The solve starts from the rigid solution and
 is differentiable (implicit function theorem, `optimistix.ImplicitAdjoint`); it is pure, jittable and
 vmappable over poses.
 
-Check (`tests/test_compensation.py`): the direct model at the compensated lengths returns `p_d`.
+Check (`tests/test_compensation.py`, `tests/test_rigid_body.py`): the direct model at the compensated
+lengths returns `p_d` (and a rigid body's orientation).
 """
 
 from __future__ import annotations
@@ -28,13 +32,13 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from ..core.solvers import Dogleg, Newton
 from ..core.status import Status, first_failed
 from ..model.robot import Robot
-from .equilibrium import cable_equations, initial_unknowns, inverse_geometry
+from .equilibrium import cable_equations, initial_unknowns, inverse_geometry, structure_matrix
 
 
 class Compensation(eqx.Module):
     """Compensated lengths at `p` and the equilibrium they make there."""
 
-    p: Float[Array, "3"]
+    p: Float[Array, " k"]  # the desired pose: a position (3,), or a rigid body's (x, y, z, roll, pitch, yaw)
     lengths: Float[Array, " m"]  # compensated L_T
     rigid_lengths: Float[Array, " m"]  # the inverse (rigid) model's L_T at p
     tension: Float[Array, " m"]  # T_P: tensions at the platform
@@ -44,14 +48,17 @@ class Compensation(eqx.Module):
     status: Int[Array, ""]  # a `cdpr_jax.core.status.Status` code
 
 
-def _null_space(robot: Robot, inv) -> Float[Array, "m k"]:
-    """Orthonormal basis of the null space of the inverse model's structure matrix at its pose (unit
-    vectors from the platform to the sheave exits `D_i`); `(m, m - 3)`, empty for 3 cables."""
-    m = robot.n_cables
-    u = inv.exit - inv.p
+def _null_space(robot: Robot, inv) -> Float[Array, "m r"]:
+    """Orthonormal basis of the null space of the inverse model's structure matrix `W` at its pose
+    (`equilibrium.structure_matrix` of the unit vectors from the attachment points `b_i` to the sheave
+    exits `D_i`): `(m, m - k)`, `k` the platform's unknowns (3 for a point mass, 6 for a rigid body), empty
+    for `m = k` cables."""
+    m, k = robot.n_cables, robot.pose_size
+    u = inv.exit - inv.attachment
     u = u / jnp.linalg.norm(u, axis=-1, keepdims=True)
-    _, _, vt = jnp.linalg.svd(u.T, full_matrices=True)  # (3, m): rows of vt past 3 span the null space
-    return vt[3:].T.reshape(m, m - 3)
+    W, _ = structure_matrix(robot, u, inv.p, inv.attachment, inv.rotation)
+    _, _, vt = jnp.linalg.svd(W, full_matrices=True)  # (k, m): rows of vt past k span the null space
+    return vt[k:].T.reshape(m, m - k)
 
 
 COMPENSATE = Dogleg()
@@ -67,7 +74,9 @@ def compensate(
     Parameters:
 
     - `robot`: the `Robot` (its cables, pulleys, dead-length model, tension window).
-    - `p_d`: the desired platform position (3,), m.
+    - `p_d`: the desired platform position (3,), m; for a rigid-body platform the pose
+      `(x, y, z, roll, pitch, yaw)` (6,), m and degrees (`cdpr_jax.model.pose`): the lengths then hold the
+      orientation as well (the balance has the moments, the tension level `m - 6` components).
     - `E`: the cables' Young moduli (Pa), a scalar or (m,); default `robot.E`.
     - `solver`: `Newton` or `Dogleg` (its tolerances and `max_steps`; default `Dogleg()`); anything else
       raises `TypeError`.
@@ -87,7 +96,7 @@ def compensate(
     F = robot.mass * robot.g
     inv = inverse_geometry(robot, p_d)
     N = _null_space(robot, inv)
-    z0 = initial_unknowns(robot, inv)[3:]
+    z0 = initial_unknowns(robot, inv)[robot.pose_size:]
 
     def equations(z, _):
         balance, per_cable, q = cable_equations(robot, p_d, z.reshape(7, m))

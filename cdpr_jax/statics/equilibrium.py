@@ -39,7 +39,7 @@ from ..core.status import Status, first_failed, retry_wins
 from ..model import pulley as pl
 from ..model.kinematics import forward_kinematics
 from ..model.pose import attachment_points, exp_rotation, left_jacobian, log_rotation, skew, split_pose
-from ..model.robot import Robot, concrete, require_point_mass, traced
+from ..model.robot import Robot, concrete, traced
 from . import jacobian as statics_jacobian
 from .tension_distribution import distribute_tensions
 
@@ -437,6 +437,7 @@ def _cable_state(robot: Robot, b, rest, lengths):
             Hu=Hu,
             VuD=VuD,
             VuP=VuP,
+            rise=Pp[1] - D[1],
             Hd=Hd,
             VdC=VdC,
             VdK=VdK,
@@ -449,22 +450,24 @@ def _cable_state(robot: Robot, b, rest, lengths):
     return jax.vmap(one)(robot.exits, b, Cz, Xp, Zp, EA, w, EA_d, w_d, lengths, *rest)
 
 
-def cable_equations(robot: Robot, p: Float[Array, "3"], rest: Float[Array, "7 m"]) -> tuple:
-    """The direct model's equations at the platform position `p` and the scaled per-cable unknowns `rest`
-    (rows `beta, h_u, v_u, L_u, h_d, v_d, L_d`, forces over the weight `m g`), without the length
-    equations: `(balance (3,), per_cable (m, 6), quantities)`. `balance` is the platform's force balance
-    (Eq. 15) over `m g`; `per_cable` the useful and dead catenary spans (Eq. 16-17), the tension
-    continuity over the sheave and its moment balance; `quantities` has, per cable, `L_T` (the total
-    unstrained length the unknowns make: `L_u + L_d + wrap`, Eq. 11) and the tensions `T_P` at the platform
-    and `T_D` at the sheave. The inverse elasto-catenary model (`compensation.compensate`) solves these for
-    `rest` at a given `p`; the direct model solves them with the lengths for `p` and `rest`."""
-    require_point_mass(robot, "the inverse elasto-catenary model (compensation)")
+def cable_equations(robot: Robot, pose: Float[Array, " k"], rest: Float[Array, "7 m"]) -> tuple:
+    """The direct model's equations at the platform pose `pose` (the point mass's position (3,), a rigid
+    body's `(x, y, z, roll, pitch, yaw)` (6,), `cdpr_jax.model.pose`) and the scaled per-cable unknowns
+    `rest` (rows `beta, h_u, v_u, L_u, h_d, v_d, L_d`, forces over the weight `m g`), without the length
+    equations: `(balance (k,), per_cable (m, 6), quantities)`. `balance` is the platform's force balance
+    (Eq. 15) over `m g`, and a rigid body's moment balance about its origin; `per_cable` the useful and dead
+    catenary spans (Eq. 16-17), the tension continuity over the sheave and its moment balance;
+    `quantities` has, per cable, `L_T` (the total unstrained length the unknowns make: `L_u + L_d + wrap`,
+    Eq. 11) and the tensions `T_P` at the platform and `T_D` at the sheave. The inverse elasto-catenary
+    model (`compensation.compensate`) solves these for `rest` at a given pose; the direct model solves
+    them with the lengths for the pose and `rest`."""
     m = robot.n_cables
     _, _, counted = _dead_terms(robot)
-    res, pull, out = _cable_state(robot, jnp.broadcast_to(p, (m, 3)), rest, jnp.zeros(m))
-    balance = (jnp.sum(pull, axis=0) + robot.weight) / _force_scale(robot)
+    p, R = split_pose(pose)
+    b = attachment_points(p, R, robot.attachments) if robot.rigid_body else jnp.broadcast_to(p, (m, 3))
+    res, pull, out = _cable_state(robot, b, rest, jnp.zeros(m))
     L_T = rest[3] + counted * rest[6] + out["wrap_len"]
-    return balance, res[:, :6], {"L_T": L_T, "T_P": out["TuP"], "T_D": out["TuD"]}
+    return _balance(robot, p, R, b, pull), res[:, :6], {"L_T": L_T, "T_P": out["TuP"], "T_D": out["TuD"]}
 
 
 def _residual(y, args):
@@ -923,7 +926,9 @@ def equilibrium(
     w_pul = pul.weight * jnp.array([0.0, 0.0, -1.0])
     alpha = _alphas(robot, out["e_rho"])
     pulley_ok = jnp.all(jnp.abs(alpha) <= pul.alpha_max + 1e-12)
-    slack = (out["VuP"] > 0) | (out["Hu"] <= 0)
+    # slack: no horizontal tension, or (an exit above its attachment point) a useful segment that leaves
+    # the platform downwards; a cable from an exit below (a fully constrained robot's) pulls down anyway
+    slack = (out["Hu"] <= 0) | ((out["VuP"] > 0) & (out["rise"] < 0))
     lo = robot.tension_min * (1 - window_tol)
     hi = robot.tension_max * (1 + window_tol)
     T_ends = jnp.stack([out["TuD"], out["TuP"]])
