@@ -31,6 +31,7 @@ _EXPORTS = {
         "DOPRI5", "FAST", "TSIT5", "SimulationResult", "simulate", "simulate_batch", "static_equilibrium",
     ),
     "dynamics.modal": ("natural_modes",),
+    "dynamics.rigid_body": ("RigidSimulation", "rigid_modes"),
     "model.robot": ("Pulley", "Robot"),
     "model.robot_file": ("RobotFileError", "RobotSpec", "list_presets", "load_robot", "write_robot"),
     "uncertainty.robust": ("RobustCompensation", "RobustSettings", "robust_compensate"),
@@ -41,7 +42,9 @@ _EXPORTS = {
     ),
     "core.status": ("Status",),
     "statics.tension_distribution": ("distribute_tensions",),
-    "model.trajectory": ("Helix", "Stationary", "Trapezoid", "UserTrajectory"),
+    "model.trajectory": ("ConstantOrientation", "Helix", "SampledPath", "Stationary", "Trapezoid",
+                         "UserTrajectory"),
+    "statics.straight": ("StraightEquilibrium", "straight_equilibrium"),
 }
 _WINGS = (
     "core", "engine", "model", "cable", "statics", "dynamics", "uncertainty", "batch", "accuracy", "beyond",

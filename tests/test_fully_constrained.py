@@ -11,8 +11,8 @@ along z only; one `brentq` on the four upper cables' vertical balance)."""
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,13 +23,8 @@ import cdpr_jax as cj
 from cdpr_jax.cli import main
 from cdpr_jax.model.pose import angle_between, rotation_matrix
 
-
-def _numpy_reference():
-    spec = importlib.util.spec_from_file_location(
-        "scipy_statics", Path(__file__).resolve().parents[1] / "benchmarks" / "scipy_statics.py")
-    ref = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ref)
-    return ref
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_rigid_body import _numpy_reference  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -391,8 +391,8 @@ def test_point_mass_models_refuse_a_rigid_body_clearly(box8):
 
     for call in (lambda: robust_compensate_batch(box8, modulus_box(box8, rel=0.3), POSES[:1]),
                  lambda: maps.statics_map(box8, np.zeros((2, 3)), progress=False),
-                 lambda: cj.simulate(box8, Stationary(p=np.array([0.0, 0.0, 2.0])), cj.make_law("log"),
-                                     np.linspace(0.0, 1.0, 3))):
+                 lambda: cj.simulate_batch(box8, Stationary(p=POSES[0]), cj.make_law("log"),
+                                           np.linspace(0.0, 1.0, 3), {"E": np.ones((2, 8)) * 1e11})):
         with pytest.raises(ValueError, match="not available yet for a rigid-body platform") as e:
             call()
         assert "\n" not in str(e.value)

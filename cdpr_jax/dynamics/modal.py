@@ -17,9 +17,9 @@ from ..cable.tension import CableState, TensionLaw
 
 
 class Modes(eqx.Module):
-    frequency_hz: Float[Array, "... 3"]  # ascending
-    shapes: Float[Array, "... 3 3"]  # columns are mass-normalised mode shapes
-    stiffness: Float[Array, "... 3 3"]
+    frequency_hz: Float[Array, "... k"]  # ascending (k = 3 for the point mass, 6 for a rigid body)
+    shapes: Float[Array, "... k k"]  # columns are mass-normalised mode shapes
+    stiffness: Float[Array, "... k k"]
 
 
 def cartesian_stiffness(
@@ -61,10 +61,28 @@ def natural_modes(
       compiler or the device); `stiffness`, the Cartesian stiffness `K` (3, 3), N/m."""
     K = cartesian_stiffness(u, T, l, k)
     w2, phi = jnp.linalg.eigh(K / mass)
-    lead = jnp.take_along_axis(phi, jnp.argmax(jnp.abs(phi), axis=0)[None], axis=0)
-    phi = phi * jnp.where(lead < 0, -1.0, 1.0)
+    phi = _signed(phi)
     return Modes(
         frequency_hz=jnp.sqrt(jnp.clip(w2, 0.0, None)) / (2 * jnp.pi),
         shapes=phi / jnp.sqrt(mass),
         stiffness=K,
     )
+
+
+def _signed(phi):
+    """Each column signed so that its largest component is positive (an eigenvector's sign is otherwise
+    arbitrary: it would change with the compiler or the device)."""
+    lead = jnp.take_along_axis(phi, jnp.argmax(jnp.abs(phi), axis=0)[None], axis=0)
+    return phi * jnp.where(lead < 0, -1.0, 1.0)
+
+
+def generalized_modes(M: Float[Array, "n n"], K: Float[Array, "n n"]) -> Modes:
+    """`K phi = w^2 M phi` for a symmetric positive-definite mass matrix `M` (a rigid body's 6 x 6,
+    `rigid_body.mass_matrix`) and a symmetric stiffness `K`: `frequency_hz` ascending (a negative
+    eigenvalue clipped to 0 Hz), `shapes` with `phi^T M phi = I` (signed as `natural_modes`'), `stiffness`
+    `K`. By the Cholesky factor `M = L L^T`: the eigenproblem of `L^-1 K L^-T`."""
+    L = jnp.linalg.cholesky(M)
+    Li = jax.scipy.linalg.solve_triangular(L, jnp.eye(M.shape[0]), lower=True)
+    w2, v = jnp.linalg.eigh(Li @ K @ Li.T)
+    phi = _signed(Li.T @ v)
+    return Modes(frequency_hz=jnp.sqrt(jnp.clip(w2, 0.0, None)) / (2 * jnp.pi), shapes=phi, stiffness=K)

@@ -113,7 +113,7 @@ def check_path(robot: Robot, traj: Trajectory, ts: Float[Array, " n"]) -> PathCh
     inputs one compiled program of the catalogue, `check_path`, keyed by the trajectory's values)."""
     if traced((robot, traj, ts)):
         return _check_path(robot, traj, ts)
-    run = _program("check_path", lambda rob, ts: _check_path(rob, traj, ts), traj)
+    run = catalogue_program("check_path", lambda rob, ts: _check_path(rob, traj, ts), traj)
     return run(robot.for_programs(), jnp.asarray(ts, dtype=float))
 
 
@@ -258,7 +258,8 @@ DEFAULT_SOLVER = DOPRI5
 Solver = diffrax.AbstractAdaptiveSolver | FusedRK
 
 
-def _solve(make_rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solver: Solver, holds=None):
+def integrate_motion(make_rhs, y0, traj: Trajectory, ts, rtol, atol, max_steps, t1, norm, solver: Solver,
+                     holds=None):
     """Integrate `(p, v)' = rhs(t, (p, v))`, `rhs = make_rhs(log_mode)`; returns the states at `ts` and
     `(num_steps, num_accepted, num_rejected, status)`. `holds(t, (p, v))`: where `make_rhs("series")` is
     exact (a logarithmic law), used by `FusedRK` as its cheaper right-hand side; None for other laws."""
@@ -326,11 +327,14 @@ def simulate(
     steps exactly onto the trajectory's non-smooth times (`traj.jump_times`). On concrete inputs it runs
     as one compiled program of the catalogue (`simulate`, keyed by the trajectory's, law's and settings'
     values: not one compile per operation, and a later process loads it untraced); traced (under `jit`,
-    `grad`, `vmap`) it is traced into the caller's program.
+    `grad`, `vmap`) it is traced into the caller's program. A rigid-body platform (`robot.rigid_body`)
+    runs the Newton-Euler model of `dynamics.rigid_body` on the same integrator, its trajectory giving
+    poses `(x, y, z, roll, pitch, yaw)` (`ConstantOrientation`, a `UserTrajectory` of 6 numbers, a
+    6-column `SampledPath`).
 
     Parameters:
 
-    - `robot`: the `Robot` (point mass, cable exits, `EA`, damping).
+    - `robot`: the `Robot` (point mass or rigid body, cable exits, `EA`, damping).
     - `traj`: the `Trajectory` (desired path `p_d(t)` and commanded lengths `l_ref(t)`, e.g. `Helix`,
       `Trapezoid`, `Compensated`).
     - `law`: the `TensionLaw` (`make_law`).
@@ -338,7 +342,8 @@ def simulate(
     - `rtol`, `atol`: the step-size controller's tolerances (default 1e-8, 1e-10).
     - `max_steps`: the most integration steps (default 200 000; past it, `NOT_CONVERGED`).
     - `dp0`, `v0`: perturbations of the initial position (3,), m, and velocity (3,), m/s (free
-      oscillations); default None, none.
+      oscillations); default None, none. A rigid body: `(dp, dphi)` (6,), a small rotation (rad, base
+      frame) after the displacement, and `(v, omega)` (6,).
     - `t1`: the end of the integration (s); default `ts[-1]`.
     - `modal`: compute the natural frequencies and mode shapes at the output times (default True;
       False skips a 3x3 eigenproblem per output time, about a third of a batched call).
@@ -352,19 +357,25 @@ def simulate(
       `mode_shapes` (n, 3, 3), None with `modal=False`; `desired_residual`; the initial equilibrium's
       `T0`, `l0`, `equilibrium_feasible`; the step counts; `status` (`Status.CONVERGED`: diffrax
       succeeded, `Status.NOT_CONVERGED`: it failed, e.g. `max_steps` exhausted). `ok` combines the
-      status, the equilibrium's feasibility, `reachable` and finite outputs.
+      status, the equilibrium's feasibility, `reachable` and finite outputs. A rigid body:
+      `rigid_body.RigidSimulation` (its `rotation`, `omega`, `orientation_error` besides, 6 frequencies).
     """
     settings = dict(rtol=rtol, atol=atol, max_steps=max_steps, dp0=dp0, v0=v0, t1=t1, modal=modal,
                     solver=solver)
     if traced((robot, traj, law, ts, dp0, v0, t1)):
         return _simulate(robot, traj, law, ts, **settings)
-    run = _program("simulate", lambda rob, ts: _simulate(rob, traj, law, ts, **settings), traj, law,
-                   settings)
-    return run(robot.for_programs(), jnp.asarray(ts, dtype=float))
+    run = catalogue_program("simulate", lambda rob, ts: _simulate(rob, traj, law, ts, **settings), traj, law,
+                            settings)
+    return run(robot.for_programs(rigid_body=True), jnp.asarray(ts, dtype=float))
 
 
 def _simulate(robot, traj, law, ts, *, rtol, atol, max_steps, dp0, v0, t1, modal, solver) -> SimulationResult:
     """`simulate`'s model (its arguments, traced or not)."""
+    if robot.rigid_body:
+        from .rigid_body import simulate_rigid_body
+
+        return simulate_rigid_body(robot, traj, law, ts, rtol=rtol, atol=atol, max_steps=max_steps, dp0=dp0,
+                                   v0=v0, t1=t1, modal=modal, solver=solver, integrate=integrate_motion)
     ts = jnp.asarray(ts, dtype=float)
     eq, y0 = _initial_state(robot, traj, dp0, v0)
 
@@ -382,8 +393,8 @@ def _simulate(robot, traj, law, ts, *, rtol, atol, max_steps, dp0, v0, t1, modal
         return series_holds(pm, traj.lengths(robot, t), y[0])
 
     t1 = ts[-1] if t1 is None else t1
-    (p, v), stats = _solve(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver,
-                           holds if law.uses_log else None)
+    (p, v), stats = integrate_motion(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm,
+                                     solver, holds if law.uses_log else None)
     return _outputs(robot, traj, law, eq, ts, p, v, stats, modal)
 
 
@@ -509,8 +520,8 @@ def simulate_batch(
     if traced((robot, traj, law, ts, params, t1)) or mesh.devices.size > 1:
         return _simulate_batch(robot, traj, law, ts, params, mesh, **settings)
     # concrete inputs on one device: one compiled program (the catalogue's `simulate_batch`)
-    run = _program("simulate_batch", lambda rob, ts, params: _simulate_batch(rob, traj, law, ts, params, mesh,
-                                                                             **settings), traj, law, settings)
+    run = catalogue_program("simulate_batch", lambda rob, ts, params: _simulate_batch(
+        rob, traj, law, ts, params, mesh, **settings), traj, law, settings)
     return run(robot.for_programs(), ts, params)
 
 
@@ -543,8 +554,8 @@ def _simulate_batch(robot, traj, law, ts, params, mesh, *, rtol, atol, max_steps
         def holds(t, y):
             return series_holds(pm, lengths(robots, t)[0], y[0])
 
-        ys, stats = _solve(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm, solver,
-                           holds if law.uses_log else None)
+        ys, stats = integrate_motion(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm,
+                                     solver, holds if law.uses_log else None)
         return ys, tuple(jnp.broadcast_to(x, y0[0].shape[-1:]) for x in stats)
 
     y0 = (p0.T, v0.T)
@@ -624,7 +635,7 @@ def _leggauss16():
 # the catalogue's dynamics programs (`engine.programs`): one per trajectory and law, by value
 
 
-def _program(name: str, fn, *constants):
+def catalogue_program(name: str, fn, *constants):
     """The catalogue's program `name` of `fn(robot, ts)` closing over `constants` (a trajectory, a law,
     tolerances): they are constants of the program (a trapezoid's switching times are Python floats), so
     the program is keyed by their values (`engine.io.digest`), and a later process loads it untraced. The

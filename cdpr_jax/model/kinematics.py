@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from .pose import attachment_points, split_pose
 from .robot import Robot
 
 
@@ -29,10 +30,17 @@ def cable_components(robot: Robot, p: Float[Array, "3"]) -> tuple[Float[Array, "
 
 
 @jax.jit  # one compiled program for a concrete call, not one per operation
-def cable_lengths(robot: Robot, p: Float[Array, "3"]) -> Float[Array, " m"]:
-    """Rigid inverse kinematics, dyn. Eq. 6. (One formula everywhere, so that the commanded and the
-    geometric lengths of the same pose agree to the last bit and an equilibrium stays one.)"""
-    dx, dy, dz = cable_components(robot, p)
+def cable_lengths(robot: Robot, p: Float[Array, " k"]) -> Float[Array, " m"]:
+    """Rigid inverse kinematics, dyn. Eq. 6: `|b_i - p|`, or for a rigid-body pose `(x, y, z, roll, pitch,
+    yaw)` (6,) the chords `|b_i - (p + R B_i)|` to the attachment points. (One formula everywhere, so that
+    the commanded and the geometric lengths of the same pose agree to the last bit and an equilibrium
+    stays one.)"""
+    if p.shape[-1] == 6:
+        pos, R = split_pose(p)
+        d = robot.exits - attachment_points(pos, R, robot.attachments)
+        dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+    else:
+        dx, dy, dz = cable_components(robot, p)
     return jnp.sqrt(dx * dx + dy * dy + dz * dz)
 
 

@@ -132,6 +132,28 @@ class UserTrajectory(Trajectory):
         return float(self.t_end)
 
 
+class ConstantOrientation(Trajectory):
+    """A rigid-body platform's motion: the position of any point-mass trajectory `path` (e.g. `Helix`) at
+    the constant orientation `rpy_deg` (roll, pitch, yaw in degrees, `cdpr_jax.model.pose`); `desired`
+    is the pose `(x, y, z, roll, pitch, yaw)` (6,). (Any `p_d(t), R_d(t)`: a `UserTrajectory` whose
+    function returns the 6 numbers; samples: `SampledPath.from_samples(t, poses (n, 6))`.)"""
+
+    path: Trajectory
+    rpy_deg: Float[Array, "3"] = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
+
+    def desired(self, robot: Robot, t) -> Float[Array, "6"]:
+        t = jnp.asarray(t, dtype=float)
+        return jnp.concatenate([self.path.desired(robot, t), self.rpy_deg + 0.0 * t])
+
+    @property
+    def duration(self) -> float:
+        return self.path.duration
+
+    @property
+    def jump_times(self) -> tuple[float, ...]:
+        return self.path.jump_times
+
+
 class Trapezoid(Trajectory):
     """Trapezoidal cable-velocity inputs (dyn. Sec. 4.2).
 
