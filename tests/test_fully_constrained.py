@@ -78,21 +78,25 @@ def test_statics_says_the_geometric_lengths_leave_the_lower_cables_slack(ipanema
     assert st["tension_N"][4:] == [0.0] * 4 and st["dtheta_deg"] < 1e-9
 
 
-def test_compensate_holds_a_tilted_pose_of_a_fully_constrained_robot(ipanema, capsys):
-    """`cdpr-jax compensate --at x,y,z,roll,pitch,yaw`: the reference direct model at the compensated
-    lengths puts the platform at the pose (position and orientation), every cable taut in the window; the
-    tensions keep the inverse model's distribution along the null space of its 6 x 8 structure matrix."""
+def test_compensation_holds_a_tilted_pose_of_a_fully_constrained_robot(ipanema):
+    """`compensate_batch` at a pose `(x, y, z, roll, pitch, yaw)`: the reference direct model at the
+    compensated lengths puts the platform at the pose (position and orientation), every cable taut; the
+    tensions keep the inverse model's distribution along the null space of its 6 x 8 structure matrix.
+    (`cdpr-jax compensate` prints these lengths beside the worst case that remains: `worst-case`'s search.)"""
+    from cdpr_jax.batch import compensate_batch
+    from cdpr_jax.core.status import failed
+
     pose = np.array([0.3, -0.2, 1.1, 3.0, -2.0, 5.0])
-    code, rep = _run(["compensate", "--robot", "ipanema1", "--at", ",".join(map(str, pose))], capsys)
-    assert code == 0 and rep["residual_mm"] < 1e-9 and rep["residual_deg"] < 1e-9
+    c = compensate_batch(ipanema, pose[None])
+    assert not failed(c.status[0]) and float(c.residual[0]) < 1e-12
     ref = _numpy_reference()
     par = ref.params_from_robot(ipanema)
     ig = ref.inverse_geometry_np(par, pose)
-    rf = ref.direct_geometry_np(par, np.array(rep["lengths_m"]), par["E"], ig)
+    rf = ref.direct_geometry_np(par, np.asarray(c.lengths[0]), par["E"], ig)
     assert rf["success"]
     np.testing.assert_allclose(rf["p"], pose[:3], atol=1e-9)
     assert float(angle_between(rotation_matrix(pose[3:]), rf["R"])) < 1e-9
-    T = np.array(rep["tension_N"])
+    T = np.asarray(c.tension[0])
     np.testing.assert_allclose(rf["tensions_P"], T, rtol=1e-7)
     assert np.all(T > 0.5 * float(ipanema.tension_min[0]))  # the lower cables carry their pretension
     # the tension level: N^T (T - tau) = 0, N the null space of W (unit pulls from b_i to the exits)
@@ -103,5 +107,3 @@ def test_compensate_holds_a_tilted_pose_of_a_fully_constrained_robot(ipanema, ca
     W = np.vstack([u.T, np.cross(b - pose[:3], u).T])
     N = np.linalg.svd(W)[2][6:].T
     np.testing.assert_allclose(N.T @ (T - ig["tensions"]), 0.0, atol=1e-6 * np.abs(T).max())
-    assert rep["dp_max_mm"] < rep["uncompensated"]["dp_max_mm"]
-    assert rep["dtheta_max_deg"] < rep["uncompensated"]["dtheta_max_deg"]

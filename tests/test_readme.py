@@ -131,6 +131,12 @@ def _check_outputs(argv: list[str], tmp_path: Path, captured) -> None:
         summary = json.loads((out / "summary.json").read_text())
         fields = np.load(out / "map.npz")
         n = int(np.prod([int(v) for v in _small(argv)[_small(argv).index("--grid") + 1].split(",")]))
+        if args.orientation_box is not None:  # the orientation workspace: fractions of the sampled box
+            frac, acc = fields["orientation_fraction"], fields["orientation_accessible"]
+            assert summary["n_positions"] == n == len(frac) and acc.shape == (n, args.orientation_n ** 3)
+            np.testing.assert_allclose(frac, acc.mean(axis=1))
+            assert summary["positions_total_orientation"] == int(acc.all(axis=1).sum())
+            return
         assert summary["n_poses"] == n == len(fields["accessible"])
         assert summary["n_accessible"] == int(fields["accessible"].sum())
         acc = fields["accessible"]

@@ -380,19 +380,91 @@ def test_cli_worst_case_of_a_rigid_body_matches_the_numpy_reference(box8, am15, 
     assert rep["dtheta_max_deg"] == pytest.approx(np.degrees(th.max()), rel=1e-6)
     assert rep["delta_p_mm"] == pytest.approx(1e3 * np.linalg.norm(V[int(np.argmax(dp))][0] - p_n), rel=1e-6)
     assert rep["status"] in ("converged", "outside_frame") and not rep["search_problems_orientation"]
+    # the worst-case map at this pose's orientation (a constant-orientation map of two poses) is the same
+    # search: its fields at the pose are the command's
+    from cdpr_jax.accuracy.maps import worst_case_map
+    from cdpr_jax.uncertainty.box import modulus_box
+
+    pts = np.stack([pose, np.concatenate([[0.0, 0.0, 2.0], pose[3:]])])
+    res = worst_case_map(robot, modulus_box(robot, rel=0.3), pts, progress=False)
+    assert res["dp_max_mm"][0] == pytest.approx(rep["dp_max_mm"], rel=1e-6)
+    assert res["dtheta_max_deg"][0] == pytest.approx(rep["dtheta_max_deg"], rel=1e-6)
+    assert res["dtheta_n_deg"][0] == pytest.approx(rep["dtheta_n_deg"], rel=1e-6)
+    assert res["delta_p_mm"][0] == pytest.approx(rep["delta_p_mm"], rel=1e-6)
+    assert np.all(np.isfinite(res["dtheta_max_deg"])) and res["p_ini"].shape == (2, 6)
 
 
 def test_point_mass_models_refuse_a_rigid_body_clearly(box8):
     """What is not built for rigid bodies yet says so in one line, before compiling anything."""
-    from cdpr_jax.accuracy import maps
     from cdpr_jax.batch import robust_compensate_batch
     from cdpr_jax.model.trajectory import Stationary
     from cdpr_jax.uncertainty.box import modulus_box
 
     for call in (lambda: robust_compensate_batch(box8, modulus_box(box8, rel=0.3), POSES[:1]),
-                 lambda: maps.statics_map(box8, np.zeros((2, 3)), progress=False),
                  lambda: cj.simulate_batch(box8, Stationary(p=POSES[0]), cj.make_law("log"),
                                            np.linspace(0.0, 1.0, 3), {"E": np.ones((2, 8)) * 1e11})):
         with pytest.raises(ValueError, match="not available yet for a rigid-body platform") as e:
             call()
         assert "\n" not in str(e.value)
+
+
+def test_orientation_workspace_matches_the_numpy_reference(box8, tmp_path, capsys):
+    """`cdpr-jax map --orientation-box 10,10,10 --orientation-n 3`: at each position the fraction of the
+    27 sampled orientations whose poses are accessible, against the independent numpy inverse model's
+    feasibility (its exact QP) pose by pose; the total-orientation positions are those with all 27."""
+    import itertools
+    import json
+
+    from cdpr_jax.cli import main
+
+    path = cj.write_robot(tmp_path / "box8.toml", box8)
+    out = tmp_path / "ows"
+    assert main(["map", "--robot", str(path), "--grid", "3,2", "--plane", "2.5", "--bounds",
+                 "-4,4,-3,3,0,6", "--orientation-box", "10,10,10", "--orientation-n", "3", "--out", str(out),
+                 "--no-progress", "--no-figures"]) == 0
+    capsys.readouterr()
+    res = np.load(out / "map.npz")
+    ref = _numpy_reference()
+    par = ref.params_from_robot(box8)
+    rpy = np.array(list(itertools.product((-10.0, 0.0, 10.0), repeat=3)))
+    np.testing.assert_array_equal(res["rpy_deg"], rpy)
+    want = np.array([[ref.inverse_geometry_np(par, np.concatenate([p, a]))["feasible"] for a in rpy]
+                     for p in res["p_ini"]])
+    np.testing.assert_array_equal(res["orientation_accessible"], want)
+    np.testing.assert_allclose(res["orientation_fraction"], want.mean(axis=1))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["positions_total_orientation"] == int(want.all(axis=1).sum())
+    assert 0 < summary["mean_fraction"] < 1  # the grid spans both verdicts
+
+
+def test_show_draws_the_robot(box8, am15, tmp_path, capsys):
+    """`cdpr-jax show`: a figure with the frame's 12 edges, one curve per cable (the direct model's
+    catenaries), the sheaves of universal-joint pulleys and the platform's hull; a bad suffix is refused."""
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    from cdpr_jax.cli import main
+    from cdpr_jax.plotting import robot as drawing
+
+    robot = _universal(box8, am15)
+    path = cj.write_robot(tmp_path / "box8u.toml", robot)
+    seen = {}
+    save = drawing.save
+
+    def keep(fig, out, stem, options=None):  # count the curves before the figure is closed
+        seen["lines"] = [line for line in fig.axes[0].get_children() if isinstance(line, Line2D)]
+        return save(fig, out, stem, options)
+
+    drawing.save = keep
+    try:
+        out = tmp_path / "show" / "box8u.png"
+        assert main(["show", "--robot", str(path), "--at", ",".join(map(str, POSES[1])), "--sag-scale", "50",
+                     "--out", str(out)]) == 0
+    finally:
+        drawing.save = save
+    assert out.stat().st_size > 10_000 and "direct converged" in capsys.readouterr().out
+    n_edges = len(drawing._hull_edges(np.asarray(robot.attachments)))
+    assert n_edges == 12  # the box platform: its 12 edges, no facet diagonals
+    assert len(seen["lines"]) == 12 + 8 + 8 + n_edges  # frame, sheaves, cables, platform
+    plt.close("all")
+    assert main(["show", "--robot", str(path), "--at", "0,0,2,0,0,0", "--out", str(tmp_path / "x.jpg")]) == 2

@@ -26,7 +26,7 @@ from ..batch import compensate_batch, direct_batch, inverse_batch
 from ..core.solvers import MAPS, Retry
 from ..core.status import Status, counts, failed
 from ..engine import SweepEstimate, cache, check_fits, digest, estimate_sweep, run_chunked, take_rows
-from ..model.robot import Robot, require_point_mass
+from ..model.robot import Robot
 from ..uncertainty import box as unc
 from .search import DEFAULT, SearchSettings, worst_case_batch
 
@@ -34,7 +34,8 @@ __all__ = [
     "box_grid", "plane_grid", "frame_bounds", "statics_chunk", "statics_chunk_with_inverse", "statics_map",
     "worst_case_chunk", "worst_case_map", "summarise_map", "direct_batch", "run_chunked", "map_estimate",
     "map_bytes_per_pose", "grid_shape", "COMMANDED", "commanded_readings", "commanded_field",
-    "compensated_commands", "summarise_compensation",
+    "compensated_commands", "summarise_compensation", "orientation_samples", "orientation_chunk",
+    "orientation_workspace", "summarise_orientation",
 ]
 
 log = logging.getLogger(__name__)
@@ -172,9 +173,32 @@ def statics_chunk_with_inverse(
         res["dgm_status"][idx] = out.status
         res["iterations"][idx] = out.iterations
         res["residual"][idx] = out.residual
-    res["dp_n"] = res["p"] - pts
+    res["dp_n"] = res["p"] - pts[:, :3]
     res["dp_n_mm"] = 1e3 * np.linalg.norm(res["dp_n"], axis=-1)
+    if robot.rigid_body:  # the orientation error dtheta_n, the angle of R_d^T R
+        res["rotation"] = np.full((n, 3, 3), np.nan)
+        if len(idx):
+            res["rotation"][idx] = out.rotation
+        res["dtheta_n_deg"] = np.degrees(_angles(pts[:, 3:], res["rotation"]))
     return res, inv
+
+
+def _angles(rpy_deg: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The angle of `R_d^T R` (rad) per row, `R_d` of the roll, pitch, yaw `rpy_deg` (NaN where `R` is)."""
+    from ..model.pose import angle_between, rotation_matrix
+
+    ok = np.all(np.isfinite(R), axis=(1, 2))
+    out = np.full(len(R), np.nan)
+    if ok.any():
+        out[ok] = np.asarray(jax.vmap(lambda a, r: angle_between(rotation_matrix(a), r))(rpy_deg[ok], R[ok]))
+    return out
+
+
+def _reference_rotations(rpy_deg: np.ndarray) -> np.ndarray:
+    """The rotation vectors `log(R_d)` of the roll, pitch, yaw rows (the orientation search's references)."""
+    from ..model.pose import log_rotation, rotation_matrix
+
+    return np.asarray(jax.vmap(lambda a: log_rotation(rotation_matrix(a)))(rpy_deg))
 
 
 def statics_map(
@@ -208,7 +232,6 @@ def statics_map(
       the direct model's `p`, `tension`, `dgm_status`, `iterations`, `residual` (NaN and
       `NOT_COMPUTED` outside the accessible workspace; `NOT_CONVERGED` where every solver failed); `dp_n`
       (N, 3), m, and `dp_n_mm` (mm). `summarise_map` condenses it."""
-    require_point_mass(robot, "the maps")
     return _map(lambda pts: statics_chunk(robot, pts, chunk=chunk), robot, points, key, out_dir, chunk,
                 progress, "statics")
 
@@ -220,8 +243,10 @@ def _map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc, ob
     commanded lengths is never resumed from), refused before it starts where it would not fit in memory
     (`map_estimate`)."""
     points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points: expected (N, 3) poses, got shape {points.shape}")
+    k = robot.pose_size
+    if points.ndim != 2 or points.shape[1] != k:
+        what = "positions" if k == 3 else "rigid-body poses (x, y, z, roll, pitch, yaw)"
+        raise ValueError(f"points: expected (N, {k}) {what}, got shape {points.shape}")
     estimate = map_estimate(robot, len(points), chunk=chunk, objectives=objectives, commanded=commanded)
     log.info("map of %s", estimate)
     check_fits(estimate, "map")
@@ -415,7 +440,7 @@ def compensated_commands(robot: Robot, pts: np.ndarray, inv, *, cap: int | None 
     bad = failed(status)
     lengths[bad], p[bad] = np.nan, np.nan
     return {"comp_lengths": lengths, "comp_p": p, "comp_status": status,
-            "comp_residual_mm": 1e3 * np.linalg.norm(p - pts, axis=-1)}
+            "comp_residual_mm": 1e3 * np.linalg.norm(p - pts[:, :3], axis=-1)}
 
 
 def worst_case_chunk(
@@ -476,7 +501,7 @@ def worst_case_chunk(
     w_rows = np.concatenate([np.tile(np.asarray(W[j]), (len(cmd[r][0]), 1)) for j, r in blocks])
     inv = eqx.tree_at(lambda i: i.lengths, take_rows(inv_all, rows),
                       np.concatenate([cmd[r][1] for _, r in blocks]))
-    out = worst_case_batch(robot, box, inv, pts[rows], w_rows, settings=settings)
+    out = worst_case_batch(robot, box, inv, pts[rows, :3], w_rows, settings=settings)
     value, p_star = np.asarray(out.value), np.asarray(out.p_star)
     s = 0
     for j, r in blocks:
@@ -489,11 +514,23 @@ def worst_case_chunk(
             res[f("delta_p_mm")][idx] = 1e3 * np.linalg.norm(p_star[b] - p_n, axis=-1)
             res[f("wc_status")][idx] = np.asarray(out.status)[b]
             res[f("wc_failed")][idx] = np.asarray(out.n_failed)[b]
-            res[f("dp_max_vec")][idx] = p_star[b] - pts[idx]
+            res[f("dp_max_vec")][idx] = p_star[b] - pts[idx, :3]
         elif j == 1:
             res[f("dp_z_max_mm")][idx] = 1e3 * value[b]
         else:
             res[f("dp_z_min_mm")][idx] = -1e3 * value[b]
+    if robot.rigid_body:  # dtheta_max: the orientation search, every reading's rows in one call
+        rows = np.concatenate([cmd[r][0] for r in cmd])
+        lengths = np.concatenate([cmd[r][1] for r in cmd])
+        inv = eqx.tree_at(lambda i: i.lengths, take_rows(inv_all, rows), lengths)
+        out = worst_case_batch(robot, box, inv, _reference_rotations(pts[rows, 3:]), settings=settings,
+                               quantity="orientation")
+        s = 0
+        for r in cmd:
+            idx = cmd[r][0]
+            f = commanded_field("dtheta_max_deg", r)
+            res.setdefault(f, np.full(n, np.nan))[idx] = np.degrees(np.asarray(out.value)[s:s + len(idx)])
+            s += len(idx)
     return res
 
 
@@ -538,7 +575,6 @@ def worst_case_map(
       converge), with `z_range` `dp_z_min_mm`, `dp_z_max_mm`; for the compensated lengths the same names
       by `commanded_field` (`dp_max_comp_mm`, ...) beside `comp_lengths`, `comp_status`,
       `comp_residual_mm` (see `worst_case_chunk`)."""
-    require_point_mass(robot, "the maps")
     readings = commanded_readings(commanded)
     return _map(
         lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk,
@@ -546,6 +582,95 @@ def worst_case_map(
         robot, points, key, out_dir, chunk, progress, "worst case", objectives=3 if z_range else 1,
         commanded=readings, box=digest(box), settings=repr(settings), z_range=z_range,
     )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the orientation workspace of a rigid body
+
+
+def orientation_samples(half_widths_deg, n: int = 5) -> np.ndarray:
+    """The roll, pitch, yaw grid (n^3, 3), degrees, of the box `+- half_widths_deg` (3,), `n >= 1` values a
+    side (its corners and its centre included for odd `n`; one value, 0, where a half-width is 0)."""
+    h = np.asarray(half_widths_deg, dtype=float)
+    if h.shape != (3,) or not np.all(np.isfinite(h)) or np.any(h < 0) or int(n) != n or n < 1:
+        raise ValueError(f"orientation box: expected 3 finite half-widths >= 0 (deg) and n >= 1, got {h}, "
+                         f"{n}")
+    axes = [np.linspace(-x, x, int(n)) if x > 0 and n > 1 else np.zeros(1) for x in h]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def orientation_chunk(robot: Robot, pts: np.ndarray, rpy: np.ndarray, *, chunk: int | None = None) -> dict:
+    """At every position of `pts` (n, 3), the inverse model at each orientation of `rpy` (k, 3), degrees:
+    `orientation_accessible` (n, k), the accessible static workspace's test (tensions in the window, pulleys
+    in range, inside the frame); `orientation_fraction` the fraction of the k orientations accessible;
+    `total_orientation` all of them."""
+    n, k = len(pts), len(rpy)
+    poses = np.concatenate([np.repeat(pts, k, axis=0), np.tile(rpy, (n, 1))], axis=1)
+    inv = inverse_batch(robot, poses, cap=chunk or CHUNK)
+    acc = np.asarray(inv.accessible).reshape(n, k)
+    return {"p_ini": pts, "orientation_accessible": acc, "orientation_fraction": acc.mean(axis=1),
+            "total_orientation": acc.all(axis=1), "accessible": acc.any(axis=1)}
+
+
+def orientation_workspace(
+    robot: Robot,
+    points: np.ndarray,
+    half_widths_deg=(10.0, 10.0, 10.0),
+    *,
+    n: int = 5,
+    out_dir: Path | str | None = None,
+    key: dict | None = None,
+    chunk: int = CHUNK,
+    progress: bool = True,
+) -> dict[str, np.ndarray]:
+    """The orientation workspace of a rigid-body platform over the positions `points` (chunked, resumable,
+    sharded as the maps): at each position the fraction of the roll/pitch/yaw box `+- half_widths_deg`
+    (sampled `n` a side, `orientation_samples`) whose poses are in the accessible static workspace, and
+    the total-orientation workspace (every sampled orientation accessible).
+
+    Parameters:
+
+    - `robot`: a rigid-body `Robot` (a point mass raises `ValueError`).
+    - `points`: the positions (N, 3), m (`box_grid`, `plane_grid`).
+    - `half_widths_deg`: the box's half-widths in roll, pitch, yaw (degrees; default 10 each).
+    - `n`: orientations a side (default 5: 125 orientations a position).
+    - `out_dir`, `key`, `chunk`, `progress`: as `statics_map` (`chunk` counts positions; each call runs
+      `chunk * n^3` inverse solves at most in calls of `CHUNK`).
+
+    Returns:
+
+    - `dict[str, np.ndarray]`: `p_ini` (N, 3); `orientation_fraction` (N,), `total_orientation` (N,),
+      `accessible` (N,: some orientation is), `orientation_accessible` (N, n^3); `rpy_deg` (n^3, 3), the
+      sampled orientations (not per position)."""
+    if not robot.rigid_body:
+        raise ValueError("orientation workspace: needs a rigid-body platform (platform.attachments_m); "
+                         f"robot {robot.name!r} is a point mass")
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points: expected (N, 3) positions, got shape {points.shape}")
+    rpy = orientation_samples(half_widths_deg, n)
+    per_chunk = max(1, int(chunk) // len(rpy))
+    key = {"robot": digest(robot), "dead_length": robot.dead_length, "rpy": digest(rpy), **(key or {})}
+    res = run_chunked(lambda pts: orientation_chunk(robot, pts, rpy, chunk=chunk), points, out_dir=out_dir,
+                      key=key, chunk=per_chunk, progress=progress, desc="orientations", points_field="p_ini")
+    res["rpy_deg"] = rpy
+    return res
+
+
+def summarise_orientation(res: dict[str, np.ndarray], cell_volume: float) -> dict:
+    """The numbers of an orientation workspace: positions, mean fraction, the positions (and volume, with
+    `cell_volume` the grid's volume per position) with some and with every orientation accessible."""
+    frac, total = np.asarray(res["orientation_fraction"]), np.asarray(res["total_orientation"])
+    some = np.asarray(res["accessible"])
+    return {
+        "n_positions": int(len(frac)),
+        "n_orientations": int(len(res["rpy_deg"])),
+        "mean_fraction": float(frac.mean()),
+        "positions_some_orientation": int(some.sum()),
+        "positions_total_orientation": int(total.sum()),
+        "volume_some_orientation_m3": float(some.sum() * cell_volume),
+        "volume_total_orientation_m3": float(total.sum() * cell_volume),
+    }
 
 
 PERCENTILES = (50, 90, 95)

@@ -1,5 +1,5 @@
 """Command line: `cdpr-jax run | simulate | statics | worst-case | compensate | calibrate | design | map |
-robots | cache`.
+show | robots | cache`.
 
 Each subcommand is one module (`HANDLERS`: `cli/run.py`, `cli/simulate.py`, ...) that owns its options
 (`HELP`, `add_arguments`) and its handler (`handle(args) -> int`); the options they share are in
@@ -38,6 +38,7 @@ HANDLERS = {
     "calibrate": "calibrate",
     "design": "design",
     "map": "map_grid",  # not `map`: a submodule of that name would shadow the builtin in this package
+    "show": "show",
     "robots": "robots",
     "cache": "cache",
 }

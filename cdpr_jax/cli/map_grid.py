@@ -65,6 +65,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="Z",
         help="a horizontal plane at this height (m) (default: off, a 3-D grid)",
     )
+    p.add_argument(
+        "--orientation",
+        default=None,
+        metavar="ROLL,PITCH,YAW",
+        help="a rigid-body platform's constant orientation over the grid (degrees, R = Rz Ry Rx); the map "
+        "adds its orientation error dtheta_n_deg (and with --worst-case dtheta_max_deg) (default: 0,0,0)",
+    )
+    p.add_argument(
+        "--orientation-box",
+        default=None,
+        metavar="DROLL,DPITCH,DYAW",
+        help="the orientation workspace instead: at each grid position, the fraction of the roll/pitch/yaw "
+        "box +- these half-widths (degrees) whose poses are accessible, and the total-orientation "
+        "workspace (all of them); a rigid-body platform (default: off)",
+    )
+    p.add_argument("--orientation-n", type=int, default=5, metavar="N",
+                   help="with --orientation-box: orientations a side of the box (N^3 a position)")
     p.add_argument("--chunk", type=int, default=4096, help="poses per jitted call (and per saved chunk)")
     p.add_argument(
         "--worst-case",
@@ -156,7 +173,24 @@ def map_points(robot: Robot, args) -> tuple[np.ndarray, tuple[int, int, int], np
             f"GB of memory, more than the {estimate.available / 1e9:.3g} GB available: refused before "
             "starting (a coarser --grid, a smaller --bounds box or a --plane; or several maps)"
         )
-    return box_grid(bounds, shape), shape, bounds
+    if getattr(args, "orientation_box", None) is not None:
+        if args.worst_case or args.orientation is not None:
+            raise ValueError("--orientation-box: the orientation workspace takes no --worst-case or "
+                             "--orientation (it samples the orientations itself)")
+        return box_grid(bounds, shape), shape, bounds
+    return with_orientation(robot, box_grid(bounds, shape), args.orientation), shape, bounds
+
+
+def with_orientation(robot: Robot, pts: np.ndarray, text: str | None) -> np.ndarray:
+    """The grid's positions as the robot's poses: a point mass's as they are, a rigid body's at the constant
+    orientation `--orientation` (default 0,0,0)."""
+    if not robot.rigid_body:
+        if text is not None:
+            raise ValueError("--orientation: only for a rigid-body platform (platform.attachments_m); "
+                             f"robot {robot.name!r} is a point mass")
+        return pts
+    rpy = np.asarray(parse_floats(text, "--orientation", 3)) if text is not None else np.zeros(3)
+    return np.concatenate([pts, np.broadcast_to(rpy, (len(pts), 3))], axis=1)
 
 
 def commanded(args) -> tuple[str, ...]:
@@ -165,7 +199,7 @@ def commanded(args) -> tuple[str, ...]:
     return ("rigid", "compensated") if args.compensate else ("rigid",)
 
 
-WORST_CASE_FIELDS = ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm")
+WORST_CASE_FIELDS = ("dp_max_mm", "delta_p_mm", "dp_z_min_mm", "dp_z_max_mm", "dtheta_max_deg")
 COMPENSATED_FIELDS = ("dp_max_comp_mm", "delta_p_comp_mm", "dp_z_min_comp_mm", "dp_z_max_comp_mm",
                       "comp_residual_mm")
 """The per-pose fields the summary gives statistics of (`summarise_fields`), with `--worst-case` and
@@ -199,6 +233,8 @@ def _figures(out: Path, robot: Robot, res: dict, shape, worst_case: bool, option
     by side (`plotting.maps.compensation_figure`)."""
     figs = []
     fields = [("dp_n_mm", None)] + ([("dp_max_mm", r"$\Delta p_{max}$ (mm)")] if worst_case else [])
+    fields += [(f, label) for f, label in (("dtheta_n_deg", r"$\Delta\theta_n$ (deg)"),
+                                            ("dtheta_max_deg", r"$\Delta\theta_{max}$ (deg)")) if f in res]
     for field, label in fields:
         if not np.any(res["accessible"] & np.isfinite(res[field])):
             log.warning("no accessible pose with a finite %s: no %s figures", field, field)
@@ -227,6 +263,8 @@ def handle(args) -> int:
     pts, shape, bounds = map_points(robot, args)
     out = Path(args.out)
     key = {"grid": list(shape), "bounds": bounds.tolist(), "command": "map"}
+    if args.orientation_box is not None:
+        return _orientation_workspace(args, robot, pts, shape, bounds, out, key, options)
     with dir_lock(out):  # held until summary.json is written: one run writes the directory at a time
         if args.worst_case:
             from ..accuracy.maps import worst_case_map
@@ -258,6 +296,7 @@ def handle(args) -> int:
             "grid": list(shape),
             "bounds_m": bounds.tolist(),
             **summarise_map(res),
+            **summarise_fields(res, ("dtheta_n_deg",)),
         }
         if args.worst_case:
             summary.update(summarise_fields(res, WORST_CASE_FIELDS))
@@ -305,4 +344,42 @@ def handle(args) -> int:
         checks.append(problem("map", f"{failures} solve(s) did not converge: those poses are NaN in map.npz, "
                                      "flagged in dgm_status (see solver_failures in summary.json)",
                               severity="warning"))
+    return report_failures(checks, args.strict)
+
+
+def _orientation_workspace(args, robot: Robot, pts, shape, bounds, out: Path, key, options) -> int:
+    """`--orientation-box`: `workspace.orientation_workspace` over the grid, `map.npz`, `summary.json`
+    (`summarise_orientation`, the volume per position the grid's cell) and a figure of the fraction."""
+    from ..accuracy.maps import orientation_workspace, summarise_orientation
+    from ..engine import dir_lock, write_atomic
+
+    half = parse_floats(args.orientation_box, "--orientation-box", 3)
+    if any(h < 0 for h in half) or args.orientation_n < 1:
+        raise ValueError(f"--orientation-box/--orientation-n: half-widths >= 0 and N >= 1, got "
+                         f"{args.orientation_box!r}, {args.orientation_n}")
+    steps = [(b[1] - b[0]) / (n - 1) if n > 1 else 1.0 for b, n in zip(bounds, shape, strict=True)]
+    cell = math.prod(steps) if args.plane is None else steps[0] * steps[1]
+    with dir_lock(out):
+        res = orientation_workspace(robot, pts, half, n=args.orientation_n, out_dir=out,
+                                    key={**key, "orientation_box": half}, chunk=args.chunk,
+                                    progress=not args.no_progress and args.verbosity >= 0)
+        summary = {"robot": robot.name, "grid": list(shape), "bounds_m": bounds.tolist(),
+                   "orientation_box_deg": half, **summarise_orientation(res, cell),
+                   "volume_unit": "m^2" if args.plane is not None else "m^3"}
+        write_atomic(out / "map.npz", lambda f: np.savez(f, shape=np.asarray(shape), bounds=bounds, **res))
+        if not args.no_figures and res["accessible"].any():
+            from ..plotting import map_figures
+
+            figs = map_figures(out, robot.name, res, shape, options=options, field="orientation_fraction",
+                               label="accessible fraction of the orientation box")
+            summary["figures"] = [p.name for p in figs]
+        write_atomic(out / "summary.json", json_text(summary).encode())
+    print(f"{robot.name}: {summary['n_positions']} positions x {summary['n_orientations']} orientations "
+          f"(+-{half} deg): mean accessible fraction {summary['mean_fraction']:.3f}; some orientation at "
+          f"{summary['positions_some_orientation']}, every one at {summary['positions_total_orientation']} "
+          f"positions (total-orientation {'area' if args.plane is not None else 'volume'} "
+          f"{summary['volume_total_orientation_m3']:.4g} {summary['volume_unit']})")
+    print(f"wrote {out}/map.npz, summary.json")
+    checks = [] if summary["positions_some_orientation"] else [
+        problem("map", f"no position of the grid has an accessible orientation: nothing mapped in {out}")]
     return report_failures(checks, args.strict)

@@ -143,7 +143,8 @@ def map_figures(
     label = label or LABELS.get(field, field)
     out = Path(out)
     nx, ny, nz = shape
-    P = np.asarray(res["p_ini"])
+    P = np.asarray(res["p_ini"])[:, :3]  # positions (a rigid body's orientation is constant)
+    unit = "deg" if field.endswith("_deg") else "mm"
     vals = np.asarray(res[field], dtype=float)
     acc = np.asarray(res["accessible"], dtype=bool) & np.isfinite(vals)
     if not acc.any():
@@ -156,7 +157,7 @@ def map_figures(
         sc = ax.scatter(P[acc, 0], P[acc, 1], P[acc, 2], c=vals[acc], cmap="viridis", s=10, depthshade=False)
         masked = np.where(acc, vals, np.nan)
         for i, tag, mark in ((np.nanargmin(masked), "min", "v"), (np.nanargmax(masked), "max", "^")):
-            ax.scatter(*P[i], color="red", s=70, marker=mark, label=f"{tag} {vals[i]:.1f} mm at "
+            ax.scatter(*P[i], color="red", s=70, marker=mark, label=f"{tag} {vals[i]:.1f} {unit} at "
                        f"({P[i, 0]:.2f}, {P[i, 1]:.2f}, {P[i, 2]:.2f}) m")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
@@ -222,7 +223,7 @@ def compensation_figure(
     pose has both finite."""
     out = Path(out)
     nx, ny, nz = shape
-    P = np.asarray(res["p_ini"])
+    P = np.asarray(res["p_ini"])[:, :3]  # positions (a rigid body's orientation is constant)
     a, b = (np.asarray(res[f], dtype=float) for f in (field, compensated))
     ok = np.asarray(res["accessible"], dtype=bool) & np.isfinite(a) & np.isfinite(b)
     if not ok.any():

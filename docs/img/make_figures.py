@@ -137,6 +137,61 @@ def pulley_top() -> Path:
                   "a winch exit on that vertical stays in the sheave plane", "lower left")
 
 
+def _rpy(roll, pitch, yaw):
+    """R = Rz(yaw) Ry(pitch) Rx(roll), degrees (docs/robot-file.md's convention)."""
+    a, b, c = np.radians([roll, pitch, yaw])
+    Rx = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    Ry = np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+    Rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
+    return Rz @ Ry @ Rx
+
+
+def platform_frame() -> Path:
+    """The base frame, a rigid platform's frame at the pose (p, R), its attachment points B_i (platform
+    frame) at b_i = p + R B_i, its centre of mass p + R c, and two cables to their exits A_i."""
+    B = np.array([[sx * 0.5, sy * 0.5, sz * 0.25] for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))
+                  for sz in (1, -1)])
+    c = np.array([0.0, 0.0, -0.1])
+    p = np.array([1.6, 1.0, 1.2])
+    R = _rpy(10.0, -15.0, 25.0)
+    b = p + B @ R.T
+    fig = plt.figure(figsize=(6.4, 5.6), layout="constrained")
+    ax = fig.add_subplot(projection="3d")
+    for k, (axis, name) in enumerate(zip(np.eye(3), "XYZ", strict=True)):
+        ax.quiver(0, 0, 0, *(0.9 * axis), color="k", arrow_length_ratio=0.12)
+        ax.text(*(1.0 * axis), f"{name} (base)", fontsize=8)
+        ax.quiver(*p, *(0.7 * R[:, k]), color="C3", arrow_length_ratio=0.15)
+        ax.text(*(p + 0.78 * R[:, k]), f"{name.lower()} (platform)", color="C3", fontsize=8)
+    for i in range(8):
+        for j in range(i + 1, 8):
+            if np.sum(np.abs(B[i] - B[j]) > 1e-9) == 1:  # the box's edges
+                ax.plot(*b[[i, j]].T, color="C3", lw=1)
+    ax.scatter(*b.T, color="C3", s=14)
+    for i in (0, 2):
+        ax.text(*b[i], f" b_{i + 1} = p + R B_{i + 1}", fontsize=7, color="C3")
+    cg = p + R @ c
+    ax.scatter(*cg, marker="x", color="C2", s=40)
+    ax.text(*cg, " p + R c", color="C2", fontsize=8)
+    ax.scatter(*p, color="k", s=14)
+    ax.plot(*np.stack([np.zeros(3), p]).T, "k:", lw=1)
+    ax.text(*(0.5 * p), " p", fontsize=9)
+    A = np.array([[3.5, 3.0, 3.0], [-0.6, 3.0, 3.0]])
+    for i, k in enumerate((0, 2)):
+        ax.plot(*np.stack([b[k], A[i]]).T, color="C0", lw=1.5)
+        ax.scatter(*A[i], color="C0", s=14)
+        ax.text(*A[i], f" A_{k + 1}", color="C0", fontsize=8)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ax.set_box_aspect((1, 1, 0.9))
+    ax.set_title("The platform frame: pose p, R = Rz(yaw) Ry(pitch) Rx(roll)\n"
+                 "(here roll 10, pitch -15, yaw 25 deg)", fontsize=9)
+    out = HERE / "platform_frame.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 if __name__ == "__main__":
-    for path in (pulley_frame(), pulley_top()):
+    for path in (pulley_frame(), pulley_top(), platform_frame()):
         print(path)
