@@ -325,12 +325,54 @@ def check_model_your_own_robot(r: dict) -> None:
     assert m["rc"] == 0 and m["n_poses"] == int(np.prod(grid)) and 0.0 < m["accessible_fraction"] <= 1.0
 
 
+def check_rigid_body_robots(r: dict) -> None:
+    # the direct model's force and moment balance, summed here from each cable's end forces (Eq. 15 and
+    # the moment about the platform origin, gravity at p + R c)
+    s = r["statics"]
+    A, b, p = (np.asarray(s[k], float) for k in ("exits_m", "attachment_m", "p_m"))
+    e = (b - A)[:, :2] / np.linalg.norm((b - A)[:, :2], axis=1, keepdims=True)
+    f = np.concatenate([-np.asarray(s["H_u"])[:, None] * e, -np.asarray(s["V_uP"])[:, None]], axis=1)
+    w = np.array([0.0, 0.0, -s["mass_kg"] * s["g"]])
+    c_w = np.asarray(s["rotation"]) @ np.asarray(s["cog_m"])
+    assert np.abs(f.sum(0) + w).max() < 1e-8 * abs(w[2])
+    assert np.abs(np.cross(b - p, f).sum(0) + np.cross(c_w, w)).max() < 1e-8 * abs(w[2])
+    R = np.asarray(s["rotation"])
+    assert np.abs(R.T @ R - np.eye(3)).max() < 1e-12
+    # the worst cases: at least the nominal errors (E_nom is in the box), and their own vertex checks
+    wc = r["worst_case"]
+    assert _rel(wc["dp_n_mm"], s["dp_n_mm"]) < 1e-9 and _rel(wc["dtheta_n_deg"], s["dtheta_n_deg"]) < 1e-9
+    assert wc["dp_max_mm"] >= wc["dp_n_mm"] and wc["dtheta_max_deg"] >= wc["dtheta_n_deg"]
+    assert wc["dp_max_mm"] >= wc["vertex_max_mm"] * (1 - 1e-3)
+    assert wc["dtheta_max_deg"] >= wc["vertex_max_orientation_deg"] * (1 - 1e-3)
+    # compensation holds the pose and leaves less error than the rigid lengths
+    c = r["compensation"]
+    assert c["residual_mm"] < 1e-9 and c["residual_deg"] < 1e-9
+    assert c["dp_max_mm"] < wc["dp_max_mm"] and c["dtheta_max_deg"] < wc["dtheta_max_deg"]
+    # the fully constrained robot: the geometric lengths leave the lower cables (5-8) below the window,
+    # the compensated ones carry the pretension
+    ipa = r["ipanema"]
+    assert ipa["slack_cables"] == [5, 6, 7, 8]
+    assert max(ipa["geometric_tension_N"][4:]) < ipa["tension_min_N"]
+    assert min(ipa["compensated_tension_N"][4:]) > 0.5 * ipa["tension_min_N"]
+    # the orientation workspace's fractions are fractions of the sampled box; total means all of it
+    ows = r["orientation_workspace"]
+    frac, total = np.asarray(ows["fraction"]), np.asarray(ows["total"])
+    assert np.all((frac >= 0) & (frac <= 1)) and np.array_equal(total, frac == 1.0)
+    assert total.any() and (frac < 1).any()
+    # dynamics: the integrator succeeded, the platform tracks within millimetres, and the frequencies at
+    # the start are the modes of the start's equilibrium (two code paths)
+    d = r["dynamics"]
+    assert d["status"] == "converged" and d["tracking_max_mm"] < 5.0
+    assert _rel(d["frequency_hz_t0"], d["modes_hz"]) < 1e-6 and min(d["modes_hz"]) > 0.1
+
+
 CHECKS = {
     "accuracy_statics": check_accuracy_statics,
     "accuracy_uncertainty": check_accuracy_uncertainty,
     "compensate_calibrate_design": check_compensate_calibrate_design,
     "dynamics_paper": check_dynamics_paper,
     "model_your_own_robot": check_model_your_own_robot,
+    "rigid_body_robots": check_rigid_body_robots,
 }
 
 
