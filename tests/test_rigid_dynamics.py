@@ -193,3 +193,43 @@ def test_helix_at_constant_orientation_tracks_and_vmaps_over_moduli(box8):
     one = cj.simulate(box8.with_modulus(E[1]), traj, law, ts, modal=False)
     np.testing.assert_allclose(batch[1], np.asarray(one.p), rtol=0, atol=1e-9)
     assert 1e-6 < np.abs(np.asarray(one.error)).max() < 5e-3 and float(np.max(one.orientation_error)) < 0.01
+
+
+def test_cli_simulate_of_a_rigid_body_follows_a_csv_of_poses(box8, tmp_path, capsys):
+    """`cdpr-jax simulate --trajectory-csv` with columns `t,x,y,z,roll,pitch,yaw`: the Newton-Euler run
+    follows the poses (its commanded lengths are the rigid inverse kinematics of the spline through them),
+    the summary's errors are the time series' (recomputed here: `|p - p_d|` and the angle of `R_d^T R` by
+    scipy); a 4-column CSV for a rigid body and the point mass's options are one-line errors."""
+    import json
+
+    from cdpr_jax.cli import main
+
+    t = np.linspace(0.0, 1.0, 11)
+    h = t * t * (3 - 2 * t)
+    rows = np.column_stack([t, 0.3 + 0.2 * h, -0.2 + 0 * t, 2.0 + 0.1 * h, 2.0 + 0 * t, -3.0 * (1 - h),
+                            5.0 + 5.0 * h])
+    csv = tmp_path / "poses.csv"
+    csv.write_text("t,x,y,z,roll,pitch,yaw\n" + "\n".join(",".join(f"{v:.9g}" for v in r) for r in rows))
+    robot = cj.write_robot(tmp_path / "box8.toml", box8)
+    out = tmp_path / "sim"
+    assert main(["simulate", "--robot", str(robot), "--trajectory-csv", str(csv), "--law", "log",
+                 "--n-out", "51", "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
+    run = json.loads((out / "summary.json").read_text())["runs"][0]
+    ts = np.load(out / "timeseries.npz")
+    p, p_d, R = ts["log/p"], ts["log/p_d"], ts["log/rotation"]
+    np.testing.assert_allclose(p_d[-1], rows[-1, 1:4], atol=1e-12)  # the spline ends on the last sample
+    err = 1e3 * np.linalg.norm(p - p_d, axis=1)
+    # (the inputs carry the start's pretension to every pose: the platform settles millimetres off)
+    assert run["max_error_mm"] == pytest.approx(err.max(), rel=1e-12) and 1e-3 < err.max() < 20.0
+    R_d = Rotation.from_euler("xyz", rows[-1, 4:], degrees=True)  # where the spline ends, and holds
+    last = (R_d.inv() * Rotation.from_matrix(R[-1])).magnitude()
+    assert np.degrees(ts["log/orientation_error"][-1]) == pytest.approx(np.degrees(last), rel=1e-6, abs=1e-9)
+    assert run["solver"]["ok"] and len(run["natural_frequency_hz"]["t0"]) == 6
+    bad = tmp_path / "xyz.csv"
+    bad.write_text("t,x,y,z\n0,0,0,2\n1,0.1,0,2\n")
+    assert main(["simulate", "--robot", str(robot), "--trajectory-csv", str(bad), "--out", str(out)]) == 2
+    assert "expected 't,x,y,z,roll,pitch,yaw'" in capsys.readouterr().err
+    assert main(["simulate", "--robot", str(robot), "--trajectory-csv", str(csv), "--compensate",
+                 "--out", str(out)]) == 2
+    assert "not available yet for a rigid-body platform" in capsys.readouterr().err

@@ -39,7 +39,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="PATH",
         help="a trajectory from a CSV file with a header: columns t,x,y,z (platform positions, s and m) "
-        "or t,l1,...,lm (cable lengths, m) (default: off, the robot file's trajectory)",
+        "or t,l1,...,lm (cable lengths, m); for a rigid-body platform t,x,y,z,roll,pitch,yaw (poses, m and "
+        "degrees) (default: off, the robot file's trajectory)",
     )
     p.add_argument(
         "--law", nargs="+", default=["log"], metavar="LAW", help=f"one or more of {', '.join(LAW_NAMES)}"
@@ -105,6 +106,8 @@ def handle(args) -> int:
 
     out = out_dir(args, "simulate")
     spec = load_robot(args.robot)
+    if spec.robot.rigid_body:
+        return _rigid(args, spec, out, options)
     compensate = getattr(args, "compensate", None)
     if args.compensate_E is not None and compensate is None:
         raise ValueError("--compensate-E: needs --compensate")
@@ -143,3 +146,35 @@ def handle(args) -> int:
               + "; ".join(f"{f['status']} at t = {f['from']:.4g}..{f['to']:.4g} s" for f in st["flagged"]),
               file=sys.stderr)
     return rc
+
+
+def _rigid(args, spec, out, options) -> int:
+    """A rigid-body platform: `studies.rigid_dynamics` (the Newton-Euler model) along the CSV's poses or the
+    robot file's trajectory at zero orientation. Its options are the point mass's but the compensation and
+    the DMA moduli, which model the point mass only (a clear error)."""
+    from ..studies.rigid_dynamics import run_rigid_laws, write_rigid_outputs
+
+    for flag, value in (("--compensate", args.compensate), ("--compensate-E", args.compensate_E),
+                        ("--E-dma", args.E_dma)):
+        if value is not None:
+            raise ValueError(f"{flag}: not available yet for a rigid-body platform (platform.attachments_m); "
+                             "simulate runs its Newton-Euler dynamics without it")
+    summary, series = run_rigid_laws(spec, tuple(args.law), trajectory=args.trajectory,
+                                     trajectory_csv=args.trajectory_csv, E=args.E, unilateral=args.unilateral,
+                                     n_out=args.n_out, rtol=args.rtol, atol=args.atol)
+    summary = write_rigid_outputs(out, summary, series, figures=not args.no_figures, options=options)
+    for note in summary["notes"]:
+        print(f"note: {note}")
+    for run in summary["runs"]:
+        f = ", ".join(f"{x:.2f}" for x in run.get("natural_frequency_hz", {}).get("t0", []))
+        print(f"{run['robot']:>10s} {run['trajectory']:8s} {run['law']:14s} max|err| "
+              f"{run['max_error_mm']:8.3f} mm  max dtheta {run['max_orientation_error_deg']:.4f} deg  T "
+              f"{run['min_tension_N']:.1f}..{run['max_tension_N']:.1f} N  f(t=0) {f} Hz  "
+              f"{'ok' if run['solver']['ok'] else 'FAILED'}")
+    print(f"wrote {out}/summary.json, timeseries.npz" + (" and a figure" if summary.get("figures") else ""))
+    failed = [r["law"] for r in summary["runs"] if not r["solver"]["ok"]]
+    if failed:
+        print(f"cdpr-jax: {len(failed)} run(s) failed ({', '.join(failed)}): see solver in summary.json",
+              file=sys.stderr)
+        return 1
+    return 0

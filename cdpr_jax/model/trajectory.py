@@ -274,7 +274,7 @@ class _Sampled(Trajectory):
 
     @property
     def duration(self) -> float:
-        return float(self.t[-1])
+        return float(np.asarray(self.t)[-1])  # numpy: a concrete knot, also while a program is traced
 
     @property
     def jump_times(self) -> tuple[float, ...]:

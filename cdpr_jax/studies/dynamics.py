@@ -74,7 +74,9 @@ def resolve_trajectory(spec: RobotSpec, kind: str | None) -> tuple[str, Trajecto
 def read_trajectory_csv(path, robot: Robot) -> tuple[Trajectory, list[str]]:
     """A trajectory from a CSV file with a header line: `t,x,y,z` (platform positions, s and m; the winch
     inputs are the rigid inverse model's length rates along the interpolated path) or `t,l1,...,lm`
-    (commanded cable lengths, m, one column per cable; `p_d` is their rigid forward kinematics). Lines
+    (commanded cable lengths, m, one column per cable; `p_d` is their rigid forward kinematics); for a
+    rigid-body platform `t,x,y,z,roll,pitch,yaw` (poses, m and degrees; the inputs the rigid inverse
+    kinematics' length rates to the attachment points). Lines
     starting with `#` and blank lines are skipped. Checks: the header, the column count of every row,
     finite numbers, strictly increasing `t`, positive lengths. Returns the trajectory (a C2 cubic spline
     through the samples, `trajectory.SampledPath` / `SampledLengths`) and notes on what is assumed: a
@@ -94,7 +96,13 @@ def read_trajectory_csv(path, robot: Robot) -> tuple[Trajectory, list[str]]:
     m = robot.n_cables
     header = [c.strip().lower() for c in rows[0][1]]
     xyz, lengths = ["t", "x", "y", "z"], ["t", *(f"l{i + 1}" for i in range(m))]
-    if header not in (xyz, lengths):
+    if robot.rigid_body:
+        xyz = ["t", "x", "y", "z", "roll", "pitch", "yaw"]
+        if header != xyz:
+            raise ValueError(f"{name}: header {','.join(header)!r} (line {rows[0][0]}): expected "
+                             "'t,x,y,z,roll,pitch,yaw' (poses, m and degrees) for the rigid-body platform "
+                             f"of robot {robot.name!r}")
+    elif header not in (xyz, lengths):
         raise ValueError(
             f"{name}: header {','.join(header)!r} (line {rows[0][0]}): expected 't,x,y,z' (positions, m) or "
             f"'{','.join(lengths)}' (the lengths of the {m} cables of robot {robot.name!r}, m)"
@@ -122,7 +130,7 @@ def read_trajectory_csv(path, robot: Robot) -> tuple[Trajectory, list[str]]:
         )
     if header == lengths and np.any(y <= 0):
         raise ValueError(f"{name}: cable lengths must be > 0 m")
-    what = "positions" if header == xyz else "cable lengths"
+    what = ("poses" if robot.rigid_body else "positions") if header == xyz else "cable lengths"
     notes = [
         f"trajectory from {path} ({len(t)} samples of {what} over {t[0]:g}..{t[-1]:g} s), interpolated by a "
         "C2 cubic spline; the winch inputs are its length rates"
