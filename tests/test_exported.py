@@ -75,3 +75,30 @@ def test_cache_off_calls_the_function(monkeypatch):
     calls, f = _counting(1.0)
     out = exported.Exported("toy", f)({"a": 1.0}, {"x": np.ones(3)})
     np.testing.assert_allclose(out["y"], np.sin(1.0))
+
+
+def test_code_digest_covers_every_module_of_the_package(monkeypatch):
+    """A program traced through `statics`, `dynamics`, ... is stale once any of the package's modules
+    changes, not only the engine's: the digest changes with the bytes of `statics/equilibrium.py` (as an
+    edit or an upgrade would change them)."""
+    from pathlib import Path
+
+    from cdpr_jax.engine import exported
+
+    exported._code_digest.cache_clear()
+    before = exported._code_digest()
+    real = Path.read_bytes
+
+    def edited(self):
+        data = real(self)
+        hit = self.name == "equilibrium.py" and self.parent.name == "statics"
+        return data + b"\n# edited" if hit else data
+
+    monkeypatch.setattr(Path, "read_bytes", edited)
+    exported._code_digest.cache_clear()
+    try:
+        assert exported._code_digest() != before
+    finally:
+        monkeypatch.undo()
+        exported._code_digest.cache_clear()
+    assert exported._code_digest() == before

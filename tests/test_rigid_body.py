@@ -468,3 +468,80 @@ def test_show_draws_the_robot(box8, am15, tmp_path, capsys):
     assert len(seen["lines"]) == 12 + 8 + 8 + n_edges  # frame, sheaves, cables, platform
     plt.close("all")
     assert main(["show", "--robot", str(path), "--at", "0,0,2,0,0,0", "--out", str(tmp_path / "x.jpg")]) == 2
+
+
+def _reduced_rigid(x, D, B, wl, flex, l0, w, c, F):
+    """Straight elastic cables from `D_i` to `p + R B_i`: force and moment balance (each segment's half
+    weight at `b_i`, gravity at `p + R c`), compatibility; `x = (p, rotation vector, T / F)`."""
+    p, R, T = x[:3], Rotation.from_rotvec(x[3:6]).as_matrix(), x[6:] * F
+    b = p + B @ R.T
+    d = D - b
+    l = np.linalg.norm(d, axis=1)
+    f = T[:, None] * d / l[:, None] - 0.5 * wl[:, None] * np.array([0.0, 0.0, 1.0])
+    force, moment = f.sum(0) + w, np.cross(b - p, f).sum(0) + np.cross(R @ c, w)
+    return np.concatenate([force / F, moment / F, (l - l0 - flex * T) / flex / F])
+
+
+def test_rigid_elastic_prediction_matches_scipy_and_saves_newton_steps(box8, am15):
+    """`rigid_elastic_prediction`: straight elastic cables from the sheave exits to `p + R B_i`, force and
+    moment balance and each cable's compatibility, against scipy's `fsolve` on the same equations written
+    here (6 sweeps to 1e-9); `elastic_start` from it needs fewer Newton steps than `rigid_start` to the same
+    equilibrium (universal-joint pulleys, elastic dead lengths, moduli off by up to 25 %)."""
+    from scipy.optimize import fsolve
+
+    from cdpr_jax.core.solvers import Newton
+    from cdpr_jax.statics import equilibrium as st
+
+    robot = _universal(box8, am15)
+    E = np.asarray(robot.E) * np.linspace(0.75, 1.25, 8)
+    soft = robot.with_modulus(E)
+    F = float(robot.mass) * float(robot.g)
+    for pose in POSES[:2]:
+        g = cj.inverse_geometry(robot, pose)
+        D, B = np.asarray(g.exit), np.asarray(robot.attachments)
+        wl = 0.03 * float(robot.g) * np.asarray(g.useful_length)
+        flex = np.asarray(g.lengths) / (E * np.asarray(robot.area))
+        l0 = np.linalg.norm(D - np.asarray(g.attachment), axis=1)
+        w = np.array([0.0, 0.0, -F])
+        c = np.asarray(robot.cog)
+
+        args = (D, B, wl, flex, l0, w, c, F)
+        x0 = np.concatenate([pose[:3], Rotation.from_matrix(np.asarray(g.rotation)).as_rotvec(),
+                             np.asarray(g.tension) / F])
+        x = fsolve(_reduced_rigid, x0, args=args, xtol=1e-14)
+        assert np.abs(_reduced_rigid(x, *args)).max() < 1e-10
+        p, R, T = st.rigid_elastic_prediction(soft, g, sweeps=6)
+        np.testing.assert_allclose(np.asarray(p), x[:3], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(R), Rotation.from_rotvec(x[3:6]).as_matrix(), atol=1e-9)
+        np.testing.assert_allclose(np.asarray(T), x[6:] * F, rtol=1e-8)
+        newton = Newton(max_steps=32)
+        from_elastic = cj.direct_geometry(robot, g.lengths, E, st.elastic_start(soft, g), solver=newton)
+        from_rigid = cj.direct_geometry(robot, g.lengths, E, st.rigid_start(soft, g), solver=newton)
+        assert int(from_elastic.status) == int(from_rigid.status) == Status.CONVERGED
+        assert int(from_elastic.iterations) < int(from_rigid.iterations)
+        np.testing.assert_allclose(np.asarray(from_elastic.p), np.asarray(from_rigid.p), rtol=0, atol=1e-10)
+
+
+def test_fixed_order_newton_step_of_a_rigid_body_is_lapacks(box8, am15):
+    """The fixed-order elimination with the 6 x 6 Schur complement in closed form (`block_arrow.factor`,
+    `inverse_6x6`) gives LAPACK's Newton step on rigid-body Jacobians (starts and roots, both pulley
+    kinds), and flags the point-mass limit, where a rotation moves nothing (the pivoting solver takes it)."""
+    import jax
+
+    from cdpr_jax.core import block_arrow
+    from cdpr_jax.statics import equilibrium as st
+
+    step = jax.jit(lambda r, y, L: st.newton_direction(r, y, L)[0])
+    lapack = jax.jit(lambda r, y, L: st.newton_direction(r, y, L, lapack=True)[0])
+    for robot in (box8, _universal(box8, am15)):
+        assert st.newton_pivots(robot) is not None
+        for pose in POSES[:2]:
+            ig = cj.inverse_geometry(robot, pose)
+            starts = (st.elastic_start(robot, ig), ig)
+            for y in (st.initial_unknowns(robot, s) for s in starts):
+                a, b = np.asarray(step(robot, y, ig.lengths)), np.asarray(lapack(robot, y, ig.lengths))
+                np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * max(np.abs(b).max(), 1e-300))
+    point = dataclasses.replace(box8, attachments=np.zeros((8, 3)), cog=np.zeros(3))
+    ig = cj.inverse_geometry(point, POSES[0])
+    _, _, J = st.block_jacobian(point, st.initial_unknowns(point, ig), ig.lengths)
+    assert not bool(block_arrow.factor(J, st.newton_pivots(point)).ok)

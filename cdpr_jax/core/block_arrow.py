@@ -21,19 +21,16 @@ Two ways to solve:
 - `solve_dense(J, f_b, f_r)`: LAPACK (`jnp.linalg.solve`, partial pivoting) on every block; any sizes.
 - `factor(J, pivots)` then `solve_factored(F, f_b, f_r)` (`solve(J, f_b, f_r, pivots)` does both): Gaussian
   elimination of each `A_i` in a FIXED pivot order (`pivots`: the `(equation, unknown)` pairs in the order
-  they are eliminated, static), written out entry by entry (unrolled; no LAPACK call, no pivot search,
-  so XLA fuses the elimination with the code that made the blocks), and the `3 x 3` Schur complement
-  solved by its adjugate (closed form). A fixed order is only as good as its pivots, so `factor` checks
-  every one: `Factors.ok` is False where a pivot is smaller than `PIVOT_RTOL` times the largest entry of
-  its row in `A_i` (for the Schur step: `|det S|` against the product of the row norms of `D` and
-  `sum_i B_i A_i^-1 C_i`, the scale before their cancellation), or not finite; the caller treats such a
-  pose as failed (the Newton solvers of
-  `cdpr_jax.statics.equilibrium` do: the batch engine's retry solves it again with a pivoting solver).
-  Measured on
-  ~5e4 Jacobians of am15 (starts and roots, accessible and not, near slack): with the order of
-  `cdpr_jax.statics.equilibrium` the relative pivots stay above 2e-5, the growth below 80, the backward error
-  of the
-  7 x 7 solves below 1e-15 (as LAPACK's).
+  they are eliminated, static), written out entry by entry (unrolled; no LAPACK call, no pivot search, so XLA
+  fuses the elimination with the code that made the blocks), and the `3 x 3` Schur complement solved by its
+  adjugate (closed form; a rigid body's `6 x 6` by its 3 x 3 blocks, `inverse_6x6`). A fixed order is only as
+  good as its pivots, so `factor` checks every one: `Factors.ok` is False where a pivot is smaller than
+  `PIVOT_RTOL` times the largest entry of its row in `A_i` (for the Schur step: `|det S|` against the product
+  of the row norms of `D` and `sum_i B_i A_i^-1 C_i`, the scale before their cancellation), or not finite; the
+  caller treats such a pose as failed (the Newton solvers of `cdpr_jax.statics.equilibrium` do: the batch
+  engine's retry solves it again with a pivoting solver). Measured on ~5e4 Jacobians of am15 (starts and
+  roots, accessible and not, near slack): with the order of `cdpr_jax.statics.equilibrium` the relative pivots
+  stay above 2e-5, the growth below 80, the backward error of the 7 x 7 solves below 1e-15 (as LAPACK's).
 
 `solve_factored` is linear in the right-hand side `(f_b, f_r)` for fixed factors, so JAX transposes it (the
 implicit adjoint's reverse mode) without a second factorisation.
@@ -124,15 +121,59 @@ def inverse_3x3(S) -> tuple[Float[Array, "3 3"], Float[Array, ""]]:
     return jnp.stack([jnp.stack(row) for row in co]) / det, det
 
 
+def _row_norms(M) -> list:
+    return [jnp.sqrt(sum(x * x for x in row)) for row in M]
+
+
+def _matmul(X, Y) -> list:
+    """The product of two matrices given as nested lists of scalars (unrolled)."""
+    return [[sum(X[a][k] * Y[k][b] for k in range(len(Y))) for b in range(len(Y[0]))] for a in range(len(X))]
+
+
+def inverse_6x6(D, BU, rtol: float = PIVOT_RTOL) -> tuple[Float[Array, "6 6"], Bool[Array, ""]]:
+    """`(S^-1, ok)` of `S = D - BU` (6 x 6, nested lists of scalars: a rigid body's Schur complement, the
+    force rows first) in closed form by its 3 x 3 blocks `S = [[P, Q], [R, T]]`: `P^-1` and the inverse of
+    `X = T - R P^-1 Q` by their adjugates (`inverse_3x3`), then the block inverse. `ok` is each 3 x 3 step's
+    determinant check of `factor` (against the row norms before the cancellation: `D`'s and `BU`'s for
+    `P`, `T`'s and `R P^-1 Q`'s for `X`); it is False where a rotation moves nothing (every `B_i = 0`:
+    `X` singular), and the caller's pivoting solver takes that pose."""
+    S = [[D[a][b] - BU[a][b] for b in range(6)] for a in range(6)]
+    P = [row[:3] for row in S[:3]]
+    Q = [row[3:] for row in S[:3]]
+    R = [row[:3] for row in S[3:]]
+    T = [row[3:] for row in S[3:]]
+    P_inv, det_p = inverse_3x3(P)
+    Pi = [[P_inv[a, b] for b in range(3)] for a in range(3)]
+    PiQ, RPi = _matmul(Pi, Q), _matmul(R, Pi)
+    RPiQ = _matmul(R, PiQ)
+    X = [[T[a][b] - RPiQ[a][b] for b in range(3)] for a in range(3)]
+    X_inv, det_x = inverse_3x3(X)
+    Xi = [[X_inv[a, b] for b in range(3)] for a in range(3)]
+    top_right = [[-v for v in row] for row in _matmul(PiQ, Xi)]
+    bottom_left = [[-v for v in row] for row in _matmul(Xi, RPi)]
+    corr = _matmul(top_right, RPi)  # -P^-1 Q X^-1 R P^-1
+    top_left = [[Pi[a][b] - corr[a][b] for b in range(3)] for a in range(3)]
+    S_inv = jnp.stack([jnp.stack(top_left[a] + top_right[a]) for a in range(3)]
+                      + [jnp.stack(bottom_left[a] + Xi[a]) for a in range(3)])
+    nD, nBU = _row_norms([row[:3] for row in D[:3]]), _row_norms([row[:3] for row in BU[:3]])
+    sp = [nD[a] + nBU[a] for a in range(3)]
+    nT, nR = _row_norms(T), _row_norms(RPiQ)
+    sx = [nT[a] + nR[a] for a in range(3)]
+    ok = ((jnp.abs(det_p) >= rtol * sp[0] * sp[1] * sp[2]) & (jnp.abs(det_x) >= rtol * sx[0] * sx[1] * sx[2])
+          & jnp.all(jnp.isfinite(S_inv)))
+    return S_inv, ok
+
+
 def factor(J: BlockArrow, pivots: Pivots, *, rtol: float = PIVOT_RTOL) -> Factors:
     """Factor `J` for `solve_factored`: each `A_i` eliminated in the fixed order `pivots`, its solves of
-    `C_i`, the Schur complement's inverse (3 platform unknowns); `ok` False where a pivot is tiny (see the
-    module docstring) or not finite. Every pose and cable is eliminated the same way, entry by entry (the
-    blocks are only ever read entrywise, so XLA fuses this with the code that made them)."""
+    `C_i`, the Schur complement's inverse (3 platform unknowns: its adjugate; 6, a rigid body:
+    `inverse_6x6`); `ok` False where a pivot is tiny (see the module docstring) or not finite. Every pose
+    and cable is eliminated the same way, entry by entry (the blocks are only ever read entrywise, so XLA
+    fuses this with the code that made them)."""
     m, nx, _ = J.A.shape
     n_p = J.D.shape[0]
-    if n_p != 3:
-        raise ValueError(f"factor: the closed-form Schur solve takes 3 platform unknowns, got {n_p}")
+    if n_p not in (3, 6):
+        raise ValueError(f"factor: the closed-form Schur solve takes 3 or 6 platform unknowns, got {n_p}")
     rows = [p[0] for p in pivots]
     cols = [p[1] for p in pivots]
     if sorted(rows) != list(range(nx)) or sorted(cols) != list(range(nx)):
@@ -159,12 +200,16 @@ def factor(J: BlockArrow, pivots: Pivots, *, rtol: float = PIVOT_RTOL) -> Factor
     F = Factors(tuple(lower), tuple(upper), (), B, jnp.eye(n_p), ok, tuple(pivots))
     U = [_solve_entries(F, [J.C[:, x, a] for x in range(nx)]) for a in range(n_p)]  # U[a][x]
     BU = [[jnp.sum(sum(B[a][x] * U[b][x] for x in range(nx))) for b in range(n_p)] for a in range(n_p)]
-    S = [[J.D[a, b] - BU[a][b] for b in range(n_p)] for a in range(n_p)]
-    S_inv, det = inverse_3x3(S)
-    # row scales before the cancellation of D against sum B A^-1 C (Hadamard: |det| <= prod of row norms)
-    norm = lambda rows, a: jnp.sqrt(sum(x * x for x in rows[a]))  # noqa: E731
-    scale = [norm([[J.D[a, b] for b in range(n_p)] for a in range(n_p)], a) + norm(BU, a) for a in range(n_p)]
-    ok = ok & (jnp.abs(det) >= rtol * scale[0] * scale[1] * scale[2]) & jnp.all(jnp.isfinite(S_inv))
+    D = [[J.D[a, b] for b in range(n_p)] for a in range(n_p)]
+    if n_p == 6:
+        S_inv, ok_s = inverse_6x6(D, BU, rtol)
+        ok = ok & ok_s
+    else:
+        S_inv, det = inverse_3x3([[D[a][b] - BU[a][b] for b in range(3)] for a in range(3)])
+        # row scales before the cancellation of D against sum B A^-1 C (Hadamard: |det| <= prod of row norms)
+        nD, nBU = _row_norms(D), _row_norms(BU)
+        scale = [nD[a] + nBU[a] for a in range(3)]
+        ok = ok & (jnp.abs(det) >= rtol * scale[0] * scale[1] * scale[2]) & jnp.all(jnp.isfinite(S_inv))
     U = tuple(tuple(U[a][x] for a in range(n_p)) for x in range(nx))
     return Factors(F.lower, F.upper, U, B, S_inv, ok, F.pivots)
 

@@ -36,8 +36,9 @@ def _code_digest() -> str:
     from importlib import metadata
 
     h = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.rglob("*.py")):
-        h.update(path.read_bytes())
+    package = Path(__file__).resolve().parents[1]  # cdpr_jax: every module a program is traced through
+    for path in sorted(package.rglob("*.py")):
+        h.update(path.relative_to(package).as_posix().encode() + path.read_bytes())
     for dist in ("jax", "jaxlib", "equinox", "optimistix", "lineax", "optax", "diffrax"):
         try:
             h.update(f"{dist}={metadata.version(dist)}".encode())

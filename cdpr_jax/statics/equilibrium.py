@@ -585,11 +585,10 @@ PIVOTS_NO_DEAD = ((5, 0), (2, 4), (3, 5), (4, 6), (0, 1), (6, 3), (1, 2))
 
 
 def newton_pivots(robot: Robot):
-    """The fixed pivot order of the Newton step for `robot`'s structure, or None (LAPACK's partial pivoting:
-    point pulleys with a dead segment, whose chord `C_i -> A_i` may lie at any angle; a rigid body, whose
-    6 x 6 Schur complement `block_arrow.factor` does not write out)."""
-    if robot.rigid_body:
-        return None
+    """The fixed pivot order of the Newton step for `robot`'s structure (the cables' blocks are the same
+    for a point mass and a rigid body, whose 6 x 6 Schur complement `block_arrow.inverse_6x6` solves), or
+    None (LAPACK's partial pivoting: point pulleys with a dead segment, whose chord `C_i -> A_i` may lie at
+    any angle)."""
     if robot.pulley.kind == "universal":
         return PIVOTS
     return PIVOTS_NO_DEAD if robot.dead_length == "none" else None
@@ -737,22 +736,61 @@ def elastic_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
     Returns:
 
     - `WarmStart`: the start of the direct model's unknowns (position, end forces, unstrained segment
-      lengths), for `direct_geometry(..., guess=)` or `initial_unknowns`. A rigid body starts from
-      `rigid_start` (the prediction is the point mass's)."""
+      lengths), for `direct_geometry(..., guess=)` or `initial_unknowns`. A rigid body's prediction is
+      `rigid_elastic_prediction` (its pose too), checked the same way (the attachment points moved by
+      less than a tenth of the shortest chord)."""
     if robot.rigid_body:
-        return rigid_start(robot, inv)
-    p, T = elastic_prediction(robot, inv)
+        p, R, T = rigid_elastic_prediction(robot, inv)
+        b = attachment_points(p, R, robot.attachments)
+    else:
+        (p, T), R = elastic_prediction(robot, inv), None
+        b = p
     base = rigid_start(robot, inv)
-    d = p - inv.exit
+    d = b - inv.exit
     l = jnp.linalg.norm(d, axis=-1)
     wl = robot.linear_mass * robot.g * inv.useful_length
-    moved = jnp.linalg.norm(p - inv.p)
-    usable = (jnp.all(jnp.isfinite(T)) & jnp.all(jnp.isfinite(p)) & jnp.all(T > 0.1 * inv.tension)
+    moved = jnp.max(jnp.linalg.norm(b - inv.attachment, axis=-1))
+    usable = (jnp.all(jnp.isfinite(T)) & jnp.all(jnp.isfinite(b)) & jnp.all(T > 0.1 * inv.tension)
               & (moved < 0.1 * jnp.min(inv.useful_length)))
     pred = rigid_start(robot, eqx.tree_at(lambda i: i.tension, inv, jnp.where(usable, T, inv.tension)))
     pred = eqx.tree_at(lambda s: (s.p, s.H_u, s.V_uD), pred,
                        (p, T * jnp.hypot(d[:, 0], d[:, 1]) / l, T * d[:, 2] / l - 0.5 * wl))
+    if robot.rigid_body:
+        pred = eqx.tree_at(lambda s: s.rotation, pred, R)
     return jax.tree_util.tree_map(lambda a, b: jnp.where(usable, a, b), pred, base)
+
+
+def rigid_elastic_prediction(
+    robot: Robot, inv: InverseGeometry, *, sweeps: int = 2
+) -> tuple[Float[Array, "3"], Float[Array, "3 3"], Float[Array, " m"]]:
+    """`(p, R, T)`: `elastic_prediction` for a rigid body. The platform's force and moment balance with
+    straight cables from the sheave exits `D_i` to `b_i = p + R B_i` (each useful segment's half weight at
+    `b_i`, gravity at `p + R c`) and each cable's compatibility `|D_i - b_i| - |D_i - b_i,0| = T_i L_T,i /
+    EA_i`, `6 + m` equations in `(dp, dphi, T)` (`dphi` a rotation about the base axes), `sweeps` Newton
+    sweeps from the inverse model's pose and tensions with the dense Jacobian (forward mode: a 14 x 14
+    solve for 8 cables, against the direct model's 62 unknowns)."""
+    D, B = inv.exit, robot.attachments
+    wl = robot.linear_mass * robot.g * inv.useful_length
+    flex = jnp.maximum(inv.lengths / robot.EA, 1e-12 * inv.lengths)
+    l0 = jnp.linalg.norm(D - inv.attachment, axis=-1)
+    F = _force_scale(robot)
+
+    def residual(z, p, R):
+        T, R1 = z[6:], exp_rotation(z[3:6]) @ R
+        p1 = p + z[:3]
+        b = attachment_points(p1, R1, B)
+        d = D - b
+        l = jnp.linalg.norm(d, axis=-1)
+        pull = T[:, None] * d / l[:, None] - 0.5 * wl[:, None] * _EZ
+        return jnp.concatenate([_balance(robot, p1, R1, b, pull), (l - l0 - flex * T) / flex / F])
+
+    p, R, T = inv.p, inv.rotation, inv.tension
+    for _ in range(sweeps):
+        z = jnp.concatenate([jnp.zeros(6), T])
+        f, J = residual(z, p, R), jax.jacfwd(residual)(z, p, R)
+        dz = jnp.linalg.solve(J, f)
+        p, R, T = p - dz[:3], exp_rotation(-dz[3:6]) @ R, T - dz[6:]
+    return p, R, T
 
 
 def as_warm_start(robot: Robot, guess: InverseGeometry | DirectGeometry | WarmStart) -> WarmStart:
