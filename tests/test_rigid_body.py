@@ -545,3 +545,51 @@ def test_fixed_order_newton_step_of_a_rigid_body_is_lapacks(box8, am15):
     ig = cj.inverse_geometry(point, POSES[0])
     _, _, J = st.block_jacobian(point, st.initial_unknowns(point, ig), ig.lengths)
     assert not bool(block_arrow.factor(J, st.newton_pivots(point)).ok)
+
+
+def test_cli_calibrates_a_rigid_body_from_measured_poses(box8, tmp_path, capsys):
+    """`cdpr-jax calibrate --data F.csv` with columns `L1..L8,x,y,z,roll,pitch,yaw`: the moduli, the centre
+    of mass and the 24 attachment coordinates (35 parameters) of a robot whose truth differs from the file,
+    recovered from 12 poses that the independent numpy model (`benchmarks/scipy_statics.py`) puts the
+    true robot at; `--suggest` plans poses with orientations (6 columns in its CSV)."""
+    import json
+
+    from cdpr_jax.batch import inverse_batch
+    from cdpr_jax.cli import main
+    from cdpr_jax.cli.calibrate import read_measurements, write_measurements
+
+    rng = np.random.default_rng(1)
+    truth = dataclasses.replace(
+        box8.with_modulus(np.asarray(box8.E) * rng.uniform(0.85, 1.15, 8)),
+        cog=np.asarray(box8.cog) + np.array([0.02, -0.015, 0.03]),
+        attachments=np.asarray(box8.attachments) + rng.normal(0.0, 5e-4, (8, 3)))
+    poses = np.column_stack([rng.uniform(-3, 3, 16), rng.uniform(-2, 2, 16), rng.uniform(1.5, 3.5, 16),
+                             rng.uniform(-8, 8, (16, 3))])
+    inv = inverse_batch(box8, poses)
+    ref = _numpy_reference()
+    par, par0 = ref.params_from_robot(truth), ref.params_from_robot(box8)
+    L, meas = [], []
+    for pose, lengths, ok in zip(poses, np.asarray(inv.lengths), np.asarray(inv.accessible), strict=True):
+        if not ok or len(L) == 12:
+            continue
+        rf = ref.direct_geometry_np(par, lengths, par["E"], ref.inverse_geometry_np(par0, pose))
+        if rf["success"]:
+            L.append(lengths)
+            meas.append(np.concatenate([rf["p"], rf["rpy"]]))
+    assert len(L) == 12
+    data = write_measurements(tmp_path / "poses.csv", np.array(L), np.array(meas))
+    assert read_measurements(data, 8, rigid_body=True)[1].shape == (12, 6)
+    robot = cj.write_robot(tmp_path / "box8.toml", box8)
+    assert main(["calibrate", "--robot", str(robot), "--data", str(data), "--params", "E,cog,attachments",
+                 "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["status"] == "converged" and not rep["unidentifiable"]
+    np.testing.assert_allclose(rep["E_pa"], np.asarray(truth.E), rtol=1e-6)
+    np.testing.assert_allclose(rep["cog_m"], np.asarray(truth.cog), atol=1e-7)
+    np.testing.assert_allclose(rep["attachments_m"], np.asarray(truth.attachments), atol=1e-8)
+    plan = tmp_path / "plan.csv"
+    assert main(["calibrate", "--robot", str(robot), "--suggest", "6", "--candidates", "3,3,2", "--params",
+                 "E,cog", "--plan-csv", str(plan), "--json"]) == 0
+    capsys.readouterr()
+    L_plan, P_plan = read_measurements(plan, 8, rigid_body=True)
+    assert L_plan.shape == (6, 8) and P_plan.shape == (6, 6)

@@ -3,7 +3,8 @@ position) pairs by least squares through the direct geometrico-catenary model (a
 experiment design that says where to measure, and the smaller modulus box that the estimate makes.
 
 - Parameters by name (`PARAMS`): `E` (m moduli), `exits` and `winch_exits` (m x 3, m), `mass` (kg),
-  `pulley_cog` (3, m, the moving parts' centre of gravity in the pulley frame). Internally each is scaled
+  `pulley_cog` (3, m, the moving parts' centre of gravity in the pulley frame); a rigid-body platform's
+  `attachments` (m x 3, m) and `cog` (3, m), in the platform frame. Internally each is scaled
   (`x`): `E` and `mass` relative to their initial value, positions in metres. The singular values, the
   directions and the identifiability test are in these scaled units.
 - Bounds by a transform, not by clipping: the least squares runs in `z` with
@@ -13,7 +14,10 @@ experiment design that says where to measure, and the smaller modulus box that t
   `at_bound` (its standard deviation is then the unconstrained one's, a lower bound on the truth).
   Default bounds (`default_bounds`): `E` and `mass` in [0.2, 5] x initial, positions initial +- 0.5 m,
   `pulley_cog` initial +- 0.1 m.
-- Residual `r_k(x) = p(x; L_k) - p_k` for each measurement, the direct model (`statics.direct_geometry`,
+- Residual `r_k(x) = p(x; L_k) - p_k` for each measurement (a rigid body's measured pose `(x, y, z, roll,
+  pitch, yaw)` adds `rho log(R_k^T R(x; L_k))`, `rho` the initial robot's `orientation_scale`: the
+  farthest attachment point from the origin, so that both parts are in metres; `sensitivities` and the
+  experiment design weigh the orientation the same way), the direct model (`statics.direct_geometry`,
   Newton from the initial robot's equilibrium at `L_k`, Dogleg where Newton fails), vmapped over
   measurements; minimised with optimistix (`LevenbergMarquardt`, or `GaussNewton`; `LeastSquares`)
   whose Jacobian (forward mode) goes through the direct model's implicit adjoint. A direct solve that
@@ -55,14 +59,20 @@ from ..core.solvers import ROBUST, Dogleg, Newton, Retry
 from ..core.status import Status
 from ..engine import RETRY_SMALL, SMALL, bucket_size, map_rows, n_rows, take_rows
 from ..engine.programs import program
+from ..model.pose import log_rotation, rotation_matrix
 from ..model.robot import Robot, concrete
 from ..statics.equilibrium import WarmStart, check_lengths, direct_geometry, warm_start
 from ..uncertainty.box import Box
 
-PARAMS = ("E", "exits", "winch_exits", "mass", "pulley_cog")
-"""The parameters `calibrate` can identify (robot leaves; `pulley_cog` is `robot.pulley.cog`)."""
+PARAMS = ("E", "exits", "winch_exits", "mass", "pulley_cog", "attachments", "cog")
+"""The parameters `calibrate` can identify (robot leaves; `pulley_cog` is `robot.pulley.cog`; a rigid-body
+platform's `attachments` (m x 3) and centre of mass `cog` (3), in the platform frame)."""
 
-UNITS = {"E": "Pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m"}
+RIGID_ONLY = ("attachments", "cog")
+"""Parameters of a rigid-body platform only."""
+
+UNITS = {"E": "Pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m", "attachments": "m",
+         "cog": "m"}
 RELATIVE = ("E", "mass")
 """Parameters scaled by their initial value (the others are positions, in metres)."""
 
@@ -88,7 +98,27 @@ _LEAVES = {
     "winch_exits": lambda r: r.winch_exits,
     "mass": lambda r: r.mass,
     "pulley_cog": lambda r: r.pulley.cog,
+    "attachments": lambda r: r.attachments,
+    "cog": lambda r: r.cog,
 }
+
+
+def orientation_scale(robot: Robot) -> float:
+    """The length (m per rad) that turns a rigid body's orientation error into a residual commensurate with
+    its position error: the largest distance of an attachment point from the platform origin (an error
+    of `theta` rad moves that point by about `theta` times it), at least 1 mm."""
+    return max(float(np.max(np.linalg.norm(np.asarray(robot.attachments), axis=1))), 1e-3)
+
+
+def pose_residual(robot: Robot, p, R, measured, scale):
+    """`(n, k)` residuals of direct-model poses against measured ones: `p - p_k` for a point mass; for a
+    rigid body also `scale * log(R_k^T R)` (`measured` rows `(x, y, z, roll, pitch, yaw)`; `scale` the
+    initial robot's `orientation_scale`, fixed during a fit), so that one least squares weighs both in
+    metres."""
+    if not robot.rigid_body:
+        return p - measured
+    err = jax.vmap(lambda a, r: log_rotation(rotation_matrix(a).T @ r))(measured[:, 3:], R)
+    return jnp.concatenate([p - measured[:, :3], scale * err], axis=1)
 
 
 class LeastSquares(eqx.Module):
@@ -171,9 +201,9 @@ def labels(robot: Robot, params: Sequence[str]) -> tuple[str, ...]:
         shape = np.shape(get_param(robot, k))
         if shape == ():
             out.append(k)
-        elif len(shape) == 1 and k != "pulley_cog":
+        elif len(shape) == 1 and k not in ("pulley_cog", "cog"):
             out += [f"{k}[{i}]" for i in range(shape[0])]
-        elif k == "pulley_cog":
+        elif k in ("pulley_cog", "cog"):
             out += [f"{k}.{c}" for c in "xyz"]
         else:
             out += [f"{k}[{i}].{c}" for i in range(shape[0]) for c in "xyz"]
@@ -207,7 +237,7 @@ def default_bounds(robot: Robot, name: str) -> tuple[np.ndarray, np.ndarray]:
     v = np.asarray(get_param(robot, name), dtype=float)
     if name in RELATIVE:
         return 0.2 * v, 5.0 * v
-    half = 0.1 if name == "pulley_cog" else 0.5
+    half = 0.1 if name in ("pulley_cog", "attachments", "cog") else 0.5
     return v - half, v + half
 
 
@@ -265,9 +295,13 @@ class Parametrisation(eqx.Module):
 def parametrisation(robot: Robot, params: Sequence[str]) -> tuple[Parametrisation, np.ndarray]:
     """`(Parametrisation, x0)`: the scaled parameters `params` of `robot` and their current values."""
     params = check_params(params)
+    if not robot.rigid_body and any(k in RIGID_ONLY for k in params):
+        raise ValueError(f"params: {', '.join(k for k in params if k in RIGID_ONLY)} belong to a rigid-body "
+                         "platform (platform.attachments_m); this robot is a point mass")
     scale = _scales(robot, params)
     x0 = _flatten(params, {k: get_param(robot, k) for k in params}) / scale
-    return Parametrisation(robot=robot.for_programs(), scale=jnp.asarray(scale), names=params), x0
+    return Parametrisation(robot=robot.for_programs(rigid_body=True), scale=jnp.asarray(scale),
+                           names=params), x0
 
 
 class Problem(eqx.Module):
@@ -275,13 +309,14 @@ class Problem(eqx.Module):
 
     par: Parametrisation
     lengths: Float[Array, "n m"]
-    positions: Float[Array, "n 3"]
+    positions: Float[Array, "n k"]  # measured: positions, or a rigid body's (x, y, z, roll, pitch, yaw)
     weight: Float[Array, " n"]  # 1 for a measurement, 0 for padding
     guess: WarmStart  # the initial robot's equilibria at the commanded lengths (every solve's start)
     x0: Float[Array, " k"]  # scaled initial values
     lo: Float[Array, " k"]
     hi: Float[Array, " k"]
     noise: Float[Array, ""]  # known measurement std (m) per coordinate, or NaN: estimated
+    rho: Float[Array, ""]  # a rigid body's `orientation_scale` (m per rad) of the initial robot; else 1
 
 
 class Calibration(eqx.Module):
@@ -302,7 +337,7 @@ class Calibration(eqx.Module):
     determined: Bool[Array, " k"]  # per singular value: above RANK_RTOL * the largest
     identifiable: Bool[Array, " k"]  # per parameter
     at_bound: Bool[Array, " k"]
-    residuals: Float[Array, "n 3"]  # p(estimate; L_k) - p_k (m)
+    residuals: Float[Array, "n d"]  # p(estimate; L_k) - p_k (m); a rigid body's orientation part too
     rms_residual: Float[Array, ""]  # sqrt(mean_k |r_k|^2) (m)
     n_failed: Int[Array, ""]  # direct solves that failed at the estimate
     iterations: Int[Array, ""]  # of the last round's least squares
@@ -318,9 +353,8 @@ class Calibration(eqx.Module):
         return [lab for lab, good in zip(self.labels, ok, strict=True) if not good]
 
 
-def _positions(problem: Problem, x, settings: LeastSquares):
-    """Direct-model positions `(n, 3)` and convergence `(n,)` at scaled parameters `x` (the solvers:
-    see `LeastSquares`)."""
+def _equilibria_at(problem: Problem, x, settings: LeastSquares):
+    """The direct model `(n,)` rows at scaled parameters `x` (the solvers: see `LeastSquares`)."""
 
     def solve_rows(robot, solver, guess):
         one = lambda L, g: direct_geometry(robot, L, None, g, solver=solver)  # noqa: E731
@@ -339,8 +373,7 @@ def _positions(problem: Problem, x, settings: LeastSquares):
 
         guess = jax.lax.stop_gradient(
             jax.lax.cond(need, retry, lambda: _where_rows(d.converged, warm_start(d), guess)))
-    d = solve_rows(problem.par.robot_at(x), settings.direct, guess)
-    return d.p, d.converged
+    return solve_rows(problem.par.robot_at(x), settings.direct, guess)
 
 
 def _where_rows(ok, a, b):
@@ -349,9 +382,10 @@ def _where_rows(ok, a, b):
 
 
 def _residuals_x(problem: Problem, x, settings: LeastSquares):
-    p, ok = _positions(problem, x, settings)
-    r = jnp.where(ok[:, None], p - problem.positions, PENALTY_M)
-    return r * problem.weight[:, None], ok
+    d = _equilibria_at(problem, x, settings)
+    r = pose_residual(problem.par.robot, d.p, d.rotation, problem.positions, problem.rho)
+    r = jnp.where(d.converged[:, None], r, PENALTY_M)
+    return r * problem.weight[:, None], d.converged
 
 
 def _to_x(problem: Problem, z):
@@ -394,7 +428,7 @@ def solve(problem: Problem, settings: LeastSquares = LEAST_SQUARES) -> Calibrati
     identifiable = (null_part <= NULL_TOL) & (s[0] > 0)
 
     n = jnp.sum(problem.weight)
-    dof = 3 * n - k
+    dof = r.shape[1] * n - k
     rr = jnp.sum(r**2)
     sigma = jnp.where(jnp.isfinite(problem.noise), problem.noise,
                       jnp.where(dof > 0, jnp.sqrt(rr / jnp.where(dof > 0, dof, 1.0)), jnp.nan))
@@ -449,15 +483,16 @@ def bucket(n: int) -> int:
 def _check_measurements(robot: Robot, lengths, positions, k: int):
     lengths = np.asarray(check_lengths(robot, np.asarray(lengths, dtype=float), batch=True), dtype=float)
     positions = np.asarray(positions, dtype=float)
-    n = lengths.shape[0]
-    if positions.shape != (n, 3):
-        raise ValueError(f"positions: expected shape ({n}, 3), one measured position per row of lengths, "
+    n, d = lengths.shape[0], robot.pose_size
+    if positions.shape != (n, d):
+        what = "position" if d == 3 else "pose (x, y, z, roll, pitch, yaw)"
+        raise ValueError(f"positions: expected shape ({n}, {d}), one measured {what} per row of lengths, "
                          f"got {positions.shape}")
     if not (np.all(np.isfinite(lengths)) and np.all(np.isfinite(positions))):
         raise ValueError("measurements: lengths and positions must be finite")
-    if 3 * n < k:
-        raise ValueError(f"measurements: {n} rows give {3 * n} equations for {k} parameters; need at least "
-                         f"{-(-k // 3)} rows")
+    if d * n < k:
+        raise ValueError(f"measurements: {n} rows give {d * n} equations for {k} parameters; need at least "
+                         f"{-(-k // d)} rows")
     return lengths, positions
 
 
@@ -509,6 +544,7 @@ def problem(
         guess=guess,
         x0=jnp.asarray(x0), lo=jnp.asarray(lo), hi=jnp.asarray(hi),
         noise=jnp.asarray(np.nan if noise is None else float(noise)),
+        rho=jnp.asarray(orientation_scale(robot) if robot.rigid_body else 1.0),
     )
 
 
@@ -598,13 +634,14 @@ def outliers(cal: Calibration, k: float = OUTLIER_K, *, floor: float = 1e-6) -> 
     The robust scale ignores the outliers themselves, unlike `cal.sigma` (the audit: one measurement
     0.5 m off moved E by up to 2.2x, with a 428 mm residual and no warning)."""
     r = np.asarray(cal.residuals, dtype=float)
+    dims = r.shape[1]
     finite = np.all(np.isfinite(r), axis=1)
     if finite.sum() < 4:
         return np.zeros(len(r), dtype=bool)
     mad = np.median(np.abs(r[finite] - np.median(r[finite], axis=0)))
     scale = max(1.4826 * mad, floor)
     norm = np.where(finite, np.linalg.norm(np.where(finite[:, None], r, 0.0), axis=1), np.inf)
-    return norm > k * np.sqrt(3.0) * scale
+    return norm > k * np.sqrt(dims) * scale
 
 
 def calibrate_robust(robot: Robot, lengths, positions, params: Sequence[str] = ("E",), *,
@@ -695,11 +732,15 @@ class Design(eqx.Module):
 
 def _sensitivity_fn(solver: Newton):
     def one(solver, shared, row):
-        par, x0 = shared
+        par, x0, rho = shared
 
         def pos(x):
             d = direct_geometry(par.robot_at(x), row["lengths"], None, row["warm"], solver=solver)
-            return d.p, d.converged
+            if d.rotation is None:
+                return d.p, d.converged
+            # a rigid body: the orientation's change too, as `pose_residual` weighs it
+            turn = log_rotation(jax.lax.stop_gradient(d.rotation).T @ d.rotation)
+            return jnp.concatenate([d.p, rho * turn]), d.converged
 
         J, ok = jax.jacfwd(pos, has_aux=True)(x0)
         return {"J": J, "ok": ok}
@@ -714,7 +755,7 @@ def _sensitivity_fn(solver: Newton):
 class Sensitivities(NamedTuple):
     """`sensitivities` at M points (host numpy)."""
 
-    J: np.ndarray  # (M, 3, k) dp/dx, NaN where not valid
+    J: np.ndarray  # (M, d, k) dp/dx (d = 3; a rigid body's 6: its orientation part too), NaN where not valid
     valid: np.ndarray  # (M,) accessible, direct model converged with every check passed
     lengths: np.ndarray  # (M, m) the inverse model's lengths (what to command)
     p: np.ndarray  # (M, 3) the direct model's position at those lengths (NaN where not accessible)
@@ -735,13 +776,14 @@ def sensitivities(robot: Robot, points, params: Sequence[str] = ("E",), *, solve
     equinox's runtime checks reduce over the batch). One compile per robot structure and parameters."""
     par, x0 = parametrisation(robot, params)
     points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0 or not np.all(np.isfinite(points)):
-        raise ValueError(f"candidates: expected finite points of shape (M, 3), one pose a row, got "
+    k = robot.pose_size
+    if points.ndim != 2 or points.shape[1] != k or len(points) == 0 or not np.all(np.isfinite(points)):
+        raise ValueError(f"candidates: expected finite points of shape (M, {k}), one pose a row, got "
                          f"{points.shape}")
     M = len(points)
     inv = inverse_batch(robot, points)
     lengths = np.asarray(inv.lengths)
-    J, p, valid = np.full((M, 3, x0.size), np.nan), np.full((M, 3), np.nan), np.zeros(M, dtype=bool)
+    J, p, valid = np.full((M, k, x0.size), np.nan), np.full((M, 3), np.nan), np.zeros(M, dtype=bool)
     acc = np.flatnonzero(np.asarray(inv.accessible))
     if acc.size:
         d = direct_batch(robot, lengths[acc], None, take_rows(inv, acc), strategy=CANDIDATES)
@@ -749,7 +791,8 @@ def sensitivities(robot: Robot, points, params: Sequence[str] = ("E",), *, solve
         ok = np.asarray(d.status) == Status.CONVERGED
         if ok.any():
             rows = {"lengths": lengths[acc[ok]], "warm": take_rows(warm_start(d), np.flatnonzero(ok))}
-            out = map_rows(_sensitivity_fn(solver), (par, jnp.asarray(x0)), rows, cap=SMALL)
+            rho = jnp.asarray(orientation_scale(robot) if robot.rigid_body else 1.0)
+            out = map_rows(_sensitivity_fn(solver), (par, jnp.asarray(x0), rho), rows, cap=SMALL)
             good = np.asarray(out["ok"]) & np.all(np.isfinite(np.asarray(out["J"])), axis=(1, 2))
             J[acc[ok][good]] = np.asarray(out["J"])[good]
             valid[acc[ok][good]] = True
@@ -807,7 +850,7 @@ def design_experiment(
     picks, logdets = [], []
     for _ in range(n):
         Finv = np.linalg.inv(F)
-        M = np.eye(3) + np.einsum("nik,kl,njl->nij", np.nan_to_num(J), Finv, np.nan_to_num(J))
+        M = np.eye(J.shape[1]) + np.einsum("nik,kl,njl->nij", np.nan_to_num(J), Finv, np.nan_to_num(J))
         sign, gain = np.linalg.slogdet(M)
         gain = np.where(free & (sign > 0), gain, -np.inf)
         i = int(np.argmax(gain))
@@ -856,7 +899,7 @@ def accuracy_before_after(
     that only the uncertainty over its box is left, acc. Sec. 5)."""
     new_box = calibrated_box(cal, box, k_sigma=k_sigma)
     after_robot = calibrated_robot(robot, cal)
-    P = np.asarray([np.asarray(p, dtype=float).reshape(3) for p in points.values()])
+    P = np.asarray([np.asarray(p, dtype=float).reshape(robot.pose_size) for p in points.values()])
 
     def run(rob, b):
         lengths = np.asarray(compensate_batch(rob, P).lengths) if compensated else [None] * len(P)

@@ -1,8 +1,9 @@
 """`cdpr-jax calibrate`: identify robot parameters from measured (commanded lengths, platform position)
 pairs (`calibration.calibrate`), and where to measure (`--suggest N`: `calibration.design_experiment`).
 
-The measurements are a CSV file with a header row `L1,...,Lm,x,y,z` (m; lines starting with `#` and blank
-lines skipped), one measurement a row: `read_measurements` / `write_measurements` are this edge. JSON
+The measurements are a CSV file with a header row `L1,...,Lm,x,y,z` (m; for a rigid-body platform
+`L1,...,Lm,x,y,z,roll,pitch,yaw`, m and degrees; lines starting with `#` and blank lines skipped), one
+measurement a row: `read_measurements` / `write_measurements` are this edge. JSON
 keys: `E_pa`, `E_std_pa` (per cable; `null` where not identified or unidentifiable), the other
 parameters' `<name>_<unit>` / `<name>_std_<unit>`, `rms_residual_mm`, `sigma_mm`, `singular_values`,
 `unidentifiable` (labels), `at_bound`, `status`; `--write-robot OUT.toml` writes the calibrated robot
@@ -40,14 +41,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--data",
         default=None,
         metavar="F.csv",
-        help="measurements: a CSV with a header row L1,...,Lm,x,y,z (m), one measurement a row (required "
-        "unless --suggest)",
+        help="measurements: a CSV with a header row L1,...,Lm,x,y,z (m), one measurement a row; for a "
+        "rigid-body platform L1,...,Lm,x,y,z,roll,pitch,yaw (m, degrees) (required unless --suggest)",
     )
     p.add_argument(
         "--params",
         default="E",
         metavar="NAME[,NAME..]",
-        help="parameters to identify: E, exits, winch_exits, mass, pulley_cog",
+        help="parameters to identify: E, exits, winch_exits, mass, pulley_cog; for a rigid-body platform "
+        "also attachments, cog",
     )
     p.add_argument(
         "--noise-mm",
@@ -102,18 +104,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--write-robot", default=None, metavar="OUT.toml", help="write the calibrated robot file")
 
-_JSON_UNITS = {"E": "pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m"}
+_JSON_UNITS = {"E": "pa", "exits": "m", "winch_exits": "m", "mass": "kg", "pulley_cog": "m",
+               "attachments": "m", "cog": "m"}
 """The JSON key suffix of each parameter (`E_pa`, `exits_m`, ...)."""
 
 
-def measurement_header(m: int) -> list[str]:
-    return [*(f"L{i + 1}" for i in range(m)), "x", "y", "z"]
+def measurement_header(m: int, rigid_body: bool = False) -> list[str]:
+    """`L1,...,Lm,x,y,z`, and for a rigid-body platform `roll,pitch,yaw` (degrees) after them."""
+    angles = ("roll", "pitch", "yaw") if rigid_body else ()
+    return [*(f"L{i + 1}" for i in range(m)), "x", "y", "z", *angles]
 
 
-def read_measurements(path, m: int, *, min_rows: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def read_measurements(path, m: int, *, min_rows: int = 1, rigid_body: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """`(lengths (N, m), positions (N, 3))` from a CSV with the header `L1,...,Lm,x,y,z` (case and spaces
-    ignored). Raises ValueError naming the file and line: no file, a wrong header, a row with another
-    column count, a value that is not a finite number, a length <= 0, fewer than `min_rows` rows."""
+    ignored); for a rigid-body platform `L1,...,Lm,x,y,z,roll,pitch,yaw` and poses (N, 6). Raises
+    ValueError naming the file and line: no file, a wrong header, a row with another column count, a
+    value that is not a finite number, a length <= 0, fewer than `min_rows` rows."""
     name = f"--data {path}"
     try:
         text = Path(path).read_text()
@@ -123,13 +130,14 @@ def read_measurements(path, m: int, *, min_rows: int = 1) -> tuple[np.ndarray, n
         raise ValueError(f"{name}: cannot read ({e.strerror})") from None
     lines = [(k, r) for k, r in enumerate(csv.reader(text.splitlines()), start=1)
              if any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
-    want = measurement_header(m)
+    want = measurement_header(m, rigid_body)
     if not lines:
         raise ValueError(f"{name}: empty file (expected a header {','.join(want)})")
     k0, head = lines[0]
     if [c.strip().lower() for c in head] != [c.lower() for c in want]:
         raise ValueError(f"{name}: header {','.join(c.strip() for c in head)!r} (line {k0}): expected "
-                         f"{','.join(want)!r} (the {m} cable lengths, then the measured position, m)")
+                         f"{','.join(want)!r} (the {m} cable lengths, then the measured "
+                         f"{'pose, m and degrees' if rigid_body else 'position, m'})")
     rows = []
     for k, r in lines[1:]:
         if len(r) != len(want):
@@ -154,7 +162,7 @@ def write_measurements(path, lengths, positions) -> Path:
     from ..engine import write_atomic
 
     lengths, positions = np.atleast_2d(lengths), np.atleast_2d(positions)
-    lines = [",".join(measurement_header(lengths.shape[1]))]
+    lines = [",".join(measurement_header(lengths.shape[1], positions.shape[1] == 6))]
     lines += [",".join(repr(float(v)) for v in (*L, *p)) for L, p in zip(lengths, positions, strict=True)]
     write_atomic(path, ("\n".join(lines) + "\n").encode())
     return Path(path)
@@ -167,10 +175,12 @@ def _params(text: str) -> tuple[str, ...]:
 
 
 def candidate_grid(robot, counts) -> np.ndarray:
-    """Cell centres of a `NX x NY x NZ` grid over the robot's frame (no point on its faces)."""
+    """Cell centres of a `NX x NY x NZ` grid over the robot's frame (no point on its faces); a rigid
+    body's candidates at zero orientation (poses (M, 6))."""
     lo, hi = np.asarray(robot.frame_min, dtype=float), np.asarray(robot.frame_max, dtype=float)
     axes = [lo[i] + (np.arange(n) + 0.5) / n * (hi[i] - lo[i]) for i, n in enumerate(counts)]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    return np.concatenate([pts, np.zeros_like(pts)], axis=1) if robot.rigid_body else pts
 
 
 def _suggest(robot, params, args) -> dict:
@@ -184,7 +194,9 @@ def _suggest(robot, params, args) -> dict:
         raise ValueError(f"--candidates: expected three integers >= 1, got {args.candidates}")
     cands = candidate_grid(robot, counts)
     d = design_experiment(robot, cands, args.suggest, params)
-    pred = d.predicted
+    pred = d.predicted  # a rigid body: the predicted position at the candidate's orientation
+    if robot.rigid_body:
+        pred = np.concatenate([pred, d.points[:, 3:]], axis=1)
     if args.plan_csv is not None:
         write_measurements(args.plan_csv, d.lengths, pred)
     return {"n_candidates": len(cands), "n_valid": int(d.valid.sum()), "log_det": float(d.log_det[-1]),
@@ -304,6 +316,8 @@ def handle(args) -> int:
         raise ValueError(f"--k-sigma: must be > 0, got {args.k_sigma}")
     if (args.compensated or args.accuracy_at) and args.data is None:
         raise ValueError("--accuracy-at / --compensated: need --data (a calibration to compare with)")
+    if args.accuracy_at and robot.rigid_body:
+        raise ValueError("--accuracy-at: not available yet for a rigid-body platform (the calibration is)")
     if args.accuracy_at and "E" not in params:
         raise ValueError("--accuracy-at: the calibrated box is a modulus box; --params must include E")
     if args.data is not None and args.accuracy_at:
@@ -314,7 +328,8 @@ def handle(args) -> int:
         rep["suggest"] = _suggest(robot, params, args)
     checks = []
     if args.data is not None:
-        lengths, positions = read_measurements(args.data, robot.n_cables, min_rows=-(-k // 3))
+        lengths, positions = read_measurements(args.data, robot.n_cables, min_rows=-(-k // robot.pose_size),
+                                               rigid_body=robot.rigid_body)
         noise = None if args.noise_mm is None else 1e-3 * args.noise_mm
         if args.reject_outliers:
             cal, rejected = calibrate_robust(robot, lengths, positions, params, noise=noise)
