@@ -30,7 +30,7 @@ import numpy as np
 from .core.solvers import MAPS, Dogleg, Newton, Retry
 from .engine import SMALL, map_rows, n_rows, solve_rows, solve_rows_counted
 from .engine.programs import program
-from .model.robot import Robot, check_positive, require_point_mass
+from .model.robot import Robot, check_positive
 from .statics.compensation import Compensation, compensate
 from .statics.equilibrium import (
     DirectGeometry,
@@ -314,7 +314,8 @@ def robust_compensate_batch(
 
     - `robot`: the nominal `Robot`.
     - `box`: the uncertainty `Box` (at most `SCREEN_MAX_PARAMS` parameters, else `ValueError`).
-    - `points`: the desired positions (n, 3), m.
+    - `points`: the desired positions (n, 3), m; a rigid-body platform's poses (n, 6) (the objective is
+      then the combined position and orientation error, `robust.pose_vector`).
     - `lengths`: the starting lengths (n, m), m; default None, the nominal compensation
       (`compensate_batch`); another shape raises `ValueError`.
     - `settings`: the `RobustSettings` (default `RobustSettings()`).
@@ -327,8 +328,7 @@ def robust_compensate_batch(
 
     - `RobustCompensation`: host numpy arrays with leading axis `n` (see `robust_compensate`; `status`
       `NOT_CONVERGED` on the rows that failed with both solvers)."""
-    require_point_mass(robot, "robust compensation")
-    points = _points(points)
+    points = _points(points, robot.pose_size)
     check_box(box)
     if lengths is None:
         lengths = compensate_batch(robot, points, cap=cap, sharding=sharding).lengths
@@ -340,5 +340,7 @@ def robust_compensate_batch(
     def make(solver):
         return _robust_fn(dataclasses.replace(settings, solver=solver))
 
-    return solve_rows(make, (robot.for_programs(), box), rows, strategy=Retry(settings.solver, robust),
-                      cap=cap, sharding=sharding)
+    # a row costs 2^k + 1 direct solves with their Jacobians per outer step: a single pose (the CLI's)
+    # runs as one row, not padded to `engine.SMALL` copies of itself (a rigid body: 1.5 s, not 6 min)
+    return solve_rows(make, (robot.for_programs(rigid_body=True), box), rows,
+                      strategy=Retry(settings.solver, robust), cap=cap, sharding=sharding, floor=1)

@@ -396,11 +396,12 @@ def test_cli_worst_case_of_a_rigid_body_matches_the_numpy_reference(box8, am15, 
 
 def test_point_mass_models_refuse_a_rigid_body_clearly(box8):
     """What is not built for rigid bodies yet says so in one line, before compiling anything."""
-    from cdpr_jax.batch import robust_compensate_batch
+    from cdpr_jax.beyond import design
     from cdpr_jax.model.trajectory import Stationary
     from cdpr_jax.uncertainty.box import modulus_box
 
-    for call in (lambda: robust_compensate_batch(box8, modulus_box(box8, rel=0.3), POSES[:1]),
+    for call in (lambda: design.optimise(box8, ("cable_diameter",), POSES[:2], modulus_box(box8, rel=0.3),
+                                         steps=1),
                  lambda: cj.simulate_batch(box8, Stationary(p=POSES[0]), cj.make_law("log"),
                                            np.linspace(0.0, 1.0, 3), {"E": np.ones((2, 8)) * 1e11})):
         with pytest.raises(ValueError, match="not available yet for a rigid-body platform") as e:
@@ -593,3 +594,35 @@ def test_cli_calibrates_a_rigid_body_from_measured_poses(box8, tmp_path, capsys)
     capsys.readouterr()
     L_plan, P_plan = read_measurements(plan, 8, rigid_body=True)
     assert L_plan.shape == (6, 8) and P_plan.shape == (6, 6)
+
+
+def test_robust_compensation_of_a_rigid_body_lowers_its_combined_worst_case(box8, am15):
+    """`robust_compensate_batch` at a pose `(x, y, z, roll, pitch, yaw)`: the lengths that minimise the
+    worst case over the 256 vertices of `sqrt(|p - p_d|^2 + rho^2 theta^2)` (`robust.pose_vector`, `rho`
+    the farthest attachment point). Its value is the maximum of that combination of the vertex values of
+    the search (`search.vertex_values`: position and orientation, another code path) at its lengths, and
+    it is below the nominal compensation's."""
+    from cdpr_jax.accuracy.search import vertex_values
+    from cdpr_jax.batch import compensate_batch, robust_compensate_batch
+    from cdpr_jax.model.pose import log_rotation, orientation_scale, rotation_matrix
+    from cdpr_jax.uncertainty.box import modulus_box
+
+    robot = _universal(box8, am15)
+    box = modulus_box(robot, rel=0.3)
+    pose = POSES[1]
+    c = compensate_batch(robot, pose[None])
+    r = robust_compensate_batch(robot, box, pose[None], c.lengths)
+    assert int(r.status[0]) in (Status.CONVERGED, Status.TENSION_WINDOW)
+    ig = cj.inverse_geometry(robot, pose)
+    rho = float(orientation_scale(robot.attachments))
+
+    def combined(lengths):
+        dp, _, s1 = vertex_values(robot, box, lengths, ig, pose[:3])
+        ref = np.asarray(log_rotation(rotation_matrix(pose[3:])))
+        dth, _, s2 = vertex_values(robot, box, lengths, ig, ref, quantity="orientation")
+        assert not (np.any(s1 == Status.NOT_CONVERGED) or np.any(s2 == Status.NOT_CONVERGED))
+        return float(np.max(np.hypot(dp, rho * dth)))
+
+    assert float(r.value[0]) == pytest.approx(combined(r.lengths[0]), rel=1e-9)
+    assert float(r.value_nominal[0]) == pytest.approx(combined(c.lengths[0]), rel=1e-9)
+    assert float(r.value[0]) < float(r.value_nominal[0])

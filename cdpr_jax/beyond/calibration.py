@@ -59,7 +59,7 @@ from ..core.solvers import ROBUST, Dogleg, Newton, Retry
 from ..core.status import Status
 from ..engine import RETRY_SMALL, SMALL, bucket_size, map_rows, n_rows, take_rows
 from ..engine.programs import program
-from ..model.pose import log_rotation, rotation_matrix
+from ..model.pose import log_rotation, orientation_scale, rotation_matrix
 from ..model.robot import Robot, concrete
 from ..statics.equilibrium import WarmStart, check_lengths, direct_geometry, warm_start
 from ..uncertainty.box import Box
@@ -101,13 +101,6 @@ _LEAVES = {
     "attachments": lambda r: r.attachments,
     "cog": lambda r: r.cog,
 }
-
-
-def orientation_scale(robot: Robot) -> float:
-    """The length (m per rad) that turns a rigid body's orientation error into a residual commensurate with
-    its position error: the largest distance of an attachment point from the platform origin (an error
-    of `theta` rad moves that point by about `theta` times it), at least 1 mm."""
-    return max(float(np.max(np.linalg.norm(np.asarray(robot.attachments), axis=1))), 1e-3)
 
 
 def pose_residual(robot: Robot, p, R, measured, scale):
@@ -544,7 +537,7 @@ def problem(
         guess=guess,
         x0=jnp.asarray(x0), lo=jnp.asarray(lo), hi=jnp.asarray(hi),
         noise=jnp.asarray(np.nan if noise is None else float(noise)),
-        rho=jnp.asarray(orientation_scale(robot) if robot.rigid_body else 1.0),
+        rho=jnp.asarray(orientation_scale(robot.attachments) if robot.rigid_body else 1.0),
     )
 
 
@@ -791,7 +784,7 @@ def sensitivities(robot: Robot, points, params: Sequence[str] = ("E",), *, solve
         ok = np.asarray(d.status) == Status.CONVERGED
         if ok.any():
             rows = {"lengths": lengths[acc[ok]], "warm": take_rows(warm_start(d), np.flatnonzero(ok))}
-            rho = jnp.asarray(orientation_scale(robot) if robot.rigid_body else 1.0)
+            rho = jnp.asarray(orientation_scale(robot.attachments) if robot.rigid_body else 1.0)
             out = map_rows(_sensitivity_fn(solver), (par, jnp.asarray(x0), rho), rows, cap=SMALL)
             good = np.asarray(out["ok"]) & np.all(np.isfinite(np.asarray(out["J"])), axis=(1, 2))
             J[acc[ok][good]] = np.asarray(out["J"])[good]

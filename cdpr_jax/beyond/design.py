@@ -53,7 +53,7 @@ from ..core.solvers import MAPS, Retry
 from ..core.status import Status, failed, first_failed
 from ..engine import SMALL, map_rows, put_rows, take_rows
 from ..engine.programs import program
-from ..model.robot import Robot
+from ..model.robot import Robot, require_point_mass
 from ..statics.equilibrium import WarmStart, cable_equations, initial_unknowns, inverse_geometry, warm_start
 from ..uncertainty import box as unc
 
@@ -738,6 +738,7 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
       `retried`, `unconverged`; `solves_total` sums them), the `best_step` and `status` (the best
       iterate's objective status). Bad `steps`, `learning_rate` or `b1`, names, ranges, points or box
       raise `ValueError`."""
+    require_point_mass(robot, "design optimisation")
     if steps < 0 or not learning_rate > 0 or not 0 <= b1 < 1:
         raise ValueError(f"optimise: need steps >= 0, learning_rate > 0 and 0 <= b1 < 1, got {steps}, "
                          f"{learning_rate}, {b1}")

@@ -46,11 +46,8 @@ def handle(args) -> int:
 
     from ..accuracy.search import pose_accuracy
     from ..batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
-    from ..model.robot import require_point_mass
 
     robot, p_d, box = pose_robot_box(args)
-    if args.robust:
-        require_point_mass(robot, "--robust (the robust compensation)")
     c = jax.tree_util.tree_map(lambda x: np.asarray(x)[0], compensate_batch(robot, p_d[None]))
     inv = inverse_batch(robot, p_d[None])
     d = direct_batch(robot, c.lengths[None], None, inv)
@@ -113,12 +110,20 @@ def handle(args) -> int:
             "gain_mm": rep["dp_max_mm"] - dp,
             "gain_ratio": rep["dp_max_mm"] / dp if dp > 0 else float("nan"),
             "p_nominal_m": r.p_nominal.tolist(),
-            "dp_n_mm": 1e3 * float(np.linalg.norm(r.p_nominal - p_d)),
+            "dp_n_mm": 1e3 * float(np.linalg.norm(r.p_nominal - p_d[:3])),
             "tension_N": r.tension.tolist(),
             "window_active": bool(r.window_active),
             "iterations": int(r.iterations),
             "status": status.name(r.status),
         }
+        if robot.rigid_body:  # the objective weighs the orientation (robust.pose_vector)
+            from ..model.pose import orientation_scale
+
+            rep["robust"] |= {"dtheta_n_deg": float(np.degrees(r.theta_nominal)),
+                              "dtheta_max_deg": float(np.degrees(acc["dtheta_max"])) if ok else float("nan"),
+                              "objective": "max over the vertices of sqrt(|dp|^2 + (rho dtheta)^2)",
+                              "rho_m": float(orientation_scale(robot.attachments)),
+                              "vertex_max_nominal_mm": 1e3 * float(r.value_nominal)}
         checks.append(check("robust compensation (the direct model at its lengths, nominal moduli)",
                             r.status))
         if ok:
@@ -144,6 +149,10 @@ def handle(args) -> int:
         if args.robust:
             r = rep["robust"]
             print(f"robust lengths_m {f(r['lengths_m'], 6)}   status {r['status']}")
+            if robot.rigid_body:
+                print(f"robust: its objective, {r['objective']} (rho {r['rho_m']:.3g} m): "
+                      f"{r['vertex_max_mm']:.3f} mm against {r['vertex_max_nominal_mm']:.3f} mm with the "
+                      f"nominal compensation; dtheta_max_deg {r['dtheta_max_deg']:.4f}")
             print(
                 f"robust: dp_max_mm {r['dp_max_mm']:.3f} (gain {r['gain_mm']:.3f} mm, {r['gain_ratio']:.3f}x "
                 f"over the nominal compensation); the nominal moduli put the platform {r['dp_n_mm']:.3f} mm "

@@ -120,3 +120,12 @@ def left_jacobian(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
     b = jnp.where(small, 1.0 / 6.0 - t2 / 120.0, (t - jnp.sin(t)) / (t * t * t))
     K = skew(phi)
     return jnp.eye(3) + a * K + b * (K @ K)
+
+
+def orientation_scale(attachments: ArrayLike) -> Float[Array, ""]:
+    """The length (m per rad) that turns a rigid body's orientation error into a distance commensurate with
+    its position error: the largest distance of an attachment point `B_i` from the platform origin (an
+    error of `theta` rad moves that point by about `theta` times it), at least 1 mm. The calibration's
+    residuals and the robust compensation's objective weigh the orientation by it."""
+    B = jnp.asarray(attachments, dtype=float)
+    return jnp.maximum(jnp.max(jnp.linalg.norm(B, axis=-1)), 1e-3)

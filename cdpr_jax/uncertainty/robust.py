@@ -1,5 +1,7 @@
 """Robust compensation (beyond the accuracy paper; issue 11, sec. 1): the cable lengths that minimise the
-worst-case positioning error over a parameter box, not only the error at the nominal parameters.
+worst-case positioning error over a parameter box, not only the error at the nominal parameters. For a
+rigid-body platform the error is the pose's, `sqrt(|p - p_d|^2 + rho^2 theta^2)` (`pose_vector`: `theta`
+the angle of `R_d^T R`, `rho` the farthest attachment point from the origin, so that both are metres).
 
 `compensation.compensate` puts the platform at `p_d` with the nominal moduli; over the box (acc. Eq. 23,
 `E_nom +- 30 %`) the platform then spreads over a cloud of positions, and the farthest from `p_d` is the
@@ -46,6 +48,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ..core.solvers import Dogleg, Newton
 from ..core.status import Status, failed
+from ..model.pose import log_rotation, orientation_scale, split_pose
 from ..model.robot import Robot
 from ..statics.compensation import compensate
 from ..statics.equilibrium import WarmStart, direct_geometry, inverse_geometry, rigid_start, warm_start
@@ -83,8 +86,8 @@ NEWTON = Newton()
 class VertexSolves(eqx.Module):
     """The direct model at the box's `2^k` vertices and, last, at the robot's own parameters (`n` rows)."""
 
-    p: Float[Array, "n 3"]
-    dp_dL: Float[Array, "n 3 m"]
+    p: Float[Array, "n d"]  # the pose vector (`pose_vector`): the position, a rigid body's orientation too
+    dp_dL: Float[Array, "n d m"]
     tension: Float[Array, "n e"]  # both ends of every useful segment: T_D (m) then T_P (m)
     dT_dL: Float[Array, "n e m"]
     warm: WarmStart  # each row's equilibrium (the next solve's start)
@@ -98,15 +101,17 @@ class VertexSolves(eqx.Module):
 class RobustCompensation(eqx.Module):
     """Result of `robust_compensate` at one pose (leading axis `n` in `batch.robust_compensate_batch`)."""
 
-    p: Float[Array, "3"]  # p_d
+    p: Float[Array, " k"]  # p_d (a rigid body's pose)
     lengths: Float[Array, " m"]  # the robust L_T
     nominal_lengths: Float[Array, " m"]  # the nominal compensation's L_T (the start)
-    value: Float[Array, ""]  # max over the vertices of |p - p_d| with the robust lengths (m)
+    value: Float[Array, ""]  # max over the vertices of |p - p_d| with the robust lengths (m; a rigid
+    # body's combined sqrt(|p - p_d|^2 + rho^2 theta^2), `pose_vector`)
     value_nominal: Float[Array, ""]  # the same with the nominal compensation's lengths
     active: Bool[Array, " v"]  # vertices within `active_rtol` of the max at the robust lengths
     u_star: Float[Array, " k"]  # the maximising vertex (normalised coordinates)
     p_star: Float[Array, "3"]  # the platform there
     p_nominal: Float[Array, "3"]  # where the robust lengths put the platform with the robot's parameters
+    theta_nominal: Float[Array, ""]  # its orientation error there, rad (0 for a point mass)
     tension: Float[Array, " m"]  # T_P there
     window_active: Bool[Array, ""]  # a nominal tension within 0.5 % of a window bound at the end
     vertex_window_ok: Bool[Array, ""]  # every vertex's end tensions inside the window (within 1 %)
@@ -133,12 +138,23 @@ def vertex_parameters(robot: Robot, box: unc.Box) -> dict:
     return {k: jnp.concatenate([theta[k], jnp.asarray(getattr(robot, k))[None]]) for k in box.names}
 
 
+def pose_vector(robot: Robot, d, R_d, rho):
+    """The direct model's pose as one vector in metres: the position `p`, and for a rigid body also
+    `rho log(R_d^T R)` (`model.pose.orientation_scale`), so that its distance from `(p_d, 0)` is the
+    combined error `sqrt(|p - p_d|^2 + rho^2 theta^2)` the robust compensation minimises."""
+    if not robot.rigid_body:
+        return d.p
+    return jnp.concatenate([d.p, rho * log_rotation(R_d.T @ d.rotation)])
+
+
 def vertex_solves(
-    robot: Robot, box: unc.Box, lengths: Float[Array, " m"], warm, *, solver: Newton | Dogleg = NEWTON
+    robot: Robot, box: unc.Box, lengths: Float[Array, " m"], warm, *, solver: Newton | Dogleg = NEWTON,
+    R_d=None, rho=1.0,
 ) -> VertexSolves:
     """The direct model with `lengths` at every row of `vertex_parameters`, started from `warm` (one
     `InverseGeometry` / `WarmStart` for every row, or a `WarmStart` with a leading row axis), with the
-    Jacobians of the position and end tensions in the lengths (implicit adjoint, forward mode)."""
+    Jacobians of the pose vector (`pose_vector`, a rigid body's orientation about `R_d` weighted by
+    `rho`) and end tensions in the lengths (implicit adjoint, forward mode)."""
     theta = vertex_parameters(robot, box)
     lengths = jnp.asarray(lengths, dtype=float)
     batched = isinstance(warm, WarmStart) and jnp.ndim(warm.p) == 2
@@ -148,10 +164,11 @@ def vertex_solves(
 
         def f(L):
             d = direct_geometry(rv, L, None, w, solver=solver)
-            return (d.p, jnp.concatenate([d.tension, d.tension_platform])), d
+            return (pose_vector(robot, d, R_d, rho), jnp.concatenate([d.tension, d.tension_platform])), d
 
         (J, G), d = jax.jacfwd(f, has_aux=True)(lengths)
-        return d.p, J, jnp.concatenate([d.tension, d.tension_platform]), G, warm_start(d), d.status
+        q = pose_vector(robot, d, R_d, rho)
+        return q, J, jnp.concatenate([d.tension, d.tension_platform]), G, warm_start(d), d.status
 
     p, J, T, G, ws, st = jax.vmap(one, in_axes=(0, 0 if batched else None))(theta, warm)
     ok = ~failed(st)
@@ -252,7 +269,8 @@ def robust_compensate(
     - `robot`: the `Robot` (its own parameters are the nominal ones).
     - `box`: the uncertainty `Box` (`make_box`, `modulus_box`); at most `SCREEN_MAX_PARAMS` (12)
       parameters, else `ValueError` (the vertex maximum is exhaustive: `2^k` direct solves).
-    - `p_d`: the desired platform position (3,), m.
+    - `p_d`: the desired platform position (3,), m; a rigid body's pose `(x, y, z, roll, pitch, yaw)`
+      (6,), m and degrees: the objective is then the combined error of `pose_vector`.
     - `lengths`: the starting lengths `L_T` (m,), m; default None, the nominal compensation
       (`compensation.compensate`); a start that is not finite falls back to the rigid lengths.
     - `settings`: `RobustSettings` (iterations, tolerances, temperatures, the window's penalty, the
@@ -269,23 +287,27 @@ def robust_compensate(
       accessible)."""
     check_box(box)
     S = settings
-    p_d = jnp.asarray(p_d, dtype=float)
+    pose = jnp.asarray(p_d, dtype=float)
+    R_d = split_pose(pose)[1]
+    rho = orientation_scale(robot.attachments) if robot.rigid_body else jnp.asarray(1.0)
+    p_d = jnp.concatenate([pose[:3], jnp.zeros(3)]) if robot.rigid_body else pose  # the pose vector's aim
     nv = 2**box.size
     F = robot.mass * robot.g
-    inv = inverse_geometry(robot, p_d)
-    L0 = compensate(robot, p_d).lengths if lengths is None else jnp.asarray(lengths, dtype=float)
+    inv = inverse_geometry(robot, pose)
+    L0 = compensate(robot, pose).lengths if lengths is None else jnp.asarray(lengths, dtype=float)
     start_finite = jnp.all(jnp.isfinite(L0))
     L0 = jnp.where(start_finite, L0, inv.lengths)
     theta = vertex_parameters(robot, box)
     warm0 = jax.vmap(lambda th: rigid_start(unc.apply(robot, th), inv))(theta)
     n, m2 = nv + 1, 2 * robot.n_cables
     m = robot.n_cables
-    vs0 = VertexSolves(jnp.zeros((n, 3)), jnp.zeros((n, 3, m)), jnp.zeros((n, m2)), jnp.zeros((n, m2, m)),
+    k = p_d.shape[0]
+    vs0 = VertexSolves(jnp.zeros((n, k)), jnp.zeros((n, k, m)), jnp.zeros((n, m2)), jnp.zeros((n, m2, m)),
                        warm0, jnp.full((n,), Status.NOT_COMPUTED, dtype=jnp.int32))
 
     def body(s: _State) -> _State:
         first = s.it == 0
-        vt = vertex_solves(robot, box, s.trial, s.vs.warm, solver=S.solver)
+        vt = vertex_solves(robot, box, s.trial, s.vs.warm, solver=S.solver, R_d=R_d, rho=rho)
         ft = _worst(vt, p_d, nv)
         lo, hi = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), _window(robot, vt, nv, S),
                                         (s.lo, s.hi))
@@ -316,15 +338,16 @@ def robust_compensate(
     Tv = vs.tension[:nv]
     nan = jnp.where(ok, 0.0, jnp.nan)
     return RobustCompensation(
-        p=p_d,
+        p=pose,
         lengths=s.L + nan,
         nominal_lengths=L0 + nan,
         value=s.f + nan,
         value_nominal=s.f0 + nan,
         active=ok & (r >= (1.0 - S.active_rtol) * r[i]),
         u_star=jnp.asarray(unc.vertices(box.size))[i],
-        p_star=vs.p[i] + nan,
-        p_nominal=vs.p[nv] + nan,
+        p_star=vs.p[i][:3] + nan,
+        p_nominal=vs.p[nv][:3] + nan,
+        theta_nominal=jnp.linalg.norm(vs.p[nv][3:]) / rho + nan,
         tension=T_nom[m:] + nan,
         window_active=ok & jnp.any(near),
         vertex_window_ok=ok & jnp.all((Tv >= 0.99 * lo_w) & (Tv <= 1.01 * hi_w)),
