@@ -599,13 +599,14 @@ def test_cli_calibrates_a_rigid_body_from_measured_poses(box8, tmp_path, capsys)
 def test_robust_compensation_of_a_rigid_body_lowers_its_combined_worst_case(box8, am15):
     """`robust_compensate_batch` at a pose `(x, y, z, roll, pitch, yaw)`: the lengths that minimise the
     worst case over the 256 vertices of `sqrt(|p - p_d|^2 + rho^2 theta^2)` (`robust.pose_vector`, `rho`
-    the farthest attachment point). Its value is the maximum of that combination of the vertex values of
-    the search (`search.vertex_values`: position and orientation, another code path) at its lengths, and
-    it is below the nominal compensation's."""
-    from cdpr_jax.accuracy.search import vertex_values
-    from cdpr_jax.batch import compensate_batch, robust_compensate_batch
-    from cdpr_jax.model.pose import log_rotation, orientation_scale, rotation_matrix
-    from cdpr_jax.uncertainty.box import modulus_box
+    the farthest attachment point). Its value is that combination's maximum over the direct model solved
+    at every vertex (`direct_batch`, angles by `angle_between`: another code path) at its lengths, and it
+    is below the nominal compensation's."""
+    import jax
+
+    from cdpr_jax.batch import compensate_batch, direct_batch, inverse_batch, robust_compensate_batch
+    from cdpr_jax.model.pose import angle_between, orientation_scale, rotation_matrix
+    from cdpr_jax.uncertainty.box import modulus_box, vertices
 
     robot = _universal(box8, am15)
     box = modulus_box(robot, rel=0.3)
@@ -613,14 +614,17 @@ def test_robust_compensation_of_a_rigid_body_lowers_its_combined_worst_case(box8
     c = compensate_batch(robot, pose[None])
     r = robust_compensate_batch(robot, box, pose[None], c.lengths)
     assert int(r.status[0]) in (Status.CONVERGED, Status.TENSION_WINDOW)
-    ig = cj.inverse_geometry(robot, pose)
     rho = float(orientation_scale(robot.attachments))
+    E_v = np.asarray(jax.vmap(box.from_unit)(np.asarray(vertices(8)))["E"])  # (256, 8)
+    one = inverse_batch(robot, pose[None])
+    inv = jax.tree_util.tree_map(lambda x: np.repeat(np.asarray(x), 256, axis=0), one)
+    R_d = np.asarray(rotation_matrix(pose[3:]))
 
-    def combined(lengths):
-        dp, _, s1 = vertex_values(robot, box, lengths, ig, pose[:3])
-        ref = np.asarray(log_rotation(rotation_matrix(pose[3:])))
-        dth, _, s2 = vertex_values(robot, box, lengths, ig, ref, quantity="orientation")
-        assert not (np.any(s1 == Status.NOT_CONVERGED) or np.any(s2 == Status.NOT_CONVERGED))
+    def combined(lengths):  # the direct model at every vertex (the maps' program), combined here
+        d = direct_batch(robot, np.repeat(lengths[None], 256, axis=0), E_v, inv)
+        assert not np.any(np.asarray(d.status) == Status.NOT_CONVERGED)
+        dp = np.linalg.norm(np.asarray(d.p) - pose[:3], axis=1)
+        dth = np.array([float(angle_between(R_d, R)) for R in np.asarray(d.rotation)])
         return float(np.max(np.hypot(dp, rho * dth)))
 
     assert float(r.value[0]) == pytest.approx(combined(r.lengths[0]), rel=1e-9)
