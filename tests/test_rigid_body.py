@@ -624,7 +624,7 @@ def test_robust_compensation_of_a_rigid_body_lowers_its_combined_worst_case(box8
         d = direct_batch(robot, np.repeat(lengths[None], 256, axis=0), E_v, inv)
         assert not np.any(np.asarray(d.status) == Status.NOT_CONVERGED)
         dp = np.linalg.norm(np.asarray(d.p) - pose[:3], axis=1)
-        dth = np.array([float(angle_between(R_d, R)) for R in np.asarray(d.rotation)])
+        dth = np.asarray(jax.vmap(angle_between, in_axes=(None, 0))(R_d, np.asarray(d.rotation)))
         return float(np.max(np.hypot(dp, rho * dth)))
 
     assert float(r.value[0]) == pytest.approx(combined(r.lengths[0]), rel=1e-9)

@@ -185,12 +185,12 @@ def statics_chunk_with_inverse(
 
 def _angles(rpy_deg: np.ndarray, R: np.ndarray) -> np.ndarray:
     """The angle of `R_d^T R` (rad) per row, `R_d` of the roll, pitch, yaw `rpy_deg` (NaN where `R` is)."""
-    from ..model.pose import angle_between, rotation_matrix
+    from ..model.pose import angle_from
 
     ok = np.all(np.isfinite(R), axis=(1, 2))
     out = np.full(len(R), np.nan)
     if ok.any():
-        out[ok] = np.asarray(jax.vmap(lambda a, r: angle_between(rotation_matrix(a), r))(rpy_deg[ok], R[ok]))
+        out[ok] = np.asarray(jax.vmap(angle_from)(rpy_deg[ok], R[ok]))
     return out
 
 

@@ -77,11 +77,11 @@ def handle(args) -> int:
         "status": status.name(c.status),
     }
     if robot.rigid_body:
-        from ..model.pose import angle_between, rotation_matrix
+        from ..model.pose import angle_from
 
         deg = np.degrees
         rep |= {
-            "residual_deg": float(deg(angle_between(rotation_matrix(p_d[3:]), np.asarray(d.rotation)[0]))),
+            "residual_deg": float(deg(angle_from(p_d[3:], np.asarray(d.rotation)[0]))),
             "dtheta_max_deg": float(deg(after["dtheta_max"])),
             "dtheta_n_deg": float(deg(after["dtheta_n"])),
         }

@@ -136,21 +136,21 @@ def _slack_diagnosis(robot: Robot, inv, pose, E) -> dict | None:
     out = {"p_m": np.asarray(st.p).tolist(), "tension_N": np.asarray(st.tension).tolist(),
            "slack_cables": (slack + 1).tolist(), "status": status.name(st.status)}
     if robot.rigid_body:
-        from ..model.pose import angle_between, rotation_matrix
+        from ..model.pose import angle_from
 
         R = np.asarray(st.rotation)
-        out["dtheta_deg"] = float(np.degrees(angle_between(rotation_matrix(pose[3:]), R)))
+        out["dtheta_deg"] = float(np.degrees(angle_from(pose[3:], R)))
     return out
 
 
 def _orientation(pose, dg) -> dict:
     """A rigid body's orientation at the direct model's pose and its error `dtheta_n`, the angle of
     `R_d^T R` (degrees)."""
-    from ..model.pose import angle_between, roll_pitch_yaw, rotation_matrix
+    from ..model.pose import angle_from, roll_pitch_yaw
 
     R = np.asarray(dg.rotation)
     return {"rpy_deg": np.asarray(roll_pitch_yaw(R)).tolist(),
-            "dtheta_n_deg": float(np.degrees(angle_between(rotation_matrix(pose[3:]), R)))}
+            "dtheta_n_deg": float(np.degrees(angle_from(pose[3:], R)))}
 
 
 def handle(args) -> int:

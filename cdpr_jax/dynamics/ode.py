@@ -125,7 +125,7 @@ def _check_path(robot: Robot, traj: Trajectory, ts: Float[Array, " n"]) -> PathC
         l_ref = traj.lengths(robot, t)
         defined = jnp.all(jnp.isfinite(p)) & jnp.all(jnp.isfinite(l_ref)) & jnp.all(l_ref > 0)
         residual = traj.input_residual(robot, t)
-        inside = jnp.all(p >= robot.frame_min - 1e-9) & jnp.all(p <= robot.frame_max + 1e-9)
+        inside = robot.contains(p)
         eq = static_equilibrium(robot, p)
         return p, l_ref, defined, residual, inside, eq.T0, eq.feasible
 

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from .pose import attachment_points, split_pose
+from .pose import split_pose
 from .robot import Robot
 
 
@@ -36,8 +36,7 @@ def cable_lengths(robot: Robot, p: Float[Array, " k"]) -> Float[Array, " m"]:
     the commanded and the geometric lengths of the same pose agree to the last bit and an equilibrium
     stays one.)"""
     if p.shape[-1] == 6:
-        pos, R = split_pose(p)
-        d = robot.exits - attachment_points(pos, R, robot.attachments)
+        d = robot.exits - robot.cable_ends(*split_pose(p))
         dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
     else:
         dx, dy, dz = cable_components(robot, p)

@@ -110,6 +110,13 @@ def orientation_error(phi_ref: Float[Array, "3"], R: Float[Array, "3 3"]) -> Flo
 
 
 @jax.jit  # a concrete call runs one compiled program, not one per operation
+def angle_from(rpy_deg: Float[Array, "3"], R: Float[Array, "3 3"]) -> Float[Array, ""]:
+    """The orientation error `Delta theta` of `R` from the desired roll, pitch, yaw `rpy_deg` (degrees):
+    the angle of `R_d^T R` (rad), `R_d = rotation_matrix(rpy_deg)`."""
+    return angle_between(rotation_matrix(rpy_deg), R)
+
+
+@jax.jit  # a concrete call runs one compiled program, not one per operation
 def left_jacobian(phi: Float[Array, "3"]) -> Float[Array, "3 3"]:
     """`J_l(phi)`: `exp([phi + d]x) = exp([J_l d]x) exp([phi]x)` to first order, so that
     `d(exp([phi]x) v) = -[exp([phi]x) v]x J_l(phi) d` (series below 1e-4 rad)."""

@@ -263,6 +263,19 @@ class Robot(eqx.Module):
         """The numbers of a pose: 6 for a rigid body, 3 for the point mass."""
         return 6 if self.rigid_body else 3
 
+    def cable_ends(self, p: Float[Array, "3"], R: Float[Array, "3 3"]) -> Float[Array, "m 3"]:
+        """Where each cable pulls on the platform at the pose `(p, R)`: `b_i = p + R B_i` on a rigid body
+        (`pose.attachment_points`), `p` for every cable of a point mass."""
+        if self.rigid_body:
+            from .pose import attachment_points
+
+            return attachment_points(p, R, self.attachments)
+        return jnp.broadcast_to(p, (self.n_cables, 3))
+
+    def contains(self, p: Float[Array, "3"], tol: float = 1e-9):
+        """Whether the position `p` lies in the frame box (within `tol` m; traceable)."""
+        return jnp.all((p >= self.frame_min - tol) & (p <= self.frame_max + tol))
+
     @property
     def centre_of_mass(self) -> Float[Array, "3"]:
         """`c`, the centre of mass in the platform frame (the origin where none is given)."""

@@ -162,10 +162,6 @@ def _pose_message(robot: Robot, shape) -> str:
     return f"pose: expected {robot.pose_size} numbers {what}, got shape {tuple(shape)}"
 
 
-def _in_frame(robot: Robot, p, tol: float = 1e-9):
-    return jnp.all((p >= robot.frame_min - tol) & (p <= robot.frame_max + tol))
-
-
 # ----------------------------------------------------------------------------------------------------------
 # Inverse geometric model (Sec. 2.1)
 
@@ -255,7 +251,7 @@ def inverse_geometry(
     pul = robot.pulley
     m = robot.n_cables
     p, R = split_pose(pose)
-    b = attachment_points(p, R, robot.attachments) if robot.rigid_body else jnp.broadcast_to(p, (m, 3))
+    b = robot.cable_ends(p, R)
 
     def step(beta, robot):
         g = _straight_cables(robot, b, beta)
@@ -305,7 +301,7 @@ def inverse_geometry(
     w_pul = pul.weight * jnp.array([0.0, 0.0, -1.0])
     alpha = _alphas(robot, g["e_rho"])
     pulley_ok = jnp.all(jnp.abs(alpha) <= pul.alpha_max + 1e-12)
-    inside = _in_frame(robot, p)
+    inside = robot.contains(p)
     status = _status(converged, inside, jnp.asarray(False), td.feasible, pulley_ok)
     return InverseGeometry(
         p=p,
@@ -361,10 +357,8 @@ def _unpack(robot: Robot, y):
 def _platform(robot: Robot, q):
     """`(p, R, b)` of the platform unknowns `q`: the point mass `p` (R the identity, every `b_i = p`), or a
     rigid body's `(p, phi)` with `R = exp([phi]x)` (a rotation vector) and `b_i = p + R B_i`."""
-    if not robot.rigid_body:
-        return q, jnp.eye(3), jnp.broadcast_to(q, (robot.n_cables, 3))
-    p, R = q[:3], exp_rotation(q[3:])
-    return p, R, attachment_points(p, R, robot.attachments)
+    p, R = (q[:3], exp_rotation(q[3:])) if robot.rigid_body else (q, jnp.eye(3))
+    return p, R, robot.cable_ends(p, R)
 
 
 def _balance(robot: Robot, p, R, b, pull):
@@ -464,7 +458,7 @@ def cable_equations(robot: Robot, pose: Float[Array, " k"], rest: Float[Array, "
     m = robot.n_cables
     _, _, counted = _dead_terms(robot)
     p, R = split_pose(pose)
-    b = attachment_points(p, R, robot.attachments) if robot.rigid_body else jnp.broadcast_to(p, (m, 3))
+    b = robot.cable_ends(p, R)
     res, pull, out = _cable_state(robot, b, rest, jnp.zeros(m))
     L_T = rest[3] + counted * rest[6] + out["wrap_len"]
     return _balance(robot, p, R, b, pull), res[:, :6], {"L_T": L_T, "T_P": out["TuP"], "T_D": out["TuD"]}
@@ -741,10 +735,9 @@ def elastic_start(robot: Robot, inv: InverseGeometry) -> WarmStart:
       less than a tenth of the shortest chord)."""
     if robot.rigid_body:
         p, R, T = rigid_elastic_prediction(robot, inv)
-        b = attachment_points(p, R, robot.attachments)
     else:
-        (p, T), R = elastic_prediction(robot, inv), None
-        b = p
+        (p, T), R = elastic_prediction(robot, inv), jnp.eye(3)
+    b = robot.cable_ends(p, R)
     base = rigid_start(robot, inv)
     d = b - inv.exit
     l = jnp.linalg.norm(d, axis=-1)
@@ -971,7 +964,7 @@ def equilibrium(
     hi = robot.tension_max * (1 + window_tol)
     T_ends = jnp.stack([out["TuD"], out["TuP"]])
     window_ok = jnp.all((T_ends >= lo) & (T_ends <= hi))
-    inside = _in_frame(robot, P)
+    inside = robot.contains(P)
     d = DirectGeometry(
         p=P,
         rotation=R if robot.rigid_body else None,

@@ -24,7 +24,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 from ..cable.tension import CableState, LinearFrozen, TensionLaw
 from ..core.solvers import Dogleg
 from ..core.status import Status, first_failed
-from ..model.pose import attachment_points, exp_rotation, log_rotation, split_pose
+from ..model.pose import exp_rotation, log_rotation, split_pose
 from ..model.robot import Robot
 from .equilibrium import structure_matrix
 
@@ -92,7 +92,7 @@ def straight_equilibrium(
 
     def state(q):
         p, R = (q[:3], exp_rotation(q[3:])) if robot.rigid_body else (q, jnp.eye(3))
-        b = attachment_points(p, R, robot.attachments) if robot.rigid_body else jnp.broadcast_to(p, (m, 3))
+        b = robot.cable_ends(p, R)
         d = robot.exits - b
         l = jnp.linalg.norm(d, axis=-1)
         s = CableState(l=l, l_dot=jnp.zeros(m), l_ref=l_ref, l_ref_dot=jnp.zeros(m), l0=l0, T0=T0,
@@ -111,7 +111,7 @@ def straight_equilibrium(
     residual = jnp.max(jnp.abs(balance(q, None)))
     converged = (sol.result == optx.RESULTS.successful) & (residual <= 1e-8) & jnp.all(jnp.isfinite(q))
     slack = T_bi <= 0
-    inside = jnp.all((p >= robot.frame_min - 1e-9) & (p <= robot.frame_max + 1e-9))
+    inside = robot.contains(p)
     status = first_failed({
         Status.NOT_CONVERGED: ~converged,
         Status.OUTSIDE_FRAME: ~inside,
