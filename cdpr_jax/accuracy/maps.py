@@ -26,6 +26,7 @@ from ..batch import compensate_batch, direct_batch, inverse_batch
 from ..core.solvers import MAPS, Retry
 from ..core.status import Status, counts, failed
 from ..engine import SweepEstimate, cache, check_fits, digest, estimate_sweep, run_chunked, take_rows
+from ..model.pose import angles_from, rotation_vectors
 from ..model.robot import Robot
 from ..uncertainty import box as unc
 from .search import DEFAULT, SearchSettings, worst_case_batch
@@ -179,26 +180,8 @@ def statics_chunk_with_inverse(
         res["rotation"] = np.full((n, 3, 3), np.nan)
         if len(idx):
             res["rotation"][idx] = out.rotation
-        res["dtheta_n_deg"] = np.degrees(_angles(pts[:, 3:], res["rotation"]))
+        res["dtheta_n_deg"] = np.degrees(angles_from(pts[:, 3:], res["rotation"]))
     return res, inv
-
-
-def _angles(rpy_deg: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """The angle of `R_d^T R` (rad) per row, `R_d` of the roll, pitch, yaw `rpy_deg` (NaN where `R` is)."""
-    from ..model.pose import angle_from
-
-    ok = np.all(np.isfinite(R), axis=(1, 2))
-    out = np.full(len(R), np.nan)
-    if ok.any():
-        out[ok] = np.asarray(jax.vmap(angle_from)(rpy_deg[ok], R[ok]))
-    return out
-
-
-def _reference_rotations(rpy_deg: np.ndarray) -> np.ndarray:
-    """The rotation vectors `log(R_d)` of the roll, pitch, yaw rows (the orientation search's references)."""
-    from ..model.pose import log_rotation, rotation_matrix
-
-    return np.asarray(jax.vmap(lambda a: log_rotation(rotation_matrix(a)))(rpy_deg))
 
 
 def statics_map(
@@ -523,7 +506,7 @@ def worst_case_chunk(
         rows = np.concatenate([cmd[r][0] for r in cmd])
         lengths = np.concatenate([cmd[r][1] for r in cmd])
         inv = eqx.tree_at(lambda i: i.lengths, take_rows(inv_all, rows), lengths)
-        out = worst_case_batch(robot, box, inv, _reference_rotations(pts[rows, 3:]), settings=settings,
+        out = worst_case_batch(robot, box, inv, rotation_vectors(pts[rows, 3:]), settings=settings,
                                quantity="orientation")
         s = 0
         for r in cmd:

@@ -11,8 +11,11 @@ the design can be optimised:
   cable family: the area, linear mass, breaking load and tension window of every cable scale together as
   `d^2`, the modulus stays), `mass` (the platform) and `pretension` (the lower end of the tension window
   as a fraction of the breaking load);
+- `attachments` (a rigid body's attachment points `B_i`, the platform's geometry);
 - `objective`: per pose `p_d` of the region, the worst case over the vertices of the modulus box (the
-  maximum of a near-linear map is at a vertex: `2^m` solves) of `|p(L, E_v) - p_d|`, with `L` the
+  maximum of a near-linear map is at a vertex: `2^m` solves) of `|p(L, E_v) - p_d|` (a rigid body's pose
+  `(x, y, z, roll, pitch, yaw)`: the combined error `sqrt(|p - p_d|^2 + (rho theta)^2)` of
+  `robust.pose_vector`, `theta` the angle of `R_d^T R`, `rho` the base robot's `error_scale`), with `L` the
   compensated lengths (`compensation.compensate`: the error left after compensation, about `delta p`)
   or the rigid inverse model's (`Delta p_max`); over the poses the largest, or the smooth p-norm
   `(mean w_i^p)^(1/p)`. Accessibility of every pose (the inverse model's tension distribution in the
@@ -53,9 +56,19 @@ from ..core.solvers import MAPS, Retry
 from ..core.status import Status, failed, first_failed
 from ..engine import SMALL, map_rows, put_rows, take_rows
 from ..engine.programs import program
-from ..model.robot import Robot, require_point_mass
-from ..statics.equilibrium import WarmStart, cable_equations, initial_unknowns, inverse_geometry, warm_start
+from ..model.pose import angles_from, exp_rotation, orientation_scale, rotation_vectors, split_pose
+from ..model.robot import Robot
+from ..statics.equilibrium import (
+    WarmStart,
+    cable_equations,
+    initial_unknowns,
+    inverse_geometry,
+    residual,
+    structure_matrix,
+    warm_start,
+)
 from ..uncertainty import box as unc
+from ..uncertainty.robust import pose_coordinates
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +78,10 @@ allows (the dead segment must leave the sheave: lever arm plus radius are ~0.15 
 
 EXITS_STEP_M = 0.5
 """Default range of `exits`: each coordinate within this of the robot's, inside the frame."""
+
+ATTACHMENTS_STEP = 0.2
+"""Default range of a rigid body's `attachments`: each coordinate within this fraction of the platform's
+size (`model.pose.orientation_scale`, the farthest attachment point) of the robot's."""
 
 WINDOW_TOL = 1e-2
 """Relative tolerance of the compensated tensions' window (the direct model's `window_tol`)."""
@@ -97,6 +114,7 @@ class Parameter(NamedTuple):
     default_range: Callable[[Robot], tuple[np.ndarray, np.ndarray]]
     doc: str
     per_cable: bool = False
+    rigid_body: bool = False  # a parameter of a rigid-body platform only
 
 
 def _set(robot: Robot, **fields) -> Robot:
@@ -118,6 +136,12 @@ def _exits_range(robot: Robot):
     hi = np.minimum(x + EXITS_STEP_M, np.asarray(robot.frame_max))
     lo[:, 2] = np.maximum(lo[:, 2], np.asarray(robot.winch_exits)[:, 2] + CLEARANCE_M)
     return lo, hi
+
+
+def _attachments_range(robot: Robot):
+    B = np.asarray(robot.attachments, dtype=float)
+    step = ATTACHMENTS_STEP * float(orientation_scale(B))
+    return B - step, B + step
 
 
 def _exits_z_range(robot: Robot):
@@ -189,6 +213,13 @@ _BASE = (
         _ratio_range(0.5, 2.0, lambda r: r.mass), "platform mass",
     ),
     Parameter(
+        "attachments", "m", "platform", lambda r: r.attachments,
+        lambda r, v: _set(r, attachments=jnp.asarray(v, dtype=float).reshape(r.attachments.shape)),
+        _attachments_range,
+        "a rigid body's attachment points B_i (m x 3, platform frame): the platform's geometry",
+        rigid_body=True,
+    ),
+    Parameter(
         "pretension", "1", "pretension", lambda r: r.tension_min / r.breaking_load,
         lambda r, v: _set(r, tension_min=v * r.breaking_load), _pretension_range,
         "lower end of the tension window as a fraction of the breaking load (am15: 5 %)", per_cable=True,
@@ -256,6 +287,9 @@ def make_space(robot: Robot, names: Sequence[str], ranges: Mapping[str, tuple] |
     for k in names:
         if k not in PARAMETERS:
             raise ValueError(f"design: unknown parameter {k!r}; expected one of {', '.join(PARAMETERS)}")
+        if PARAMETERS[k].rigid_body and not robot.rigid_body:
+            raise ValueError(f"design: {k!r} is a rigid-body platform's parameter; robot {robot.name!r} is a "
+                             "point mass (no platform.attachments_m)")
     groups: dict[str, str] = {}
     for k in names:
         g = PARAMETERS[k].group
@@ -292,7 +326,11 @@ def make_space(robot: Robot, names: Sequence[str], ranges: Mapping[str, tuple] |
 
 
 def _check_clearance(robot: Robot, names, lo, hi) -> None:
-    """Every design of the ranges keeps each winch exit `CLEARANCE_M` below its universal joint."""
+    """Every design of the ranges keeps each winch exit `CLEARANCE_M` below its universal joint (where the
+    design moves either: a robot whose winch exits are its exits, e.g. point pulleys without a dead
+    length, is not checked when neither is varied)."""
+    if not any(PARAMETERS[k].group in ("exits", "winch") for k in names):
+        return
     exits_lo = np.asarray(robot.exits)[:, 2]
     winch_hi = np.asarray(robot.winch_exits)[:, 2]
     for k in names:
@@ -355,13 +393,25 @@ def _relu(x):
     return jnp.maximum(x, 0.0)
 
 
-def _violations(robot: Robot, p, inv, tensions, counted=True):
+def _structure(robot: Robot, inv):
+    """`(W, f)` of the inverse model's solution `inv` (`equilibrium.structure_matrix`: the unit vectors from
+    the attachment points to the sheave exits `D_i`; `k x m`, `k` 3 or 6), differentiable."""
+    U = _unit_rows(inv.exit - inv.attachment)
+    return structure_matrix(robot, U, inv.p, inv.attachment, inv.rotation)
+
+
+def _violations(robot: Robot, inv, tensions, counted=True):
     """Relative violations (>= 0 where violated) of the pose's accessibility: the inverse model's tension
-    distribution (its force balance residual over `m g`: nonzero when no tensions in the window balance
-    the weight), the compensated tensions at both ends of the useful segments (with `WINDOW_TOL`, over
-    `tension_max`; `counted` 0 leaves them out), the pulley azimuths (over `alpha_max`)."""
-    U = _unit_rows(inv.exit - p)
-    balance = unc.safe_norm(inv.tension @ U + robot.weight) / (robot.mass * robot.g)
+    distribution (its wrench balance residual `|W tau - f|` over `m g`, a rigid body's moments over
+    `m g rho`: nonzero when no tensions in the window balance the weight), the compensated tensions at
+    both ends of the useful segments (with `WINDOW_TOL`, over `tension_max`; `counted` 0 leaves them out),
+    the pulley azimuths (over `alpha_max`)."""
+    W, f = _structure(robot, inv)
+    scale = robot.mass * robot.g
+    if robot.rigid_body:
+        rho = orientation_scale(robot.attachments)
+        scale = scale * jnp.concatenate([jnp.ones(3), jnp.full(3, rho)])
+    balance = unc.safe_norm((W @ inv.tension - f) / scale)
     window = [_relu(balance - BALANCE_TOL)[None]]
     lo, hi = robot.tension_min * (1 - WINDOW_TOL), robot.tension_max * (1 + WINDOW_TOL)
     for T in tensions:
@@ -375,17 +425,17 @@ def _unit_rows(x):
     return x / jnp.linalg.norm(x, axis=-1, keepdims=True)
 
 
-def _level_basis(p, inv):
-    """A basis of the null space of the inverse model's structure matrix at `p` (unit vectors `U` to the
-    sheave exits `D_i`), differentiable: the projection `(I - U (U^T U)^-1 U^T) R` of a fixed generic
-    `(m, m - 3)` matrix `R`, columns normalised. The tension-level condition `N^T (T_P - tau) = 0` of
+def _level_basis(robot: Robot, inv):
+    """A basis of the null space of the inverse model's structure matrix `W` (`_structure`, `k x m`),
+    differentiable: the projection `(I - W^T (W W^T)^-1 W) R` of a fixed generic `(m, m - k)` matrix `R`,
+    columns normalised. The tension-level condition `N^T (T_P - tau) = 0` of
     `compensation.compensate` depends on the subspace only, so its derivatives are the subspace's. (A full
     SVD, as `compensate` uses, has no derivative in JAX; and the XLA CPU runtime of jax 0.10 was seen to
     hang on a batched SVD or QR inside this program.)"""
-    U = _unit_rows(inv.exit - p)
-    m = U.shape[0]
-    R = jnp.asarray(np.random.default_rng(0).standard_normal((m, m - 3)))
-    N = R - U @ gauss_solve(U.T @ U, U.T @ R)
+    W, _ = _structure(robot, inv)
+    k, m = W.shape
+    R = jnp.asarray(np.random.default_rng(0).standard_normal((m, m - k)))
+    N = R - W.T @ gauss_solve(W @ W.T, W @ R)
     return N / jnp.linalg.norm(N, axis=0, keepdims=True)
 
 
@@ -426,14 +476,17 @@ def _from_root(equations, robot: Robot, y0):
 
 
 def _direct_equations(lengths):
-    """The direct model's `7 m + 3` equations (acc. Eq. 20) in `y = (p, rest)` at `lengths`."""
+    """The direct model's `7 m + k` equations (acc. Eq. 20) in its unknowns `y` (`equilibrium.residual`:
+    the platform's `p`, a rigid body's rotation vector too, then the cables') at `lengths`."""
+    return lambda robot, y: residual(robot, y, lengths)
 
-    def equations(robot, y):
-        m = robot.n_cables
-        balance, per_cable, q = cable_equations(robot, y[:3], y[3:].reshape(7, m))
-        return jnp.concatenate([balance, per_cable.reshape(-1), q["L_T"] - lengths])
 
-    return equations
+def _pose_error(robot: Robot, y, p_d, rho):
+    """The error vector of the direct model's unknowns `y` from the pose `p_d`: `p - p_d`, and for a rigid
+    body `rho log(R_d^T R)` too (`robust.pose_coordinates`; its length is the combined error)."""
+    p, R_d = split_pose(p_d)
+    R = exp_rotation(y[3:6]) if robot.rigid_body else None
+    return pose_coordinates(robot, y[:3], R, R_d, rho) - jnp.concatenate([p, jnp.zeros(robot.pose_size - 3)])
 
 
 def _compensation_equations(p_d, inv, N):
@@ -459,19 +512,20 @@ def pose_terms(robot: Robot, space: DesignSpace, u: Float[Array, " k"], row: dic
     theorem, the gradient of a max is the active vertex's. Jittable, vmappable over rows; one program
     for both kinds of lengths."""
     p_d, compensated = row["p_d"], row["compensated"]
+    rho = error_scale(robot)
 
     def terms(u):
         r = space.apply(robot, u)
         inv = inverse_geometry(r, p_d)
-        z0 = initial_unknowns(r, row["nominal"])[3:]
-        z = _from_root(_compensation_equations(p_d, inv, _level_basis(p_d, inv)), r, z0)
+        z0 = initial_unknowns(r, row["nominal"])[r.pose_size:]
+        z = _from_root(_compensation_equations(p_d, inv, _level_basis(r, inv)), r, z0)
         q = cable_equations(r, p_d, z.reshape(7, r.n_cables))[2]
         L = jnp.where(compensated, q["L_T"], inv.lengths)
-        window, pulley = _violations(r, p_d, inv, (q["T_P"], q["T_D"]), compensated)
+        window, pulley = _violations(r, inv, (q["T_P"], q["T_D"]), compensated)
         pen = jnp.sum(window) + jnp.sum(pulley)
         r_v = r.with_modulus(row["E"])
         y = _from_root(_direct_equations(L), r_v, initial_unknowns(r_v, row["vertex"]))
-        worst = unc.safe_norm(y[:3] - p_d)
+        worst = unc.safe_norm(_pose_error(r, y, p_d, rho))
         return jnp.stack([worst, pen]), (worst, pen, jnp.max(window), jnp.max(pulley), L)
 
     jac, (worst, pen, window, pulley, L) = jax.jacfwd(terms, has_aux=True)(u)
@@ -487,6 +541,13 @@ def _terms_fn():
         return pose_terms(robot, space, u, row)
 
     return program("design_terms", lambda: jax.jit(jax.vmap(one, in_axes=(None, 0))))
+
+
+def error_scale(robot: Robot):
+    """The length (m per rad) that weighs a rigid body's orientation error in the objective: the base
+    robot's `orientation_scale` (its farthest attachment point; fixed while the design varies, so that the
+    objective keeps its units), 1 for the point mass (no orientation)."""
+    return orientation_scale(robot.attachments) if robot.rigid_body else jnp.ones(())
 
 
 def check_box(box: unc.Box) -> unc.Box:
@@ -531,9 +592,10 @@ def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
     lo, hi = np.asarray(box.lo["E"], dtype=float), np.asarray(box.hi["E"], dtype=float)
     E = lo + unc.vertices(box.size) * (hi - lo)  # (2^m, m): the box's vertices
     nv = len(E)
-    err = np.full((n, nv), -np.inf)  # |p - p_d| at each converged vertex
+    err = np.full((n, nv), -np.inf)  # |p - p_d| (a rigid body's combined error) at each converged vertex
     n_failed = np.ones(n, dtype=np.int32)
-    warm = WarmStart(np.full((n, 3), np.nan), *[np.full((n, m), np.nan) for _ in range(7)])
+    rotation = np.tile(np.eye(3), (n, 1, 1)) if robot.rigid_body else None
+    warm = WarmStart(np.full((n, 3), np.nan), *[np.full((n, m), np.nan) for _ in range(7)], rotation)
     idx = np.flatnonzero(solved)  # the poses whose lengths exist: every vertex of the box at each
     if len(idx):
         pose = np.repeat(idx, nv)
@@ -542,7 +604,7 @@ def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
         ok = ~failed(d.status)
         solves = Solves(solves.rows + len(pose), solves.retried + retried,
                         solves.unconverged + int(np.sum(~ok)))
-        dist = np.linalg.norm(np.asarray(d.p) - points[pose], axis=-1)
+        dist = pose_errors(robot, d, points[pose])
         err[idx] = np.where(ok, dist, -np.inf).reshape(-1, nv)
         n_failed[idx] = (~ok).reshape(-1, nv).sum(axis=1)
         j = np.argmax(err[idx], axis=1)
@@ -563,10 +625,21 @@ def solve_roots(robot: Robot, space: DesignSpace, box: unc.Box, u, points, setti
     return rows, np.where(good, err.max(axis=1), np.nan), solves
 
 
+def pose_errors(robot: Robot, d, points) -> np.ndarray:
+    """The objective's error of each row of the direct solves `d` from its pose (host arrays, m): `|p -
+    p_d|`, and for a rigid body `sqrt(|p - p_d|^2 + (rho theta)^2)`, `theta` the angle of `R_d^T R` and
+    `rho` the `error_scale` (what `pose_terms` differentiates)."""
+    dp = np.linalg.norm(np.asarray(d.p) - points[:, :3], axis=-1)
+    if not robot.rigid_body:
+        return dp
+    theta = angles_from(points[:, 3:], d.rotation)
+    return np.hypot(dp, float(error_scale(robot)) * theta)
+
+
 def terms_from_roots(robot: Robot, space: DesignSpace, u, rows: dict, *, sharding="auto") -> PoseTerms:
     """`pose_terms` at every row of `rows` (`solve_roots`), through one batched program (`engine.map_rows`,
     calls of `engine.SMALL` rows; host arrays out)."""
-    shared = (robot.for_programs(), space, jnp.asarray(u, dtype=float))
+    shared = (robot.for_programs(rigid_body=True), space, jnp.asarray(u, dtype=float))
     return map_rows(_terms_fn(), shared, rows, cap=SMALL, sharding=sharding)
 
 
@@ -635,12 +708,16 @@ def aggregate(t: PoseTerms, settings: Settings, *, tol: float = VIOLATION_TOL) -
 
 
 def check_points(robot: Robot, points) -> np.ndarray:
-    """`points` as `(n, 3)` finite poses inside the frame, or `ValueError`."""
+    """`points` as `(n, k)` finite poses inside the frame, or `ValueError`: positions (`k = 3`), or a rigid
+    body's `(x, y, z, roll, pitch, yaw)` (`k = 6`, m and degrees)."""
     points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise ValueError(f"region: expected poses of shape (n, 3), n >= 1, got {points.shape}")
+    k = robot.pose_size
+    if points.ndim != 2 or points.shape[1] != k or len(points) == 0:
+        what = "(x, y, z)" if k == 3 else "(x, y, z, roll, pitch, yaw)"
+        raise ValueError(f"region: expected poses {what} of shape (n, {k}), n >= 1, got {points.shape}")
     lo, hi = np.asarray(robot.frame_min), np.asarray(robot.frame_max)
-    bad = ~np.all(np.isfinite(points) & (points >= lo - 1e-9) & (points <= hi + 1e-9), axis=1)
+    x = points[:, :3]
+    bad = ~np.all(np.isfinite(points), axis=1) | ~np.all((x >= lo - 1e-9) & (x <= hi + 1e-9), axis=1)
     if bad.any():
         raise ValueError(f"region: {int(bad.sum())} pose(s) outside the frame {lo.tolist()}..{hi.tolist()}, "
                          f"e.g. {points[bad][0].tolist()}")
@@ -738,7 +815,6 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
       `retried`, `unconverged`; `solves_total` sums them), the `best_step` and `status` (the best
       iterate's objective status). Bad `steps`, `learning_rate` or `b1`, names, ranges, points or box
       raise `ValueError`."""
-    require_point_mass(robot, "design optimisation")
     if steps < 0 or not learning_rate > 0 or not 0 <= b1 < 1:
         raise ValueError(f"optimise: need steps >= 0, learning_rate > 0 and 0 <= b1 < 1, got {steps}, "
                          f"{learning_rate}, {b1}")
@@ -786,15 +862,42 @@ def optimise(robot: Robot, names: Sequence[str] | DesignSpace, points, box: unc.
 
 
 class Verification(NamedTuple):
-    """The worst case at every pose of a region, by the independent worst-case search (host arrays, m)."""
+    """The worst case at every pose of a region, by the independent worst-case search (host arrays, m).
+
+    For a rigid body the search maximises the position error and the orientation error separately
+    (`worst`, `worst_orientation`), and the objective's combined error at the worst vertex lies between
+    `max(worst, rho worst_orientation)` and `bound = sqrt(worst^2 + (rho worst_orientation)^2)`."""
 
     worst: np.ndarray  # per pose; NaN where the pose is not accessible or the search failed there
     accessible: np.ndarray  # the inverse model's accessibility (and the lengths exist)
     n_failed: int  # the search's solves that did not converge, over every pose
+    worst_orientation: np.ndarray | None = None  # a rigid body's Delta theta_max per pose (rad)
+    rho: float = 1.0  # the objective's `error_scale` (m per rad)
 
     @property
     def max(self) -> float:
-        return float(np.nanmax(self.worst)) if np.isfinite(self.worst).any() else float("nan")
+        return _nanmax(self.worst)
+
+    @property
+    def max_orientation(self) -> float:
+        """The largest `Delta theta_max` (rad; NaN for the point mass)."""
+        return float("nan") if self.worst_orientation is None else _nanmax(self.worst_orientation)
+
+    @property
+    def bound(self) -> np.ndarray:
+        """Per pose, the upper bound of the combined error, m (`worst` for the point mass)."""
+        if self.worst_orientation is None:
+            return self.worst
+        return np.hypot(self.worst, self.rho * self.worst_orientation)
+
+    @property
+    def max_bound(self) -> float:
+        """The largest `bound` over the poses, m."""
+        return _nanmax(self.bound)
+
+
+def _nanmax(x) -> float:
+    return float(np.nanmax(x)) if np.isfinite(x).any() else float("nan")
 
 
 def verify(robot: Robot, box: unc.Box, points, *, compensated: bool = True,
@@ -802,17 +905,23 @@ def verify(robot: Robot, box: unc.Box, points, *, compensated: bool = True,
     """The worst case over `box` at every pose of `points` for `robot` (e.g. an optimised design), by
     `search.worst_case_batch` (the staged search over the whole box, not only its vertices), the platform
     commanded with the compensated lengths (`compensated`) or the rigid inverse model's, errors from the
-    pose: what `objective` computes, by another method, on any grid (a denser one, a full map)."""
+    pose: what `objective` computes, by another method, on any grid (a denser one, a full map). For a
+    rigid body (poses `(x, y, z, roll, pitch, yaw)`) also the orientation error's worst case (see
+    `Verification`)."""
     points = check_points(robot, points)
     inv = inverse_batch(robot, points)
     L = np.asarray(compensate_batch(robot, points).lengths) if compensated else np.asarray(inv.lengths)
     ok = np.asarray(inv.accessible) & np.all(np.isfinite(L), axis=1)
-    worst = np.full(len(points), np.nan)
     idx = np.flatnonzero(ok)
-    n_failed = 0
-    if len(idx):
-        rows = eqx.tree_at(lambda i: i.lengths, take_rows(inv, idx), L[idx])
-        wc = worst_case_batch(robot, box, rows, points[idx], settings=settings)
-        worst[idx] = np.where(failed(wc.status), np.nan, wc.value)
-        n_failed = int(np.sum(wc.n_failed))
-    return Verification(worst, ok, n_failed)
+    rows = eqx.tree_at(lambda i: i.lengths, take_rows(inv, idx), L[idx])
+    quantities = {"position": points[idx, :3]}
+    if robot.rigid_body:
+        quantities["orientation"] = rotation_vectors(points[idx, 3:])
+    worst, n_failed = {}, 0
+    for quantity, ref in quantities.items():
+        worst[quantity] = np.full(len(points), np.nan)
+        if len(idx):
+            wc = worst_case_batch(robot, box, rows, ref, settings=settings, quantity=quantity)
+            worst[quantity][idx] = np.where(failed(wc.status), np.nan, wc.value)
+            n_failed += int(np.sum(wc.n_failed))
+    return Verification(worst["position"], ok, n_failed, worst.get("orientation"), float(error_scale(robot)))

@@ -12,6 +12,12 @@ whole optimisation, those the robust solver solved again, those left unconverged
 (the same per evaluation). The command ends with one line of those totals (on stderr with `--json`).
 A design whose region is not accessible, a solve that failed or a verification pose that is not
 accessible after is printed on stderr and the exit status is 1.
+
+A rigid-body platform keeps the constant orientation `--orientation` over the region, its objective is
+the combined error `sqrt(|dp|^2 + (rho dtheta)^2)` (`error_scale_m`: `rho`, the farthest attachment
+point), `--vary attachments` moves the platform's attachment points, and the verification adds the
+orientation search's `Delta theta_max` (`before_orientation_deg`, `after_orientation_deg`) and the upper
+bound of the combined error it implies (`before_bound_mm`, `after_bound_mm`).
 """
 
 from __future__ import annotations
@@ -24,9 +30,10 @@ import numpy as np
 
 from ..core import status
 from .common import box_from_args, check, json_text, parse_floats, problem, report_failures, robot_from_args
-from .options import modulus_box_args, statics_args
+from .options import modulus_box_args, orientation_arg, statics_args
 
-HELP = ("optimise design parameters (exits, winch exit heights, cable area, mass, pretension) for the "
+HELP = ("optimise design parameters (exits, winch exit heights, cable area, mass, pretension, a rigid "
+        "platform's attachment points) for the "
         "worst-case error over a region of poses, by gradients through the direct model")
 """The one-line help of `cdpr-jax design` (also its description)."""
 
@@ -39,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--region", required=True, metavar="X0,X1,Y0,Y1,Z0,Z1", help="box of poses (m) the objective covers"
     )
     modulus_box_args(p)
+    orientation_arg(p, "the objective adds the orientation error, weighted by the platform's size")
     p.add_argument("--grid", default="3,3,3", metavar="NX,NY,NZ", help="poses of the region per axis")
     p.add_argument(
         "--verify-grid",
@@ -111,6 +119,7 @@ def _plain(params: dict) -> dict:
 def handle(args) -> int:
     from ..accuracy.maps import box_grid
     from ..beyond import design
+    from .map_grid import with_orientation
 
     spec, robot, E = robot_from_args(args)
     if E is not None:
@@ -128,10 +137,10 @@ def handle(args) -> int:
     names = [n.strip() for n in args.vary.split(",") if n.strip()]
     space = design.make_space(robot, names, _ranges(args.range))
     settings = design.Settings(kind=args.objective, p=args.p, compensated=not args.uncompensated)
-    points = box_grid(bounds, grid)
+    points = with_orientation(robot, box_grid(bounds, grid), args.orientation)
     res = design.optimise(robot, space, points, box, steps=args.steps, learning_rate=args.learning_rate,
                           settings=settings)
-    vpoints = box_grid(bounds, dense)
+    vpoints = with_orientation(robot, box_grid(bounds, dense), args.orientation)
     before = design.verify(robot, box, vpoints, compensated=settings.compensated)
     after = design.verify(res.robot, box, vpoints, compensated=settings.compensated)
     mm = lambda x: 1e3 * float(x)  # noqa: E731
@@ -173,6 +182,15 @@ def handle(args) -> int:
             "failed_solves_after": after.n_failed,
         },
     }
+    if robot.rigid_body:
+        rep["orientation_deg"] = vpoints[0, 3:].tolist()
+        rep["error_scale_m"] = float(design.error_scale(robot))
+        rep["verification"] |= {
+            "before_orientation_deg": math.degrees(before.max_orientation),
+            "after_orientation_deg": math.degrees(after.max_orientation),
+            "before_bound_mm": mm(before.max_bound),
+            "after_bound_mm": mm(after.max_bound),
+        }
     checks = []
     if res.status != status.Status.CONVERGED:
         c = check("the design", res.status)

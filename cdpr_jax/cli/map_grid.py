@@ -38,7 +38,7 @@ from .common import (
     robot_from_args,
     use_agg,
 )
-from .options import DEFAULT_OUT, figure_args, modulus_box_args, statics_args
+from .options import DEFAULT_OUT, figure_args, modulus_box_args, orientation_arg, statics_args
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
@@ -65,13 +65,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="Z",
         help="a horizontal plane at this height (m) (default: off, a 3-D grid)",
     )
-    p.add_argument(
-        "--orientation",
-        default=None,
-        metavar="ROLL,PITCH,YAW",
-        help="a rigid-body platform's constant orientation over the grid (degrees, R = Rz Ry Rx); the map "
-        "adds its orientation error dtheta_n_deg (and with --worst-case dtheta_max_deg) (default: 0,0,0)",
-    )
+    orientation_arg(p, "the map adds its orientation error dtheta_n_deg (and with --worst-case "
+                    "dtheta_max_deg)")
     p.add_argument(
         "--orientation-box",
         default=None,

@@ -129,6 +129,18 @@ def modulus_box_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--rel", type=float, default=0.3, help="modulus box E_nom +- rel (acc. Eq. 23)")
 
 
+def orientation_arg(p: argparse.ArgumentParser, effect: str) -> None:
+    """`--orientation ROLL,PITCH,YAW`: a rigid-body platform's constant orientation over a grid of
+    positions (`effect`: what the command does with it)."""
+    p.add_argument(
+        "--orientation",
+        default=None,
+        metavar="ROLL,PITCH,YAW",
+        help=f"a rigid-body platform's constant orientation over the grid (degrees, R = Rz Ry Rx); {effect} "
+        "(default: 0,0,0)",
+    )
+
+
 def figure_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", choices=FIGURE_FORMATS, default="png", help="figure file format")
     p.add_argument("--dpi", type=int, default=150, help="figure resolution (dots per inch)")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 
@@ -114,6 +115,23 @@ def angle_from(rpy_deg: Float[Array, "3"], R: Float[Array, "3 3"]) -> Float[Arra
     """The orientation error `Delta theta` of `R` from the desired roll, pitch, yaw `rpy_deg` (degrees):
     the angle of `R_d^T R` (rad), `R_d = rotation_matrix(rpy_deg)`."""
     return angle_between(rotation_matrix(rpy_deg), R)
+
+
+def angles_from(rpy_deg: ArrayLike, R: ArrayLike) -> np.ndarray:
+    """`angle_from` row by row on the host: the angle of `R_d^T R` (rad) per row of the roll, pitch, yaw
+    rows `rpy_deg` (n, 3) and the rotations `R` (n, 3, 3); NaN where `R` is not finite."""
+    rpy_deg, R = np.asarray(rpy_deg, dtype=float), np.asarray(R, dtype=float)
+    ok = np.all(np.isfinite(R), axis=(1, 2))
+    out = np.full(len(R), np.nan)
+    if ok.any():
+        out[ok] = np.asarray(jax.vmap(angle_from)(rpy_deg[ok], R[ok]))
+    return out
+
+
+def rotation_vectors(rpy_deg: ArrayLike) -> np.ndarray:
+    """The rotation vectors `log(R_d)` of the roll, pitch, yaw rows `rpy_deg` (n, 3), on the host (the
+    references of the orientation search, `search.worst_case_batch(..., quantity="orientation")`)."""
+    return np.asarray(jax.vmap(lambda a: log_rotation(rotation_matrix(a)))(jnp.asarray(rpy_deg, dtype=float)))
 
 
 @jax.jit  # a concrete call runs one compiled program, not one per operation

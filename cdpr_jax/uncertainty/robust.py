@@ -142,9 +142,15 @@ def pose_vector(robot: Robot, d, R_d, rho):
     """The direct model's pose as one vector in metres: the position `p`, and for a rigid body also
     `rho log(R_d^T R)` (`model.pose.orientation_scale`), so that its distance from `(p_d, 0)` is the
     combined error `sqrt(|p - p_d|^2 + rho^2 theta^2)` the robust compensation minimises."""
+    return pose_coordinates(robot, d.p, d.rotation, R_d, rho)
+
+
+def pose_coordinates(robot: Robot, p, R, R_d, rho):
+    """`pose_vector` of the position `p` and orientation `R`: `p`, and for a rigid body also
+    `rho log(R_d^T R)`."""
     if not robot.rigid_body:
-        return d.p
-    return jnp.concatenate([d.p, rho * log_rotation(R_d.T @ d.rotation)])
+        return p
+    return jnp.concatenate([p, rho * log_rotation(R_d.T @ R)])
 
 
 def vertex_solves(
