@@ -37,7 +37,7 @@ import optax
 from ..batch import direct_batch, evaluate_batch, inverse_batch, rigid_start_batch
 from ..core.solvers import ROBUST, Dogleg, Newton, Retry
 from ..core.status import Status, failed
-from ..engine import concat_rows, n_rows, take_rows
+from ..engine import concat_rows, n_rows, put_rows, take_rows
 from ..model.robot import Robot
 from ..statics.equilibrium import DirectGeometry, InverseGeometry, WarmStart, warm_start
 from ..uncertainty import box as unc
@@ -346,10 +346,16 @@ def worst_case_batch(
     best_st = np.full(n * n_starts, int(Status.NOT_CONVERGED))
     hist = np.zeros((n * n_starts, S.steps))
     lo, hi = np.full(n * n_starts, np.inf), np.full(n * n_starts, -np.inf)
-    ev = first
+    ev, U_prev = first, np.asarray(U)
     for t in range(S.steps + 1):
         if t > 0:  # the last iterate's gradient is not used
-            ev = ctx.evaluate(pose_s, np.asarray(U), grad=t < S.steps)
+            U_host = np.asarray(U)
+            moved = np.flatnonzero(np.any(U_host != U_prev, axis=1))
+            # a row whose iterate did not move (projected onto a vertex it is pushed against) has the
+            # same value and gradient: only the others are solved again
+            if len(moved):
+                ev = put_rows(ev, moved, ctx.evaluate(pose_s[moved], U_host[moved], grad=t < S.steps))
+            U_prev = U_host
         bad = failed(ev.status)
         n_failed += bad.reshape(n, n_starts).sum(1)
         better = (ev.value > best_v) & ~bad
