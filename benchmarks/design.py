@@ -16,11 +16,16 @@ winch height per pillar).
   smooth p-norm of the same worst cases (`p = 8`; the max has kinks where symmetric poses tie) and
   compared with its gradient (`max_rel_diff`).
 
+`--robot cogiro`: the rigid-body platform (issue 19), 256 vertices, the region `[-3, 3] x [-2, 2] x
+[1.5, 3]` m at the constant orientation (roll, pitch, yaw) = (2, 0, 5) deg, the objective the combined
+error `sqrt(|dp|^2 + (rho dtheta)^2)`; designs `mass` (k = 1) and `attachments` (k = 24, the platform's
+geometry).
+
 Steady times are the best of `--repeat` calls after a first (compiling) one. The machine may be shared
 with other jobs (`load_average_1min_at_start`): timings are noisy. Results go to
 benchmarks/results/design-*.json.
 
-Usage: python benchmarks/design.py [--quick] [--json PATH] [--grid 10,10,10] [--repeat 3]
+Usage: python benchmarks/design.py [--quick] [--json PATH] [--grid 10,10,10] [--repeat 3] [--robot cogiro]
 """
 
 from __future__ import annotations
@@ -43,8 +48,12 @@ from _common import (  # noqa: E402
     write_results,
 )
 
-REGION = np.array([[-2.0, 2.0], [-2.0, 2.0], [3.0, 11.0]])
-DESIGNS = (("winch_z_shared", "cable_diameter"), ("winch_z", "cable_diameter"))
+CASES = {  # robot: (region, designs, constant orientation of a rigid body)
+    "am15": (np.array([[-2.0, 2.0], [-2.0, 2.0], [3.0, 11.0]]),
+             (("winch_z_shared", "cable_diameter"), ("winch_z", "cable_diameter")), None),
+    "cogiro": (np.array([[-3.0, 3.0], [-2.0, 2.0], [1.5, 3.0]]), (("mass",), ("attachments",)),
+               np.array([2.0, 0.0, 5.0])),
+}
 FD_STEP = 1e-5
 PNORM = 8.0
 
@@ -54,6 +63,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a 4 x 4 x 4 region, one repeat")
     ap.add_argument("--grid", default="10,10,10", help="region grid NX,NY,NZ (default 10,10,10: 1e3 poses)")
     ap.add_argument("--repeat", type=int, default=3, help="steady calls after the first (default 3)")
+    ap.add_argument("--robot", choices=sorted(CASES), default="am15", help="the robot (default am15)")
     add_json_argument(ap, "design")
     args = ap.parse_args(argv)
     load = load_average()
@@ -66,17 +76,20 @@ def main(argv=None) -> int:
 
     grid = (4, 4, 4) if args.quick else tuple(int(v) for v in args.grid.split(","))
     repeat = 1 if args.quick else args.repeat
-    robot = cj.load_robot("am15").robot
+    robot = cj.load_robot(args.robot).robot
     box = modulus_box(robot, 0.3)
-    points = box_grid(REGION, grid)
+    region, designs, rpy = CASES[args.robot]
+    points = box_grid(region, grid)
+    if rpy is not None:
+        points = np.concatenate([points, np.broadcast_to(rpy, (len(points), 3))], axis=1)
     settings = design.DEFAULT
     cases = []
-    for names in DESIGNS:
+    for names in designs:
         space = design.make_space(robot, names)
         u = np.asarray(space.unit(robot))
         k = space.size
         first, it_s, ev = first_and_best(lambda: design.objective(robot, space, points, box, u), repeat)  # noqa: B023
-        _, roots_s, (rows, worst) = first_and_best(
+        _, roots_s, (rows, worst, _) = first_and_best(
             lambda: design.solve_roots(robot, space, box, u, points, settings), repeat  # noqa: B023
         )
         _, terms_s, terms = first_and_best(lambda: design.terms_from_roots(robot, space, u, rows), repeat)  # noqa: B023
@@ -126,8 +139,9 @@ def main(argv=None) -> int:
     out = {
         "benchmark": "design",
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "robot": "am15",
-        "region_m": REGION.tolist(),
+        "robot": args.robot,
+        "region_m": region.tolist(),
+        "orientation_deg": None if rpy is None else rpy.tolist(),
         "grid": list(grid),
         "quick": args.quick,
         "machine": machine_info(load),
@@ -135,7 +149,8 @@ def main(argv=None) -> int:
         "cases": cases,
         "load_average_1min_at_end": load_average(),
     }
-    path = write_results("design", out, args.json, quick=args.quick)
+    name = "design" if args.robot == "am15" else f"design_{args.robot}"
+    path = write_results(name, out, args.json, quick=args.quick)
     print(f"wrote {path}")
     return 0
 
