@@ -397,13 +397,10 @@ def test_cli_worst_case_of_a_rigid_body_matches_the_numpy_reference(box8, am15, 
 def test_point_mass_models_refuse_a_rigid_body_clearly(box8):
     """What is not built for rigid bodies yet says so in one line, before compiling anything."""
     from cdpr_jax.beyond import design
-    from cdpr_jax.model.trajectory import Stationary
     from cdpr_jax.uncertainty.box import modulus_box
 
     for call in (lambda: design.optimise(box8, ("cable_diameter",), POSES[:2], modulus_box(box8, rel=0.3),
-                                         steps=1),
-                 lambda: cj.simulate_batch(box8, Stationary(p=POSES[0]), cj.make_law("log"),
-                                           np.linspace(0.0, 1.0, 3), {"E": np.ones((2, 8)) * 1e11})):
+                                         steps=1),):
         with pytest.raises(ValueError, match="not available yet for a rigid-body platform") as e:
             call()
         assert "\n" not in str(e.value)

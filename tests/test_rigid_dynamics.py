@@ -233,3 +233,48 @@ def test_cli_simulate_of_a_rigid_body_follows_a_csv_of_poses(box8, tmp_path, cap
     assert main(["simulate", "--robot", str(robot), "--trajectory-csv", str(csv), "--compensate",
                  "--out", str(out)]) == 2
     assert "not available yet for a rigid-body platform" in capsys.readouterr().err
+
+
+def test_simulate_batch_of_a_rigid_body_is_the_loop_of_single_simulations():
+    """`simulate_batch` on `cogiro` (one ODE, the batch on the last axis, the Newton-Euler equations by
+    component about the centre of mass, the fused Tsit5 loop with a shared step) against `cj.simulate`
+    sample by sample (diffrax's Dopri5 with its own steps, the 6 x 6 mass matrix's solve): 3 samples with
+    moduli per cable and masses, a 0.3 s motion at a tilted orientation; positions, rotations, tensions
+    and the six natural frequencies agree to the integration tolerance (rtol 1e-8: 3e-11 m, 2e-8 of the
+    tensions here). Bad inputs (a trajectory of positions, an inertia that is not positive definite, none)
+    are one-line errors before anything compiles."""
+    from cdpr_jax.dynamics.ode import with_params
+    from cdpr_jax.model.trajectory import Helix, UserTrajectory
+
+    robot = cj.load_robot("cogiro").robot
+    path = UserTrajectory(fn=lambda t: jnp.array([0.2, -0.1, 2.5]) + 0.05 * jnp.array(
+        [1.0 - jnp.cos(4 * t), jnp.sin(4 * t) ** 2, t * t]), t_end=0.3)
+    traj = ConstantOrientation(path=path, rpy_deg=[3.0, -2.0, 10.0])
+    law = cj.make_law("log")
+    ts = np.linspace(0.0, 0.3, 7)
+    E = float(robot.E[0]) * np.random.default_rng(1).uniform(0.7, 1.3, size=(3, 8))
+    mass = np.array([80.0, 91.058, 100.0])
+    batch = cj.simulate_batch(robot, traj, law, ts, {"E": E, "mass": mass})
+    assert batch.p.shape == (3, 7, 3) and batch.rotation.shape == (3, 7, 3, 3)
+    assert batch.frequency_hz.shape == (3, 7, 6) and batch.mode_shapes.shape == (3, 7, 6, 6)
+    assert np.all(batch.ok) and len(set(batch.num_steps.tolist())) == 1  # one shared step
+    for k in range(3):
+        one = cj.simulate(with_params(robot, E=E[k], mass=mass[k]), traj, law, ts)
+        assert bool(one.ok)
+        np.testing.assert_allclose(batch.p[k], one.p, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batch.rotation[k], one.rotation, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batch.omega[k], one.omega, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(batch.tension[k], one.tension, rtol=1e-7)
+        np.testing.assert_allclose(batch.frequency_hz[k], one.frequency_hz, rtol=1e-9)
+        np.testing.assert_allclose(batch.T0[k], one.T0, rtol=1e-12)
+    # the samples differ (not the same run thrice), and the platform does turn
+    assert np.max(np.abs(batch.p[0] - batch.p[2])) > 1e-4 and np.max(batch.orientation_error) > 1e-3
+    helix = Helix(R=0.1, pitch=0.0, beta0=0.0, beta1=0.0, beta2=2.5, t_sim=1.0, coeffs=(0.0, 1.0))
+    point_path = lambda: cj.simulate_batch(robot, helix, law, ts, {"E": E})  # noqa: E731
+    bad_inertia = lambda: cj.simulate_batch(robot, traj, law, ts, {"inertia": -np.eye(3)[None]})  # noqa: E731
+    no_inertia = dataclasses.replace(robot, inertia=None)
+    for call, match in ((point_path, "needs poses"), (bad_inertia, "positive definite"),
+                        (lambda: cj.simulate_batch(no_inertia, traj, law, ts, {"E": E}), "need its inertia")):
+        with pytest.raises(ValueError, match=match) as e:
+            call()
+        assert "\n" not in str(e.value)

@@ -6,18 +6,26 @@ commanded length `l_ref,i(t)` of the trajectory. The simulation starts at the st
 `p_d(0)`: the tensions `T_i0` come from the tension distribution (exact inverse for three cables, minimum
 norm in the tension window for more) and `l_i0 = |p_d(0) - b_i|`, so that `r_i(0) = 0`.
 
+A rigid-body platform (`robot.rigid_body`) runs the Newton-Euler model of `rigid_body` instead, through
+the same entry points.
+
 `simulate` is a pure function of the robot pytree: `jax.vmap` it over a batch of robots (moduli, masses,
 anything) and the whole batch is one compiled call (`simulate_batch`).
 
 Solvers are objects: `DOPRI5` (diffrax's Dopri5, `simulate`'s default, differentiable in reverse mode),
 `TSIT5`, and `FAST` (Tsit5 in the fused loop of `explicit_rk`, forward mode only; `simulate_batch`'s
 default). For throughput (issue 12) `simulate_batch` lays the batch on the last axis (`PointMass`: a
-`(3, b)` state and `(m, b)` cable arrays, which XLA vectorises), its fused loop evaluates the Hencky strain
-by a series while every cable is in the series' range (`cable.tension.log_ratio`), and it integrates one
-group of samples per device (`shard_map`) where there are several.
+`(3, b)` state and `(m, b)` cable arrays, which XLA vectorises; a rigid body's `rigid_body.RigidBody`:
+`(7, b)` and `(6, b)`), its fused loop evaluates the Hencky strain by a series while every cable is in the
+series' range (`cable.tension.log_ratio`), and it integrates one group of samples per device
+(`shard_map`) where there are several. Both platforms share its control flow (`_Body`: the start, the
+batch-last vector field, the series' range, the outputs).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
 
 import diffrax
 import equinox as eqx
@@ -34,7 +42,7 @@ from ..engine.io import digest
 from ..engine.programs import program
 from ..engine.rows import batch_mesh, pad_rows
 from ..model.kinematics import cable_lengths, cable_vectors, wrench_matrix
-from ..model.robot import Robot, check_positive, traced
+from ..model.robot import Robot, check_positive, concrete, inertia_problem, traced
 from ..model.trajectory import Trajectory
 from ..statics.tension_distribution import distribute_tensions
 from .modal import axial_stiffness, natural_modes
@@ -463,14 +471,17 @@ def simulate_batch(
     solver: Solver = FAST,
     devices: int | None = None,
 ) -> SimulationResult:
-    """`simulate` over a batch of robot parameters in one compiled call.
+    """`simulate` over a batch of robot parameters in one compiled call, for the point mass or a rigid-body
+    platform.
 
     `params` maps field names of `Robot` to arrays with a leading batch axis, e.g. `{"E": E}` with `E`
     of shape `(b,)` (one modulus per sample) or `(b, m)` (one per cable), or `{"mass": masses}`.
     Every output gains the leading batch axis.
 
-    The batch is integrated as one ODE on a state laid out `(3, b)` (`PointMass`: batch on the last
-    axis), with a step size shared by the batch and the error measured in the max norm over it, so every
+    The batch is integrated as one ODE on a state with the batch on the last axis: `(3, b)` positions and
+    velocities (`PointMass`), or for a rigid body `(7, b)` origins and quaternions and `(6, b)` velocities
+    and angular velocities (`rigid_body.RigidBody`: the Newton-Euler equations by component), with a step
+    size shared by the batch and the error measured in the max norm over it, so every
     sample meets the tolerances (its steps are a refinement of the ones it would take alone), by default
     with `FAST` (Tsit5 in the fused loop of `explicit_rk`, forward mode only; `solver=DOPRI5` is
     diffrax's Dopri5, `simulate`'s default). This is several times faster on a CPU than vmapping
@@ -484,15 +495,21 @@ def simulate_batch(
     own shared step; the static equilibria and the outputs (with the modal `eigh`) stay outside the
     sharded region.
 
+    A rigid body (`robot.rigid_body`) needs a trajectory of poses (`ConstantOrientation`, a 6-column
+    path) and the platform's inertia; its samples start at the rigid equilibrium of the start pose, and
+    its outputs are `simulate`'s (`rigid_body.RigidSimulation`: rotations, angular velocities, orientation
+    errors, six natural frequencies of the 6 x 6 mass matrix).
+
     Parameters:
 
-    - `robot`: the `Robot` the samples start from.
+    - `robot`: the `Robot` the samples start from (point mass or rigid body).
     - `traj`: the `Trajectory`, common to every sample.
     - `law`: the `TensionLaw`.
     - `ts`: the output times (n,), s.
     - `params`: field names of `Robot` mapped to arrays with one common, non-empty leading batch axis `b`,
       e.g. `{"E": E}` with `E` of shape `(b,)` (one modulus per sample) or `(b, m)` (one per cable), or
-      `{"mass": masses}`; `E`, `area`, `mass`, `g` must be positive (else `ValueError`).
+      `{"mass": masses}`, `{"inertia": J}` (b, 3, 3) for a rigid body; `E`, `area`, `mass`, `g` must be
+      positive, an inertia symmetric positive definite (else `ValueError`).
     - `rtol`, `atol`: the shared step's tolerances, in the max norm over the batch (default 1e-8, 1e-10).
     - `max_steps`: the most steps of a group (default 200 000).
     - `t1`: the end of the integration (s); default `ts[-1]`.
@@ -503,12 +520,18 @@ def simulate_batch(
 
     Returns:
 
-    - `SimulationResult`: as `simulate`'s, every field with the leading batch axis `b`; the step counts
-      and `status` are those of the sample's group.
+    - `SimulationResult` (a rigid body: `rigid_body.RigidSimulation`): as `simulate`'s, every field with
+      the leading batch axis `b`; the step counts and `status` are those of the sample's group.
     """
     for name in ("E", "area", "mass", "g"):
         if name in params:
             check_positive(f"params[{name!r}]", params[name])
+    J = concrete(params["inertia"]) if "inertia" in params else None
+    if J is not None and J.shape[1:] != (3, 3):
+        raise ValueError(f"params['inertia']: expected shape (b, 3, 3), got {J.shape}")
+    for k, problem in enumerate([] if J is None else map(inertia_problem, J)):
+        if problem:
+            raise ValueError(f"params['inertia'][{k}]: {problem}")
     ts = jnp.asarray(ts, dtype=float)
     params = {k: jnp.asarray(v, dtype=float) for k, v in params.items()}
     _batch_size(params)
@@ -522,12 +545,41 @@ def simulate_batch(
     # concrete inputs on one device: one compiled program (the catalogue's `simulate_batch`)
     run = catalogue_program("simulate_batch", lambda rob, ts, params: _simulate_batch(
         rob, traj, law, ts, params, mesh, **settings), traj, law, settings)
-    return run(robot.for_programs(), ts, params)
+    return run(robot.for_programs(rigid_body=True), ts, params)
 
 
-def _simulate_batch(robot, traj, law, ts, params, mesh, *, rtol, atol, max_steps, t1, modal, solver
-                    ) -> SimulationResult:
+class _Body(NamedTuple):
+    """How `simulate_batch` integrates one kind of platform with the batch on the last axis."""
+
+    start: Callable  # (robot, traj) -> (equilibrium, (x0, w0)): one sample's start
+    field: Callable  # (robot, equilibrium), fields with the batch on the last axis -> the vector field
+    rates: Callable  # (field, law, l_ref, l_ref_dot, x, w, log_mode) -> (x', w')
+    holds: Callable  # (field, l_ref, x) -> whether the Hencky series is exact at x
+    outputs: Callable  # (robot, traj, law, eq, ts, x, w, stats, modal) -> one sample's result
+
+
+def _point_rates(pm, law, l_ref, l_ref_dot, p, v, log_mode):
+    return v, point_acceleration(pm, law, l_ref, l_ref_dot, p, v, log_mode=log_mode)
+
+
+def _body(robot: Robot) -> _Body:
+    """The point mass (`PointMass`, state `(3, b)` twice) or the rigid body (`rigid_body.RigidBody`, state
+    `(7, b)` and `(6, b)`)."""
+    if not robot.rigid_body:
+        return _Body(lambda r, traj: _initial_state(r, traj, None, None), point_mass, _point_rates,
+                     series_holds, _outputs)
+    from . import rigid_body as rb
+
+    def rates(f, law, l_ref, l_ref_dot, x, w, log_mode):
+        return rb.rigid_rates(f, law, l_ref, l_ref_dot, x, w, log_mode=log_mode)
+
+    return _Body(rb.rigid_start, rb.rigid_body, rates,
+                 lambda f, l_ref, x: log_series_valid(rb.rigid_chords(f, x), l_ref), rb.rigid_outputs)
+
+
+def _simulate_batch(robot, traj, law, ts, params, mesh, *, rtol, atol, max_steps, t1, modal, solver):
     """`simulate_batch`'s model (validated arguments, traced or not) on the devices of `mesh`."""
+    body = _body(robot)
     n = _batch_size(params)
     n_dev = mesh.devices.size
     n_pad = -(-n // n_dev) * n_dev
@@ -535,48 +587,48 @@ def _simulate_batch(robot, traj, law, ts, params, mesh, *, rtol, atol, max_steps
     params = pad_rows(params, n_pad, repeat=-1)
     batch_axes = _batch_axes(robot, params)
     robots = jax.vmap(lambda vals: with_params(robot, **vals), out_axes=batch_axes)(params)
-    eqs, (p0, v0) = jax.vmap(lambda r: _initial_state(r, traj, None, None), (batch_axes,))(robots)
-    pm = point_mass(_batch_last(robots, batch_axes), jax.tree_util.tree_map(jnp.transpose, eqs))
+    eqs, (x0, w0) = jax.vmap(lambda r: body.start(r, traj), (batch_axes,))(robots)
+    field = body.field(_batch_last(robots, batch_axes), jax.tree_util.tree_map(jnp.transpose, eqs))
     t1 = ts[-1] if t1 is None else t1
 
-    def integrate(params, pm, y0):
+    def integrate(params, field, y0):
         robots = jax.vmap(lambda vals: with_params(robot, **vals), out_axes=batch_axes)(params)
         lengths = jax.vmap(traj.lengths_and_rates, (batch_axes, None), out_axes=-1)
 
         def make_rhs(log_mode):
             def rhs(t, y, args):
-                p, v = y
+                x, w = y
                 l_ref, l_ref_dot = lengths(robots, t)
-                return v, point_acceleration(pm, law, l_ref, l_ref_dot, p, v, log_mode=log_mode)
+                return body.rates(field, law, l_ref, l_ref_dot, x, w, log_mode)
 
             return rhs
 
         def holds(t, y):
-            return series_holds(pm, lengths(robots, t)[0], y[0])
+            return body.holds(field, lengths(robots, t)[0], y[0])
 
         ys, stats = integrate_motion(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.max_norm,
                                      solver, holds if law.uses_log else None)
         return ys, tuple(jnp.broadcast_to(x, y0[0].shape[-1:]) for x in stats)
 
-    y0 = (p0.T, v0.T)
+    y0 = (x0.T, w0.T)
     if n_dev > 1:
         last = lambda x: jax.sharding.PartitionSpec(*([None] * (x.ndim - 1)), "batch")  # noqa: E731
         split = lambda x: last(x) if x.shape[-1] == n_pad else jax.sharding.PartitionSpec()  # noqa: E731
         specs = (
             {k: jax.sharding.PartitionSpec("batch") for k in params},
-            jax.tree_util.tree_map(split, pm),
+            jax.tree_util.tree_map(split, field),
             jax.tree_util.tree_map(last, y0),
         )
-        ys_spec = jax.sharding.PartitionSpec(None, None, "batch")  # (ts, 3, b)
+        ys_spec = jax.sharding.PartitionSpec(None, None, "batch")  # (ts, d, b)
         out_specs = ((ys_spec, ys_spec), (jax.sharding.PartitionSpec("batch"),) * 4)
         integrate = jax.shard_map(integrate, mesh=mesh, in_specs=specs, out_specs=out_specs, check_vma=False)
-    (p, v), stats = integrate(params, pm, y0)
-    p, v = (jnp.moveaxis(x, -1, 0) for x in (p, v))  # (ts, 3, b) -> (b, ts, 3)
+    (x, w), stats = integrate(params, field, y0)
+    x, w = (jnp.moveaxis(y, -1, 0) for y in (x, w))  # (ts, d, b) -> (b, ts, d)
     out = jax.vmap(
-        lambda r, eq, p_, v_, st: _outputs(r, traj, law, eq, ts, p_, v_, st, modal),
+        lambda r, eq, x_, w_, st: body.outputs(r, traj, law, eq, ts, x_, w_, st, modal),
         (batch_axes, 0, 0, 0, 0),
     )
-    res = out(robots, eqs, p, v, stats)
+    res = out(robots, eqs, x, w, stats)
     return jax.tree_util.tree_map(lambda x: x[:n], res) if n_pad > n else res
 
 

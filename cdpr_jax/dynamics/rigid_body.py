@@ -19,6 +19,11 @@ coordinates `(dp, dphi)` (`dphi` a small rotation in the base frame),
 `M = [[m I, -m [c_w]x], [m [c_w]x, I_w - m [c_w]x^2]]`, and `K = -d(wrench)/d(dp, dphi)` of the cables and
 gravity at fixed inputs (forward-mode autodiff through the tension law: axial and geometric stiffness;
 its symmetric part, exact at an equilibrium).
+
+`ode.simulate` integrates one sample (`simulate_rigid_body`: its right-hand side solves the 6 x 6 mass
+matrix); `ode.simulate_batch` integrates a batch as one ODE with the batch on the last axis
+(`RigidBody`, `rigid_rates`: the same equations by component, solved about the centre of mass), from the
+same start (`rigid_start`) to the same outputs (`rigid_outputs`).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from ..cable.tension import CableState, TensionLaw
-from ..model.pose import attachment_points, exp_rotation, log_rotation, skew, split_pose
+from ..model.pose import angle_between, attachment_points, exp_rotation, log_rotation, skew, split_pose
 from ..model.robot import Robot
 from ..model.trajectory import Trajectory
 from ..statics.equilibrium import structure_matrix
@@ -193,18 +198,18 @@ class RigidSimulation(eqx.Module):
     def ok(self):
         from ..core.status import Status
 
-        finite = jnp.all(jnp.isfinite(self.p))
+        finite = jnp.all(jnp.isfinite(self.p), axis=(-2, -1))  # per sample of a batch
         return (self.status == Status.CONVERGED) & self.equilibrium_feasible & finite
 
 
-def simulate_rigid_body(robot: Robot, traj: Trajectory, law: TensionLaw, ts, *, rtol, atol, max_steps, dp0,
-                        v0, t1, modal, solver, integrate) -> RigidSimulation:
-    """`ode.simulate`'s model for a rigid-body platform (its arguments; `integrate` is
-    `ode.integrate_motion`). `dp0`: `(dp, dphi)` (6,), a displacement and a small rotation (base frame)
-    of the start pose; `v0`: `(v, omega)` (6,)."""
-    from ..model.pose import angle_between
-
-    ts = jnp.asarray(ts, dtype=float)
+def rigid_start(robot: Robot, traj: Trajectory, dp0=None, v0=None) -> tuple[RigidEquilibrium, tuple]:
+    """The static equilibrium at the trajectory's start pose and the initial state `((p, q), (v, omega))`
+    ((7,), (6,)): `dp0` `(dp, dphi)` (6,), a displacement and a small rotation (base frame) of the start
+    pose; `v0`: `(v, omega)` (6,); default None, none. `ValueError` for a start that is no pose or a
+    platform without an inertia (shapes only: at trace time)."""
+    if robot.inertia is None:
+        raise ValueError("Robot.inertia: the dynamics of a rigid-body platform need its inertia "
+                         "(platform.inertia_kgm2)")
     start = jnp.asarray(traj.start(robot), dtype=float)
     if start.shape != (6,):
         raise ValueError(f"trajectory: a rigid-body platform needs poses (x, y, z, roll, pitch, yaw), got a "
@@ -214,6 +219,17 @@ def simulate_rigid_body(robot: Robot, traj: Trajectory, law: TensionLaw, ts, *, 
     d0 = jnp.zeros(6) if dp0 is None else jnp.asarray(dp0, dtype=float)
     w0 = jnp.zeros(6) if v0 is None else jnp.asarray(v0, dtype=float)
     x0 = jnp.concatenate([p_s + d0[:3], rotation_quaternion(exp_rotation(d0[3:]) @ R_s)])
+    return eq, (x0, w0)
+
+
+def simulate_rigid_body(robot: Robot, traj: Trajectory, law: TensionLaw, ts, *, rtol, atol, max_steps, dp0,
+                        v0, t1, modal, solver, integrate) -> RigidSimulation:
+    """`ode.simulate`'s model for a rigid-body platform (its arguments; `integrate` is
+    `ode.integrate_motion`). `dp0`: `(dp, dphi)` (6,), a displacement and a small rotation (base frame)
+    of the start pose; `v0`: `(v, omega)` (6,). (Its right-hand side is one sample's, with the 6 x 6 mass
+    matrix; `simulate_batch`'s is `RigidBody`'s, the batch on the last axis: two independent writings.)"""
+    ts = jnp.asarray(ts, dtype=float)
+    eq, y0 = rigid_start(robot, traj, dp0, v0)
 
     def make_rhs(log_mode):
         def rhs(t, y, args):
@@ -229,8 +245,14 @@ def simulate_rigid_body(robot: Robot, traj: Trajectory, law: TensionLaw, ts, *, 
         return rhs
 
     t1 = ts[-1] if t1 is None else t1
-    (x, w), stats = integrate(make_rhs, (x0, w0), traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver)
+    (x, w), stats = integrate(make_rhs, y0, traj, ts, rtol, atol, max_steps, t1, optx.rms_norm, solver)
+    return rigid_outputs(robot, traj, law, eq, ts, x, w, stats, modal)
 
+
+def rigid_outputs(robot: Robot, traj: Trajectory, law: TensionLaw, eq: RigidEquilibrium, ts, x, w, stats,
+                  modal: bool = True) -> RigidSimulation:
+    """The `RigidSimulation` of one sample from its states `x = (p, q)` (n, 7) and `w = (v, omega)`
+    (n, 6) at the times `ts` and the solver's `(num_steps, num_accepted, num_rejected, status)`."""
     def at(t, x_t, w_t):
         p, R = x_t[:3], quaternion_matrix(x_t[3:])
         v, om = w_t[:3], w_t[3:]
@@ -248,3 +270,116 @@ def simulate_rigid_body(robot: Robot, traj: Trajectory, law: TensionLaw, ts, *, 
         mode_shapes=None if modes is None else modes.shapes, T0=eq.T0, l0=eq.l0,
         equilibrium_feasible=eq.feasible, num_steps=stats[0], num_accepted=stats[1], num_rejected=stats[2],
         status=stats[3])
+
+
+# ------------------------------------------------------------------------- the batch on the last axis
+
+
+class RigidBody(eqx.Module):
+    """What the Newton-Euler right-hand side needs of a rigid-body robot and of its initial equilibrium,
+    for `ode.simulate_batch`: as `ode.PointMass`, every array carries trailing batch axes `B` (size 1
+    where a field is shared by the batch), so that the state is `(7, b)` and `(6, b)` and the cable
+    arrays `(m, b)`, contiguous along the batch; the formulas are written by component (no per-sample
+    3 x 3 or 6 x 6 algebra), which XLA vectorises along the batch."""
+
+    exits: Float[Array, "m 3 ..."]
+    attachments: Float[Array, "m 3 ..."]
+    EA: Float[Array, "m ..."]
+    cA: Float[Array, "m ..."]
+    mass: Float[Array, " ..."]
+    g: Float[Array, " ..."]
+    cog: Float[Array, "3 ..."]
+    inertia_inv: Float[Array, "3 3 ..."]  # about the centre of mass, platform axes
+    inertia: Float[Array, "3 3 ..."]
+    T0: Float[Array, "m ..."]
+    l0: Float[Array, "m ..."]
+
+
+def rigid_body(robot: Robot, eq: RigidEquilibrium) -> RigidBody:
+    """The `RigidBody` of one robot (or of a robot whose fields carry trailing batch axes, `eq`'s too)."""
+    if robot.inertia is None:
+        raise ValueError("Robot.inertia: the dynamics of a rigid-body platform need its inertia "
+                         "(platform.inertia_kgm2)")
+    nb = jnp.ndim(robot.mass)  # the trailing batch axes
+    c = jnp.asarray(robot.centre_of_mass)
+    c = c.reshape(c.shape + (1,) * (1 + nb - c.ndim))
+    J = jnp.asarray(robot.inertia)
+    J_inv = jnp.moveaxis(jnp.linalg.inv(jnp.moveaxis(J, (0, 1), (-2, -1))), (-2, -1), (0, 1))
+    return RigidBody(exits=robot.exits, attachments=robot.attachments, EA=robot.EA,
+                     cA=robot.damping * robot.area, mass=robot.mass, g=robot.g, cog=c, inertia_inv=J_inv,
+                     inertia=J, T0=eq.T0, l0=eq.l0)
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _rotate(R, v):
+    """`R v` by component (`R` nested rows of arrays, `v` three arrays)."""
+    return tuple(R[j][0] * v[0] + R[j][1] * v[1] + R[j][2] * v[2] for j in range(3))
+
+
+def _rotate_back(R, v):
+    """`R^T v` by component."""
+    return tuple(R[0][k] * v[0] + R[1][k] * v[1] + R[2][k] * v[2] for k in range(3))
+
+
+def _rows(q):
+    """The rotation of the unit quaternion `q` (4, *B) as nested rows of `(*B)` arrays."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
+def _unit(q):
+    return q / jnp.sqrt(jnp.sum(q * q, axis=0))
+
+
+def _levers(rb: RigidBody, p, qn):
+    """The rotation's rows and, by component, `R B_i` and `A_i - b_i` (each `(m, *B)`) at `(p, qn)`, `qn`
+    a unit quaternion."""
+    R = _rows(qn)
+    rB = _rotate(R, tuple(rb.attachments[:, k] for k in range(3)))
+    return R, rB, tuple(rb.exits[:, j] - p[j] - rB[j] for j in range(3))
+
+
+def rigid_chords(rb: RigidBody, x) -> Float[Array, "m ..."]:
+    """The chord lengths `|A_i - b_i|` (m, *B) at the state `x = (p, q)` (7, *B)."""
+    _, _, d = _levers(rb, x[:3], _unit(x[3:]))
+    return jnp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+
+
+def rigid_rates(rb: RigidBody, law: TensionLaw, l_ref, l_ref_dot, x, w, *, log_mode: str = "auto"):
+    """`(x', w')` of the state `x = (p, q)` (7, *B), `w = (v, omega)` (6, *B) under the commanded lengths
+    `l_ref` and their rates (m, *B): the Newton-Euler equations of the module docstring, solved about the
+    centre of mass (`a_c = F / m`, `I_w alpha = M_c - omega x I_w omega`, `I_w^-1 = R I^-1 R^T`) and
+    carried to the platform origin, `a = a_c - alpha x c_w - omega x (omega x c_w)`: the same motion as
+    the 6 x 6 mass matrix's solve of `simulate`. The tension law must be elementwise (every law of
+    `cable.tension` is); `log_mode` as `ode.point_acceleration`'s."""
+    p, qn, v, om = x[:3], _unit(x[3:]), w[:3], w[3:]
+    R, rB, d = _levers(rb, p, qn)
+    l = jnp.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    vb = tuple(v[j] + c for j, c in enumerate(_cross(om, rB)))  # the attachment points' velocities
+    l_dot = -(d[0] * vb[0] + d[1] * vb[1] + d[2] * vb[2]) / l
+    s = CableState(l=l, l_dot=l_dot, l_ref=l_ref, l_ref_dot=l_ref_dot, l0=rb.l0, T0=rb.T0, EA=rb.EA, cA=rb.cA,
+                   log_mode=log_mode)
+    f = law(s) / l
+    pull = tuple(f * dj for dj in d)  # T_i u_i by component
+    mg = rb.mass * rb.g
+    cw = _rotate(R, tuple(rb.cog[k] for k in range(3)))
+    F = tuple(jnp.sum(fj, axis=0) for fj in pull)
+    F = (F[0], F[1], F[2] - mg)  # gravity at the centre of mass p + c_w
+    M = tuple(jnp.sum(mj, axis=0) for mj in _cross(rB, pull))  # the cables' moment about p
+    M = (M[0] - mg * cw[1], M[1] + mg * cw[0], M[2])
+    Lb = _rotate(tuple(tuple(rb.inertia[j, k] for k in range(3)) for j in range(3)), _rotate_back(R, om))
+    gyro = _cross(om, _rotate(R, Lb))  # omega x I_w omega
+    tau = tuple(m_ - c - g_ for m_, c, g_ in zip(M, _cross(cw, F), gyro, strict=True))
+    J_inv = tuple(tuple(rb.inertia_inv[j, k] for k in range(3)) for j in range(3))
+    alpha = _rotate(R, _rotate(J_inv, _rotate_back(R, tau)))
+    spin = _cross(om, _cross(om, cw))
+    a = tuple(Fj / rb.mass - c - s_ for Fj, c, s_ in zip(F, _cross(alpha, cw), spin, strict=True))
+    qv = (qn[1], qn[2], qn[3])
+    q_dot = [-0.5 * (om[0] * qv[0] + om[1] * qv[1] + om[2] * qv[2])]
+    q_dot += [0.5 * (qn[0] * om[j] + c) for j, c in enumerate(_cross(om, qv))]
+    return jnp.stack([v[0], v[1], v[2], *q_dot]), jnp.stack([*a, *alpha])

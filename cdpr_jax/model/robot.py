@@ -87,13 +87,13 @@ def inertia_problem(J: np.ndarray) -> str | None:
 
 def require_point_mass(robot, what: str) -> None:
     """Raise `ValueError` for a rigid-body platform where `what` models the point mass only (so far: the
-    design optimisation, `simulate_batch` and the compensated motion)."""
+    design optimisation and the compensated motion)."""
     if robot.rigid_body:
         raise ValueError(
             f"{what}: not available yet for a rigid-body platform (platform.attachments_m), which so far "
             "has the statics, the worst case, the compensation (nominal and robust), the maps, the "
-            "orientation workspace, `simulate` and the calibration (`docs/robot-file.md`); this model is the "
-            "point mass's"
+            "orientation workspace, `simulate`, `simulate_batch` and the calibration (`docs/robot-file.md`); "
+            "this model is the point mass's"
         )
 
 
