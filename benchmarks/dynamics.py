@@ -24,8 +24,16 @@ loads): `simulate_batch` then integrates one group of samples per device.
 
 `--baseline NAME` also times another solver at each n, alternating with `--solver` in the same process.
 
+`--rigid`: a rigid-body platform instead (`rigid_main`): `cogiro` (8 cables, 91 kg, Newton-Euler with
+its inertia) follows one rest-to-rest turn of a helix (radius 5 cm, 10 cm rise, t in [0, 2] s, 101
+outputs) at the constant orientation (3, -2, 10) degrees with the log law, for 64 and 256 moduli per
+cable (E_nom x U(0.7, 1.3)); `simulate_batch` (`--solver`, the batch on the last axis, one shared step)
+against `jax.jit(jax.vmap(simulate))` with `simulate`'s default solver (diffrax's Dopri5, per-sample
+adaptive steps) and with `FAST` (the same fused Tsit5 loop, vmapped), alternating in one process; no
+scipy. Results go to `dynamics_rigid-<UTC timestamp>.json`.
+
 Usage: python benchmarks/dynamics.py [--quick] [--json PATH] [--solver NAME] [--baseline NAME]
-       [--host-devices N]
+       [--host-devices N] [--rigid]
 """
 
 from __future__ import annotations
@@ -199,6 +207,8 @@ def main(argv=None) -> int:
                     help="also time this solver, alternating with --solver in one process (speed-up, diff)")
     ap.add_argument("--host-devices", type=int, default=None, metavar="N",
                     help="XLA host devices to split the batch over (default: JAX's, usually 1)")
+    ap.add_argument("--rigid", action="store_true",
+                    help="cogiro's rigid body: simulate_batch against jax.vmap(simulate), no scipy")
     args = ap.parse_args(argv)
     load0 = load_average()
     if args.host_devices is not None:
@@ -206,6 +216,8 @@ def main(argv=None) -> int:
             raise RuntimeError("--host-devices must be set before JAX is imported")
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
                                    + f" --xla_force_host_platform_device_count={args.host_devices}").strip()
+    if args.rigid:
+        return rigid_main(args, load0)
 
     import jax
     import jax.numpy as jnp
@@ -331,6 +343,120 @@ def main(argv=None) -> int:
         "cases": cases,
     }
     path = write_results("dynamics", out, args.json, quick=args.quick)
+    print(f"wrote {path}")
+    return 0
+
+
+RIGID_T_END, RIGID_N_OUT = 2.0, 101
+
+
+def rigid_main(args, load0) -> int:
+    """`--rigid`: `simulate_batch` on cogiro's rigid body against `jax.vmap(simulate)` (see the module
+    docstring)."""
+    import jax
+    import jax.numpy as jnp
+
+    import cdpr_jax as cj
+    from cdpr_jax.dynamics import ode as dynamics
+    from cdpr_jax.model.trajectory import ConstantOrientation, Helix
+
+    robot = cj.load_robot("cogiro").robot
+    turn = 2 * math.pi  # t_a(s) = 2 pi (10 s^3 - 15 s^4 + 6 s^5): one turn, at rest at both ends
+    helix = Helix(R=0.05, pitch=0.1 / turn, beta0=0.15, beta1=-0.1, beta2=2.5, t_sim=RIGID_T_END,
+                  coeffs=(0.0, 0.0, 0.0, 10 * turn, -15 * turn, 6 * turn))
+    rpy = (3.0, -2.0, 10.0)
+    traj = ConstantOrientation(path=helix, rpy_deg=rpy)
+    law = cj.make_law("log")
+    solver = SOLVERS[args.solver](dynamics)
+    ts = jnp.linspace(0.0, RIGID_T_END, RIGID_N_OUT)
+    ns = (16, 64) if args.quick else (64, 256)
+    rng = np.random.default_rng(SEED)
+    m = robot.n_cables
+    print(f"cogiro rigid body, helix turn at rpy {rpy} deg, log law, t in [0, {RIGID_T_END:g}] s, "
+          f"{RIGID_N_OUT} outputs, rtol {RTOL:g}, atol {ATOL:g}, modal {args.modal}")
+    print(f"jax {jax.__version__} on {len(jax.devices())} x {jax.devices()[0]} ({os.cpu_count()} CPUs), "
+          f"simulate_batch solver {args.solver}")
+    header = (f"{'n':>5} {'batch_s':>8} {'vmap_s':>8} {'ratio':>6} {'vmapfast_s':>10} {'ratio':>6} "
+              f"{'compile b/v/vf (s)':>19} {'steps b/v':>10} {'max|dp| (m)':>12}")
+    print(header)
+    print("-" * len(header))
+    cases = []
+    for n in ns:
+        E = jnp.asarray(float(robot.E[0]) * rng.uniform(0.7, 1.3, size=(n, m)))
+        fns = {
+            "batch": jax.jit(lambda E_: cj.simulate_batch(robot, traj, law, ts, {"E": E_}, modal=args.modal,
+                                                          solver=solver)),
+            "vmap": jax.jit(jax.vmap(lambda e: cj.simulate(robot.with_modulus(e), traj, law, ts,
+                                                           modal=args.modal))),
+            "vmap_fast": jax.jit(jax.vmap(lambda e: cj.simulate(robot.with_modulus(e), traj, law, ts,
+                                                                modal=args.modal, solver=dynamics.FAST))),
+        }
+        first, res = {}, {}
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            res[name] = fn(E)
+            res[name].p.block_until_ready()
+            first[name] = time.perf_counter() - t0
+            if not bool(np.all(np.asarray(res[name].ok))):
+                raise RuntimeError(f"{name} failed for n = {n}")
+        repeats = 3 if n <= 64 else 2
+        steady = dict(zip(fns, _best_times(list(fns.values()), E, repeats), strict=True))
+        p_b = np.asarray(res["batch"].p)
+        diff = {k: float(np.max(np.abs(p_b - np.asarray(res[k].p)))) for k in ("vmap", "vmap_fast")}
+        dtheta = float(np.max(np.abs(np.asarray(res["batch"].orientation_error)
+                                     - np.asarray(res["vmap"].orientation_error))))
+        case = {
+            "n": n,
+            "batch_steady_s": steady["batch"],
+            "vmap_steady_s": steady["vmap"],
+            "vmap_fast_steady_s": steady["vmap_fast"],
+            "ratio_vs_vmap": steady["vmap"] / steady["batch"],
+            "ratio_vs_vmap_fast": steady["vmap_fast"] / steady["batch"],
+            "batch_traj_per_s": n / steady["batch"],
+            "vmap_traj_per_s": n / steady["vmap"],
+            "compile_s": {k: max(first[k] - steady[k], 0.0) for k in fns},
+            "batch_steps": int(np.max(np.asarray(res["batch"].num_steps))),
+            "vmap_steps_max": int(np.max(np.asarray(res["vmap"].num_steps))),
+            "vmap_steps_mean": float(np.mean(np.asarray(res["vmap"].num_steps))),
+            "max_abs_diff_m_vs_vmap": diff["vmap"],
+            "max_abs_diff_m_vs_vmap_fast": diff["vmap_fast"],
+            "max_orientation_error_diff_rad_vs_vmap": dtheta,
+            "min_tension_n": float(np.min(np.asarray(res["batch"].tension))),
+            "repeats": repeats,
+        }
+        cases.append(case)
+        c = case["compile_s"]
+        print(f"{n:>5} {steady['batch']:>8.3f} {steady['vmap']:>8.3f} {case['ratio_vs_vmap']:>6.2f} "
+              f"{steady['vmap_fast']:>10.3f} {case['ratio_vs_vmap_fast']:>6.2f} "
+              f"{c['batch']:>7.1f}/{c['vmap']:.1f}/{c['vmap_fast']:.1f} "
+              f"{case['batch_steps']:>5}/{case['vmap_steps_max']:<4} {max(diff.values()):>12.2e}", flush=True)
+
+    out = {
+        "benchmark": "dynamics_rigid",
+        "timestamp_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "machine": machine_info(load0),
+        "settings": {
+            "robot": "cogiro",
+            "trajectory": f"ConstantOrientation(Helix(R=0.05, rise 0.1 m, one rest-to-rest turn), rpy {rpy})",
+            "tension_law": "log",
+            "t_span_s": [0.0, RIGID_T_END],
+            "n_outputs": RIGID_N_OUT,
+            "rtol": RTOL,
+            "atol": ATOL,
+            "E_sampling": f"E_nom x numpy default_rng({SEED}).uniform(0.7, 1.3, (n, 8)), one draw per n "
+                          f"in order {list(ns)}",
+            "batch_sizes": list(ns),
+            "batch": f"jax.jit(simulate_batch) per n, solver {args.solver}, one shared step (max norm)",
+            "vmap": "jax.jit(jax.vmap(simulate)) per n, simulate's default DOPRI5 (diffrax), rms norm",
+            "vmap_fast": "jax.jit(jax.vmap(simulate(..., solver=FAST))) per n",
+            "timing": "best of `repeats` calls, the three alternating within a round",
+            "host_devices": len(jax.devices()),
+            "quick": args.quick,
+            "modal": args.modal,
+        },
+        "cases": cases,
+    }
+    path = write_results("dynamics_rigid", out, args.json, quick=args.quick)
     print(f"wrote {path}")
     return 0
 
