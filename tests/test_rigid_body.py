@@ -394,17 +394,6 @@ def test_cli_worst_case_of_a_rigid_body_matches_the_numpy_reference(box8, am15, 
     assert np.all(np.isfinite(res["dtheta_max_deg"])) and res["p_ini"].shape == (2, 6)
 
 
-def test_point_mass_models_refuse_a_rigid_body_clearly(box8):
-    """What is not built for rigid bodies yet says so in one line, before compiling anything."""
-    from cdpr_jax.model.trajectory import Stationary
-
-    for call in (lambda: cj.simulate_batch(box8, Stationary(p=POSES[0]), cj.make_law("log"),
-                                           np.linspace(0.0, 1.0, 3), {"E": np.ones((2, 8)) * 1e11}),):
-        with pytest.raises(ValueError, match="not available yet for a rigid-body platform") as e:
-            call()
-        assert "\n" not in str(e.value)
-
-
 def test_orientation_workspace_matches_the_numpy_reference(box8, tmp_path, capsys):
     """`cdpr-jax map --orientation-box 10,10,10 --orientation-n 3`: at each position the fraction of the
     27 sampled orientations whose poses are accessible, against the independent numpy inverse model's

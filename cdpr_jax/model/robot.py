@@ -92,9 +92,8 @@ def require_point_mass(robot, what: str) -> None:
         raise ValueError(
             f"{what}: not available yet for a rigid-body platform (platform.attachments_m), which so far "
             "has the statics, the worst case, the compensation (nominal and robust), the maps, the "
-            "orientation workspace, `simulate`, the calibration and the design optimisation "
-            "(`docs/robot-file.md`); this model is the "
-            "point mass's"
+            "orientation workspace, `simulate`, `simulate_batch`, the calibration and the design "
+            "optimisation (`docs/robot-file.md`); this model is the point mass's"
         )
 
 
