@@ -7,13 +7,21 @@ attachment points), the objective is recomputed with the package's batched model
 for the lengths, `direct_batch` at each of the 256 vertices written here in numpy) and the orientation
 error with scipy's rotations; the gradient is checked against central differences of that
 recomputation, and the verification's independent worst-case searches (position and orientation apart)
-must bracket the combined error."""
+must bracket the combined error.
+
+Also here, on the same robot (whose programs this file compiles anyway): the direct model sharded over two
+host devices equals the single-device one, the regression test of jaxlib 0.10's batched-LAPACK deadlock
+(`core.block_arrow.pivoted_solve`), which hung every robot with six or more cables there."""
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
 import json
+import os
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -137,3 +145,39 @@ def test_cli_design_rigid_json(cogiro, tmp_path, capsys):
     rho = rep["error_scale_m"]
     lower = max(ver["after_mm"], rho * np.radians(ver["after_orientation_deg"]) * 1e3)
     assert lower * (1 - 1e-3) <= rep["objective_after_mm"] <= ver["after_bound_mm"] * (1 + 1e-3)
+
+
+def test_two_host_devices_equal_one(cogiro, tmp_path):
+    """256 CoGiRo poses at moduli drawn from the box, solved in a subprocess with two XLA host devices
+    (each device's 128 rows x 8 cables of 7 x 7 blocks: above the size at which jaxlib 0.10's LAPACK
+    kernels split a batch over the thread pool, which hung before), against this process's one device."""
+    rng = np.random.default_rng(1)
+    n = 256
+    pts = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(1.5, 3.0, n),
+                           rng.uniform(-5, 5, (n, 3))])
+    E = np.asarray(cogiro.E) * rng.uniform(0.7, 1.3, (n, 8))
+    np.savez(tmp_path / "rows.npz", pts=pts, E=E)
+    script = textwrap.dedent(
+        """
+        import os, sys
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+        import cdpr_jax as cj, jax, numpy as np
+        from cdpr_jax import engine
+        from cdpr_jax.batch import direct_batch, inverse_batch
+        assert jax.device_count() == 2 and engine.batch_sharding() is not None
+        rob = cj.load_robot("cogiro").robot
+        z = np.load(sys.argv[1])
+        inv = inverse_batch(rob, z["pts"])
+        d = direct_batch(rob, inv.lengths, z["E"], inv)
+        np.savez(sys.argv[2], p=d.p, rotation=d.rotation, status=d.status)
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    subprocess.run([sys.executable, "-c", script, str(tmp_path / "rows.npz"), str(tmp_path / "out.npz")],
+                   check=True, env=env, timeout=300)  # ~10 s from an empty cache; it hung before
+    inv = inverse_batch(cogiro, pts)
+    d = direct_batch(cogiro, inv.lengths, E, inv)
+    with np.load(tmp_path / "out.npz") as z:
+        np.testing.assert_array_equal(z["status"], np.asarray(d.status))
+        np.testing.assert_allclose(z["p"], np.asarray(d.p), rtol=0, atol=1e-11, equal_nan=True)
+        np.testing.assert_allclose(z["rotation"], np.asarray(d.rotation), rtol=0, atol=1e-11, equal_nan=True)

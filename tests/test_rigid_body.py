@@ -510,22 +510,32 @@ def test_rigid_elastic_prediction_matches_scipy_and_saves_newton_steps(box8, am1
 
 def test_fixed_order_newton_step_of_a_rigid_body_is_lapacks(box8, am15):
     """The fixed-order elimination with the 6 x 6 Schur complement in closed form (`block_arrow.factor`,
-    `inverse_6x6`) gives LAPACK's Newton step on rigid-body Jacobians (starts and roots, both pulley
-    kinds), and flags the point-mass limit, where a rotation moves nothing (the pivoting solver takes it)."""
+    `inverse_6x6`) gives the partial-pivoting Newton step (`block_arrow.solve_dense`, LAPACK's algorithm)
+    on rigid-body Jacobians (starts and roots, both pulley kinds), and flags the point-mass limit, where a
+    rotation moves nothing (the pivoting solver takes it)."""
     import jax
 
     from cdpr_jax.core import block_arrow
     from cdpr_jax.statics import equilibrium as st
 
-    step = jax.jit(lambda r, y, L: st.newton_direction(r, y, L)[0])
-    lapack = jax.jit(lambda r, y, L: st.newton_direction(r, y, L, lapack=True)[0])
+    # one Jacobian and residual for both solves: near a root the residual is round-off, which two programs
+    # compiled apart (each fusing `block_jacobian` with its own solve) need not round alike
+    jac = jax.jit(st.block_jacobian)
+
+    def fixed_order(J, r_b, r, pivots):
+        return block_arrow.solve_factored(block_arrow.factor(J, pivots), r_b, r)
+
+    fixed = jax.jit(fixed_order, static_argnums=3)
+    pivoting = jax.jit(block_arrow.solve_dense)
     for robot in (box8, _universal(box8, am15)):
         assert st.newton_pivots(robot) is not None
         for pose in POSES[:2]:
             ig = cj.inverse_geometry(robot, pose)
             starts = (st.elastic_start(robot, ig), ig)
             for y in (st.initial_unknowns(robot, s) for s in starts):
-                a, b = np.asarray(step(robot, y, ig.lengths)), np.asarray(lapack(robot, y, ig.lengths))
+                r_b, r, J = jac(robot, y, ig.lengths)
+                a = np.concatenate([np.ravel(x) for x in fixed(J, r_b, r, st.newton_pivots(robot))])
+                b = np.concatenate([np.ravel(x) for x in pivoting(J, r_b, r)])
                 np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * max(np.abs(b).max(), 1e-300))
     point = dataclasses.replace(box8, attachments=np.zeros((8, 3)), cog=np.zeros(3))
     ig = cj.inverse_geometry(point, POSES[0])

@@ -441,8 +441,9 @@ def _level_basis(robot: Robot, inv):
 
 def gauss_solve(A: Float[Array, "n n"], B: Float[Array, "n ..."]) -> Float[Array, "n ..."]:
     """`A^-1 B` by Gaussian elimination with partial pivoting in a `lax.fori_loop` (no LAPACK call:
-    jaxlib 0.10's batched LAPACK kernels (`ParallelBatchMap`) were seen to deadlock the XLA CPU runtime
-    on 2 cores when several run at once, as the many independent solves of the design terms do)."""
+    jaxlib 0.10's batched LAPACK kernels (`ParallelBatchMap`) deadlock the XLA CPU runtime when every
+    worker of its thread pool sits in one, see `core.block_arrow.pivoted_solve`). Rolled, for the design
+    terms' dense `(7 m + k)`-square systems; `pivoted_solve` writes small ones out."""
     n = A.shape[0]
     vector = B.ndim == 1
     M = jnp.concatenate([A, B[:, None] if vector else B], axis=1)

@@ -18,7 +18,8 @@ Schur complement `S = D - sum_i B_i A_i^-1 C_i` on `P`: `O(m n_x^3)` instead of 
 
 Two ways to solve:
 
-- `solve_dense(J, f_b, f_r)`: LAPACK (`jnp.linalg.solve`, partial pivoting) on every block; any sizes.
+- `solve_dense(J, f_b, f_r)`: Gaussian elimination with partial pivoting on every block (`pivoted_solve`:
+  LAPACK's algorithm written in JAX, no LAPACK call, see there); any sizes.
 - `factor(J, pivots)` then `solve_factored(F, f_b, f_r)` (`solve(J, f_b, f_r, pivots)` does both): Gaussian
   elimination of each `A_i` in a FIXED pivot order (`pivots`: the `(equation, unknown)` pairs in the order
   they are eliminated, static), written out entry by entry (unrolled; no LAPACK call, no pivot search, so XLA
@@ -74,20 +75,119 @@ class BlockArrow(eqx.Module):
         return jnp.concatenate([top, *rows], 0)
 
 
+def _eliminate(R: list, n: int, rcond: float | None):
+    """Gaussian elimination with partial pivoting of the rows `R` (entry lists, each `(..., w)`, `w >= n`: the
+    entries past `n`, right-hand sides, are carried along), LAPACK's `getrf` algorithm: the first row of
+    largest `|a_ik|` as pivot (`idamax`), multipliers by the pivot's reciprocal, a rank-1 update (`ger`).
+    With `rcond`, a pivot at most `rcond` times the largest entry of the matrix is taken as zero: its
+    column eliminates nothing. Returns `(pivots, multipliers, rows, kept)`, per step the pivot's offset
+    below the diagonal and the multipliers of the rows under it, the rows after elimination (`U` and the
+    right-hand sides) and, with `rcond`, which pivots were kept."""
+    R = list(R)
+    scale = None
+    if rcond is not None:
+        scale = jnp.max(jnp.stack([jnp.max(jnp.abs(r[..., :n]), -1) for r in R], -1), -1)[..., None]
+    pivots, lower, kept = [], [], []
+    for k in range(n):
+        if k < n - 1:
+            piv = jnp.argmax(jnp.stack([jnp.abs(R[i][..., k]) for i in range(k, n)], -1), axis=-1)
+            row_p = R[k]
+            for i in range(k + 1, n):
+                row_p = jnp.where((piv == i - k)[..., None], R[i], row_p)
+            for i in range(k + 1, n):
+                R[i] = jnp.where((piv == i - k)[..., None], R[k], R[i])
+            R[k] = row_p
+            pivots.append(piv)
+        p = R[k][..., k:k + 1]
+        if rcond is not None:  # NaN is kept: a non-finite matrix gives a non-finite solution
+            kept.append(~(jnp.abs(p) <= rcond * scale))
+        if k == n - 1:
+            break
+        inv_p = 1.0 / p if rcond is None else jnp.where(kept[-1], 1.0 / jnp.where(kept[-1], p, 1.0), 0.0)
+        lk = []
+        for i in range(k + 1, n):
+            lk.append(R[i][..., k:k + 1] * inv_p)
+            R[i] = jnp.concatenate([R[i][..., :k + 1], R[i][..., k + 1:] - lk[-1] * R[k][..., k + 1:]], -1)
+        lower.append(lk)
+    return pivots, lower, R, kept
+
+
+def _back_substitute(U: list, b: list, n: int, kept: list) -> Float[Array, "... n k"]:
+    """`U^-1 b` (LAPACK's `trsm`), `U` the rows of `_eliminate`, `b` the right-hand side's rows; an unknown
+    whose pivot was not kept takes zero."""
+    X = [None] * n
+    for k in range(n - 1, -1, -1):
+        acc = b[k]
+        for j in range(n - 1, k, -1):
+            acc = acc - U[k][..., j:j + 1] * X[j]
+        p = U[k][..., k:k + 1]
+        X[k] = acc / p if not kept else jnp.where(kept[k], acc / jnp.where(kept[k], p, 1.0), 0.0)
+    return jnp.stack(X, -2)
+
+
+def pivoted_solve(A: Float[Array, "... n n"], B: Float[Array, "... n k"], rcond: float | None = None
+                  ) -> Float[Array, "... n k"]:
+    """`A^-1 B` over the last two axes (batched over the leading ones) by Gaussian elimination with partial
+    pivoting, as LAPACK's `jnp.linalg.solve` without its call: written out entry by entry (XLA fuses it),
+    for small systems (the cables' 7 x 7 blocks, a Schur complement, the tension distribution's 3 x 3 or
+    6 x 6; the large dense ones take `core.lapack`). A zero pivot gives a non-finite result (as LAPACK's).
+    With `rcond`: a pivot at most `rcond` times the largest entry of `A` is taken as zero, its unknown
+    gets zero and its equation is left out; where `A` splits into a regular block and directions that move
+    nothing (zero rows and columns), this is the minimum-norm least-squares solution, as
+    `jnp.linalg.lstsq(A, B, rcond)` (an SVD).
+
+    Why not LAPACK: jaxlib 0.10's batched LAPACK kernels split a batch of more than `2e5 / n^3` matrices
+    (584 of 7 x 7) over the XLA CPU intra-op thread pool (`ParallelBatchMap`) and block their thread until
+    the parts are done. The thunk runtime runs a while loop's body on that pool's workers; where every
+    worker sits in such a kernel at once (two host devices on two cores, each in its own solve), nothing is
+    left to run the parts and the process hangs for good."""
+    n = A.shape[-1]
+    M = jnp.concatenate([A, B], -1)
+    _, _, R, kept = _eliminate([M[..., i, :] for i in range(n)], n, rcond)
+    return _back_substitute(R, [r[..., n:] for r in R], n, kept)
+
+
+def pivoted_lu(A: Float[Array, "... n n"]) -> tuple:
+    """The factors of `A` by `pivoted_solve`'s elimination, for several right-hand sides in turn
+    (`pivoted_lu_solve`)."""
+    n = A.shape[-1]
+    pivots, lower, U, _ = _eliminate([A[..., i, :] for i in range(n)], n, None)
+    return pivots, lower, U
+
+
+def pivoted_lu_solve(F: tuple, B: Float[Array, "... n k"]) -> Float[Array, "... n k"]:
+    """`A^-1 B` from `F = pivoted_lu(A)`: `pivoted_solve(A, B)`'s swaps and updates on `B`, then its back
+    substitution."""
+    pivots, lower, U = F
+    n = len(U)
+    b = [B[..., i, :] for i in range(n)]
+    for k in range(n - 1):
+        b_p = b[k]
+        for i in range(k + 1, n):
+            b_p = jnp.where((pivots[k] == i - k)[..., None], b[i], b_p)
+        for i in range(k + 1, n):
+            b[i] = jnp.where((pivots[k] == i - k)[..., None], b[k], b[i])
+        b[k] = b_p
+        for i in range(k + 1, n):
+            b[i] = b[i] - lower[k][i - k - 1] * b_p
+    return _back_substitute(U, b, n, [])
+
+
 def solve_dense(J: BlockArrow, f_b: Float[Array, " p"], f_r: Float[Array, "m x"]) -> tuple[
         Float[Array, " p"], Float[Array, "m x"]]:
-    """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)`: LAPACK solves with `A_i` (partial pivoting), Schur
-    complement on the platform unknowns (3: LAPACK's solve; 6, a rigid body: the least-squares solution,
-    exact where the Schur complement is regular, and the minimum-norm one where a rotation moves nothing,
-    as in the point-mass limit `B_i = 0`)."""
-    X = jnp.linalg.solve(J.A, jnp.concatenate([f_r[..., None], J.C], -1))  # (m, x, 1 + p)
+    """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)`: solves with `A_i` by partial pivoting
+    (`pivoted_solve`), Schur complement on the platform unknowns (3: `pivoted_solve`; 6, a rigid body:
+    `pivoted_solve` with `rcond`, exact where the Schur complement is regular, and the minimum-norm
+    least-squares step where a rotation moves nothing, as in the point-mass limit `B_i = 0`). No LAPACK
+    call (see `pivoted_solve`: its batched kernels hang the CPU runtime with several host devices)."""
+    X = pivoted_solve(J.A, jnp.concatenate([f_r[..., None], J.C], -1))  # (m, x, 1 + p)
     u, U = X[..., 0], X[..., 1:]
     S = J.D - jnp.einsum("mij,mjk->ik", J.B, U)
     g = f_b - jnp.einsum("mij,mj->i", J.B, u)
     if S.shape[0] == 3:
-        d_b = jnp.linalg.solve(S, g)
+        d_b = pivoted_solve(S, g[:, None])[:, 0]
     else:  # a rigid body: least squares, so that directions that move nothing (every B_i = 0) take no step
-        d_b = jnp.linalg.lstsq(S, g, rcond=1e-13)[0]
+        d_b = pivoted_solve(S, g[:, None], rcond=1e-13)[:, 0]
     d_r = u - jnp.einsum("mij,j->mi", U, d_b)
     return d_b, d_r
 
@@ -248,7 +348,7 @@ def solve_factored(F: Factors, f_b: Float[Array, " p"], f_r: Float[Array, "m x"]
 def solve(J: BlockArrow, f_b: Float[Array, " p"], f_r: Float[Array, "m x"], pivots: Pivots | None = None
           ) -> tuple[Float[Array, " p"], Float[Array, "m x"]]:
     """`(d_b, d_r)` with `J (d_b, d_r) = (f_b, f_r)`: `solve_factored(factor(J, pivots), ...)` with a fixed
-    pivot order, or `solve_dense` (LAPACK) where `pivots` is None. Linear in `(f_b, f_r)`."""
+    pivot order, or `solve_dense` (partial pivoting) where `pivots` is None. Linear in `(f_b, f_r)`."""
     if pivots is None:
         return solve_dense(J, f_b, f_r)
     return solve_factored(factor(J, pivots), f_b, f_r)

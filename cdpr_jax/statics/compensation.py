@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from ..core.lapack import RowwiseLU
 from ..core.solvers import Dogleg, Newton
 from ..core.status import Status, first_failed
 from ..model.robot import Robot
@@ -104,9 +105,9 @@ def compensate(
         return jnp.concatenate([balance, per_cable.reshape(-1), level])
 
     if isinstance(solver, Newton):
-        method = optx.Newton(rtol=solver.rtol, atol=solver.atol)
+        method = optx.Newton(rtol=solver.rtol, atol=solver.atol, linear_solver=RowwiseLU())
     elif isinstance(solver, Dogleg):
-        method = optx.Dogleg(rtol=solver.rtol, atol=solver.atol)
+        method = optx.Dogleg(rtol=solver.rtol, atol=solver.atol, linear_solver=RowwiseLU())
     else:
         raise TypeError(f"solver: expected Newton or Dogleg, got {solver!r}")
     sol = optx.root_find(equations, method, z0, max_steps=solver.max_steps, throw=False)

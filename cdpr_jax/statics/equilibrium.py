@@ -34,6 +34,7 @@ from ..cable.catenary import span
 from ..core import block_arrow
 from ..core.block_arrow import BlockArrow
 from ..core.implicit import implicit_root
+from ..core.lapack import RowwiseLU
 from ..core.solvers import ONE, Dogleg, FixedNewton, Newton, Retry
 from ..core.status import Status, first_failed, retry_wins
 from ..model import pulley as pl
@@ -760,8 +761,9 @@ def rigid_elastic_prediction(
     straight cables from the sheave exits `D_i` to `b_i = p + R B_i` (each useful segment's half weight at
     `b_i`, gravity at `p + R c`) and each cable's compatibility `|D_i - b_i| - |D_i - b_i,0| = T_i L_T,i /
     EA_i`, `6 + m` equations in `(dp, dphi, T)` (`dphi` a rotation about the base axes), `sweeps` Newton
-    sweeps from the inverse model's pose and tensions with the dense Jacobian (forward mode: a 14 x 14
-    solve for 8 cables, against the direct model's 62 unknowns)."""
+    sweeps from the inverse model's pose and tensions with the dense Jacobian (forward mode: 14 x 14 for 8
+    cables, against the direct model's 62 unknowns), solved through its 6 x 6 Schur complement on the
+    pose (the compatibility rows are diagonal in the tensions)."""
     D, B = inv.exit, robot.attachments
     wl = robot.linear_mass * robot.g * inv.useful_length
     flex = jnp.maximum(inv.lengths / robot.EA, 1e-12 * inv.lengths)
@@ -777,13 +779,20 @@ def rigid_elastic_prediction(
         pull = T[:, None] * d / l[:, None] - 0.5 * wl[:, None] * _EZ
         return jnp.concatenate([_balance(robot, p1, R1, b, pull), (l - l0 - flex * T) / flex / F])
 
-    p, R, T = inv.p, inv.rotation, inv.tension
-    for _ in range(sweeps):
+    def sweep(_, state):
+        p, R, T = state
         z = jnp.concatenate([jnp.zeros(6), T])
         f, J = residual(z, p, R), jax.jacfwd(residual)(z, p, R)
-        dz = jnp.linalg.solve(J, f)
-        p, R, T = p - dz[:3], exp_rotation(-dz[3:6]) @ R, T - dz[6:]
-    return p, R, T
+        # the compatibility rows are diagonal in T (each cable's own tension): eliminated, then the 6 x 6
+        # Schur complement on the pose by partial pivoting (no LAPACK call: `block_arrow.pivoted_solve`)
+        A, Bt, C, d = J[:6, :6], J[:6, 6:], J[6:, :6], jnp.diagonal(J[6:, 6:])
+        S = A - Bt @ (C / d[:, None])
+        dq = block_arrow.pivoted_solve(S, (f[:6] - Bt @ (f[6:] / d))[:, None])[:, 0]
+        dT = (f[6:] - C @ dq) / d
+        return p - dq[:3], exp_rotation(-dq[3:6]) @ R, T - dT
+
+    # a loop, not the sweeps written out: one compiled sweep
+    return jax.lax.fori_loop(0, sweeps, sweep, (inv.p, inv.rotation, inv.tension))
 
 
 def as_warm_start(robot: Robot, guess: InverseGeometry | DirectGeometry | WarmStart) -> WarmStart:
@@ -894,7 +903,8 @@ def solve_unknowns(
     if isinstance(solver, FixedNewton):
         return fixed_newton(robot, lengths, y0, solver, budget)
     if isinstance(solver, Dogleg):
-        return run(optx.Dogleg(rtol=solver.rtol, atol=solver.atol), solver.max_steps)
+        return run(optx.Dogleg(rtol=solver.rtol, atol=solver.atol, linear_solver=RowwiseLU()),
+                   solver.max_steps)
     if isinstance(solver, Retry):
         first = solve_unknowns(robot, lengths, y0, solver.fast)
         if solver.robust is None:

@@ -22,6 +22,7 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ..cable.tension import CableState, LinearFrozen, TensionLaw
+from ..core.lapack import RowwiseLU
 from ..core.solvers import Dogleg
 from ..core.status import Status, first_failed
 from ..model.pose import exp_rotation, log_rotation, split_pose
@@ -104,8 +105,8 @@ def straight_equilibrium(
         W, f = structure_matrix(robot, u, p, b, R)
         return (W @ T - f) / F
 
-    sol = optx.root_find(balance, optx.Dogleg(rtol=solver.rtol, atol=solver.atol), q0,
-                         max_steps=solver.max_steps, throw=False)
+    method = optx.Dogleg(rtol=solver.rtol, atol=solver.atol, linear_solver=RowwiseLU())
+    sol = optx.root_find(balance, method, q0, max_steps=solver.max_steps, throw=False)
     q = sol.value
     p, R, b, _, l, T, T_bi = state(q)
     residual = jnp.max(jnp.abs(balance(q, None)))

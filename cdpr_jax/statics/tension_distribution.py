@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from ..core.block_arrow import pivoted_lu, pivoted_lu_solve, pivoted_solve
+
 
 class TensionDistribution(eqx.Module):
     tau: Float[Array, " m"]
@@ -79,11 +81,13 @@ def distribute_tensions(
 
 def _refined_solve(G, rhs, ridge, steps: int):
     """`G x = rhs` by `(G + ridge I)` and `steps` refinement steps: `G`'s own solution to round-off where it
-    is regular, and a consistent one where it is singular (the zero directions take nothing)."""
-    J = G + ridge * jnp.eye(G.shape[0], dtype=G.dtype)
-    x = jnp.linalg.solve(J, rhs)
+    is regular, and a consistent one where it is singular (the zero directions take nothing). One
+    factorisation by partial pivoting, without LAPACK's call (`core.block_arrow.pivoted_lu`: its batched
+    kernels hang the CPU runtime with several host devices)."""
+    F = pivoted_lu(G + ridge * jnp.eye(G.shape[0], dtype=G.dtype))
+    x = pivoted_lu_solve(F, rhs[:, None])[:, 0]
     for _ in range(steps):
-        x = x + jnp.linalg.solve(J, rhs - G @ x)
+        x = x + pivoted_lu_solve(F, (rhs - G @ x)[:, None])[:, 0]
     return x
 
 
@@ -116,7 +120,7 @@ def _dual_newton(W, f, tau_min, tau_max, max_iter, tol):
         free = ((s > tau_min) & (s < tau_max)).astype(W.dtype)
         # Levenberg-style regularisation when fewer than n cables are free (J is then singular)
         J = (W * free) @ W.T + jnp.where(jnp.sum(free) < n, reg, 1e-14 * reg) * eye
-        step = jnp.linalg.solve(J, -res(lam))
+        step = pivoted_solve(J, -res(lam)[:, None])[:, 0]  # partial pivoting, no LAPACK call
         q0 = dual(lam)
 
         def ls_cond(c):
