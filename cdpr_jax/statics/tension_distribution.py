@@ -33,17 +33,22 @@ a pose where the method finds no tensions is flagged `feasible=False` and its `t
   for redundancy 1); other redundancies are a `ValueError`.
 
 The LPs are solved by a dense primal-dual interior-point method (Mehrotra's predictor-corrector, at most
-`max_iter` iterations; each step eliminates the tensions, whose Hessian block is diagonal, and solves the
-`(n + 1) x (n + 1)` rest by `core.elimination.gauss_solve`), then polished onto the optimal vertex: the
-active bounds are read off the converged slacks and multipliers, and the vertex is solved exactly from
-them, which is also the differentiable path (gradients where the optimal vertex is unique). Where the
-interior-point method did not converge (an infeasible pose), the pose is flagged. None of the new methods
-calls a batched LAPACK kernel (`core.elimination`); `MinNorm()` keeps `jnp.linalg.solve`, bit-for-bit
-the earlier results.
+`max_iter` iterations, the problem scaled to unit tensions and unit rows of `W`; each step eliminates the
+tensions, whose Hessian block is diagonal, and solves the `(n + 1) x (n + 1)` rest by
+`core.elimination.gauss_solve`; it stops on convergence, or on a Farkas certificate of infeasibility, often
+within 3-6 iterations), then polished onto the optimal vertex: the active bounds are read off the final
+slacks and multipliers and the vertex is solved exactly from them, which is also the differentiable path
+(gradients where the optimal vertex is unique). The tensions count as feasible where they are in the
+window, balance `f` and are optimal to `GAP_RTOL` against the interior point's dual bound. Apart from
+`MinNorm()`, which keeps `jnp.linalg.solve` (bit-for-bit the results it always gave), no method calls a
+batched LAPACK kernel under `vmap` (`core.elimination`). Each class's `differentiable` says where its
+gradients hold; the methods, their sources and their accuracy against scipy are in
+`docs/statics-model.md`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import ClassVar
 
@@ -61,6 +66,11 @@ methods' round-off; they are then put exactly into the window)."""
 
 
 class TensionDistribution(eqx.Module):
+    """What every distribution returns: the tensions `tau` (m,), N; `feasible` (tensions in the window that
+    balance the wrench, found by the method; where False, `tau` is not a solution and must not be used as
+    one); the `residual` `|W tau - f|`; the `iterations` taken (the method's count: Newton or
+    interior-point iterations, the cables fixed by the improved closed form, the barycentre's vertices)."""
+
     tau: Float[Array, " m"]
     feasible: Bool[Array, ""]
     residual: Float[Array, ""]
@@ -210,8 +220,9 @@ class FarFromBounds(Distribution):
         qp = _min_norm(W, f, tau_min + t, tau_max - t, 50, 1e-10, lapack=False)
         margin = jnp.min(jnp.minimum(qp.tau - tau_min, tau_max - qp.tau))
         use = tied & out.td.feasible & qp.feasible & (margin >= out.t - WINDOW_RTOL * scale)
-        td = _finish(W, f, tau_min, tau_max, qp.tau, qp.feasible, out.td.iterations + qp.iterations)
-        return jax.tree.map(lambda a, b: jnp.where(use, a, b), td, out.td)
+        tau = jnp.where(use, qp.tau, out.td.tau)
+        return _finish(W, f, tau_min, tau_max, tau, out.td.feasible,
+                       out.td.iterations + jnp.where(use, qp.iterations, 0))
 
 
 class ClosedForm(Distribution):
@@ -372,7 +383,7 @@ def distribute_tensions(
         if value is not None:
             if not hasattr(method, name):
                 raise ValueError(f"{type(method).__name__} has no {name}")
-            method = eqx.tree_at(lambda mth, name=name: getattr(mth, name), method, value)
+            method = dataclasses.replace(method, **{name: value})
     return method.solve(W, f, tau_min, tau_max)
 
 
@@ -549,6 +560,11 @@ def _dual_newton(W, f, tau_min, tau_max, max_iter, tol, lapack: bool = True):
 # The LPs: `min c.tau + c_t t` s.t. `W tau = f` and rows `sig_r tau_i + gam_r t <= h_ri` (r = 1..R per cable)
 
 
+GAP_RTOL = 1e-8
+"""An LP's tensions count as optimal where their objective is within this (relative, on the problem scaled
+to unit tensions) of the interior point's dual bound; the interior point itself stops at `tol`."""
+
+
 class _LP(eqx.Module):
     td: TensionDistribution
     t: Float[Array, ""]
@@ -566,34 +582,43 @@ def _solve_lp(W, f, tau_min, tau_max, c, c_t, sig, gam, h, tau0, t0, max_iter, t
     rn = jnp.where(rn > 0, rn, 1.0)
     S = jnp.maximum(jnp.max(jnp.abs(h0)), 1e-300)
     Wn0, fn0 = W0 / rn[:, None], f0 / rn
-    tau_i, t_i, z, s, k, converged = _ipm(
+    tau_i, t_i, y, z, s, k = _ipm(
         Wn0, fn0 / S, c, c_t, sig, gam, h0 / S, sg(tau0) / S, (sg(t0) / S) if has_t else None, max_iter, tol)
     tau_i, t_i = tau_i * S, t_i * S
     active = sg(s < z)
     tau_p, t_p, unknowns = _polish(W / rn[:, None], f / rn, sig, gam, h, tau_i, t_i, active, z, has_t)
     sig_a, gam_a = jnp.asarray(sig)[:, None], jnp.asarray(gam)[:, None]
 
-    def check(tau, t):
-        viol = jnp.max(sig_a * tau + gam_a * t - h0)
-        return c @ tau + c_t * t, viol, jnp.linalg.norm((W0 @ tau - f0) / rn)
-
-    obj_i, _, _ = check(tau_i, t_i)
-    obj_p, viol_p, res_p = check(sg(tau_p), sg(t_p))
     tol_t = WINDOW_RTOL * S
     scale_f = jnp.maximum(jnp.linalg.norm(fn0), 1e-300)
-    use = (jnp.all(jnp.isfinite(tau_p)) & jnp.isfinite(t_p) & (viol_p <= tol_t) & (res_p <= 1e-9 * scale_f)
-           & (obj_p <= obj_i + tol_t * (jnp.sum(jnp.abs(c)) + jnp.abs(c_t))))
+    # optimal within GAP_RTOL: the objective against the interior point's dual bound (weak duality, the
+    # dual residual `r` paid for by any point of the scaled window, |tau_i| <= 1 and |t| <= 1)
+    r = jnp.maximum(jnp.max(jnp.abs(c + Wn0.T @ y + jnp.sum(sig_a * z, axis=0))),
+                    jnp.abs(c_t + jnp.sum(gam_a * z)) if has_t else 0.0)
+    bound = -(fn0 / S) @ y - jnp.sum(h0 / S * z) - (m + 1) * r
+
+    def optimal(tau, t):
+        obj = (c @ tau + c_t * t) / S
+        return obj - bound <= GAP_RTOL * (1.0 + jnp.abs(obj))
+
+    tau_q, t_q = sg(tau_p), sg(t_p)
+    use = (jnp.all(jnp.isfinite(tau_q)) & jnp.isfinite(t_q)
+           & (jnp.max(sig_a * tau_q + gam_a * t_q - h0) <= tol_t)
+           & (jnp.linalg.norm((W0 @ tau_q - f0) / rn) <= 1e-9 * scale_f) & optimal(tau_q, t_q))
     tau = jnp.where(use, tau_p, tau_i)
     t = jnp.where(use, t_p, t_i)
-    td = _finish(W, f, tau_min, tau_max, tau, converged, k)
+    certified = use | optimal(tau_i, t_i)  # else the interior point itself, where it is close enough
+    td = _finish(W, f, tau_min, tau_max, tau, certified, k)
     return _LP(td=td, t=t, unknowns=jnp.where(use, unknowns, 0))
 
 
 def _ipm(Wn, fn, c, c_t, sig, gam, h, tau0, t0, max_iter, tol):
     """Mehrotra's predictor-corrector for the scaled LP (module section above), from `tau0` (and `t0`), unit
     multipliers, and slacks of at least 1e-2. Each Newton system is reduced to `(n + 1) x (n + 1)` (`n`
-    without `t`): the tensions' block `sum_r z_r / s_r` is diagonal. Returns `(tau, t, z, s, iterations,
-    converged)`; converged: residuals and the mean complementarity `s.z / (R m)` below `tol`."""
+    without `t`): the tensions' block `sum_r z_r / s_r` is diagonal. Stops where the residuals and the mean
+    complementarity `mu = s.z / (R m)` are below `tol`, where `mu` is below `1e-4 tol` (the residuals
+    stalled on round-off: an ill-conditioned `W`), on a Farkas certificate of infeasibility, or on a step
+    that is not finite. Returns `(tau, t, y, z, s, iterations)`."""
     has_t = t0 is not None
     n, m = Wn.shape
     R = h.shape[0]
@@ -655,17 +680,23 @@ def _ipm(Wn, fn, c, c_t, sig, gam, h, tau0, t0, max_iter, tol):
         neg = dv < 0
         return jnp.min(jnp.where(neg, -v / jnp.where(neg, dv, -1.0), jnp.inf))
 
-    def converged(x):
-        r_tau, r_t, r_p, r_g = residuals(x)
-        mu = jnp.sum(x[3] * x[4]) / (R * m)
+    def status(x, res):
+        """`(converged, infeasible)`; infeasible: a Farkas certificate, multipliers with `W^T y + G^T z` (the
+        defect) nearly 0 and `f.y + h.z < 0` beyond what any point of the window (scaled tensions
+        `|tau_i| <= 1`, `|t| <= 1`) could make up."""
+        r_tau, r_t, r_p, r_g = res
+        y, z, s = x[2], x[3], x[4]
+        mu = jnp.sum(z * s) / (R * m)
         primal = jnp.maximum(jnp.max(jnp.abs(r_p)), jnp.max(jnp.abs(r_g)))
         dual = jnp.maximum(jnp.max(jnp.abs(r_tau)), jnp.abs(r_t) if has_t else 0.0)
-        return (primal <= tol) & (dual <= tol * (1.0 + cmax)) & (mu <= tol)
+        converged = ((primal <= tol) & (dual <= tol * (1.0 + cmax)) & (mu <= tol)) | (mu <= 1e-4 * tol)
+        defect = jnp.maximum(jnp.max(jnp.abs(r_tau - c)), jnp.abs(r_t - c_t) if has_t else 0.0)
+        cert = fn @ y + jnp.sum(h * z)
+        return converged, cert < -(m + 1) * defect - 1e-9 * (jnp.sum(jnp.abs(y)) + jnp.sum(z))
 
     def body(carry):
-        x, k = carry
+        x, res, k, _ = carry
         tau, t, y, z, s = x
-        res = residuals(x)
         sysm = system(x)
         mu = jnp.sum(s * z) / (R * m)
         _, _, _, dz_a, ds_a = direction(x, sysm, res, -s * z)
@@ -675,26 +706,18 @@ def _ipm(Wn, fn, c, c_t, sig, gam, h, tau0, t0, max_iter, tol):
         dtau, dt, dy, dz, ds = direction(x, sysm, res, sigma * mu - s * z - ds_a * dz_a)
         ap, ad = jnp.minimum(1.0, 0.99 * longest(s, ds)), jnp.minimum(1.0, 0.99 * longest(z, dz))
         new = (tau + ap * dtau, t + ap * dt if has_t else t, y + ad * dy, z + ad * dz, s + ap * ds)
-        finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(v)) for v in new]))
+        new_res = residuals(new)
+        finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(v)) for v in (*new, *new_res)]))
         # a step that is not finite (round-off far past the tolerance) stops the loop on the last iterate
-        x = jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, x)
-        return x, jnp.where(finite, k + 1, max_iter)
+        x, res = jax.tree.map(lambda a, b: jnp.where(finite, a, b), (new, new_res), (x, res))
+        converged, infeasible = status(x, res)
+        return x, res, k + 1, finite & ~converged & ~infeasible
 
-    def infeasible(x):
-        """A Farkas certificate: multipliers with `W^T y + G^T z` (the defect) nearly 0 and `f.y + h.z < 0`
-        beyond what any point of the window (scaled tensions `|tau_i| <= 1`, `|t| <= 1`) could make up."""
-        r_tau, r_t, _, _ = residuals(x)
-        y, z = x[2], x[3]
-        defect = jnp.maximum(jnp.max(jnp.abs(r_tau - c)), jnp.abs(r_t - c_t) if has_t else 0.0)
-        cert = fn @ y + jnp.sum(h * z)
-        return cert < -(m + 1) * defect - 1e-9 * (jnp.sum(jnp.abs(y)) + jnp.sum(z))
-
-    def cond(carry):
-        x, k = carry
-        return ~converged(x) & ~infeasible(x) & (k < max_iter)
-
-    x, k = jax.lax.while_loop(cond, body, ((tau0, t0, y0, z0, s0), 0))
-    return x[0], x[1], x[3], x[4], k, converged(x)
+    x0 = (tau0, t0, y0, z0, s0)
+    res0 = residuals(x0)
+    go0 = ~jnp.any(jnp.array(status(x0, res0)))
+    x, res, k, _ = jax.lax.while_loop(lambda c: c[3] & (c[2] < max_iter), body, (x0, res0, 0, go0))
+    return x[0], x[1], x[2], x[3], x[4], k
 
 
 def _polish(W, f, sig, gam, h, tau_i, t_i, active, z, has_t):
