@@ -41,7 +41,11 @@ _EXPORTS = {
         "DirectGeometry", "InverseGeometry", "direct_geometry", "elastic_start", "inverse_geometry",
     ),
     "core.status": ("Status",),
-    "statics.tension_distribution": ("distribute_tensions",),
+    "statics.tension_distribution": (
+        "DISTRIBUTIONS", "Barycentre", "ClosedForm", "Distribution", "FarFromBounds", "ImprovedClosedForm",
+        "MinInfNorm", "MinNorm", "MinOneNorm", "TensionDistribution", "distribute_tensions",
+        "get_distribution",
+    ),
     "model.trajectory": ("ConstantOrientation", "Helix", "SampledPath", "Stationary", "Trapezoid",
                          "UserTrajectory"),
     "statics.straight": ("StraightEquilibrium", "straight_equilibrium"),
