@@ -317,3 +317,11 @@ def test_gradients_match_finite_differences(method):
     err = np.max(np.abs(jv - fd[idx]), axis=1) / np.max(np.abs(fd[idx]), axis=1)
     print(f"\n{method}: relative error of the derivatives on {idx.size} poses: max {err.max():.1e}")
     assert np.all(err <= 1e-6)
+
+
+def test_no_lapack_call_under_vmap_but_the_default():
+    """The methods call no LAPACK kernel under `vmap` (`core.elimination`; a batched LAPACK kernel is what
+    the XLA-CPU deadlock with several host devices involves); the default keeps its `jnp.linalg.solve`."""
+    for name, method in td.DISTRIBUTIONS.items():
+        text = _program(method).lower(*poses("rb8")).as_text()  # the programs the other tests run
+        assert ("custom_call" in text) == (name == "min-2-norm"), name

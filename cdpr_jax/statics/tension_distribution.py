@@ -34,16 +34,16 @@ a pose where the method finds no tensions is flagged `feasible=False` and its `t
 
 The LPs are solved by a dense primal-dual interior-point method (Mehrotra's predictor-corrector, at most
 `max_iter` iterations, the problem scaled to unit tensions and unit rows of `W`; each step eliminates the
-tensions, whose Hessian block is diagonal, and solves the `(n + 1) x (n + 1)` rest by
-`core.elimination.gauss_solve`; it stops on convergence, or on a Farkas certificate of infeasibility, often
-within 3-6 iterations), then polished onto the optimal vertex: the active bounds are read off the final
-slacks and multipliers and the vertex is solved exactly from them, which is also the differentiable path
-(gradients where the optimal vertex is unique). The tensions count as feasible where they are in the
-window, balance `f` and are optimal to `GAP_RTOL` against the interior point's dual bound. Apart from
-`MinNorm()`, which keeps `jnp.linalg.solve` (bit-for-bit the results it always gave), no method calls a
-batched LAPACK kernel under `vmap` (`core.elimination`). Each class's `differentiable` says where its
-gradients hold; the methods, their sources and their accuracy against scipy are in
-`docs/statics-model.md`.
+tensions, whose Hessian block is diagonal, and solves the quasi-definite `(n + 1) x (n + 1)` rest by
+`core.elimination.solve_symmetric`; it stops on convergence, or on a Farkas certificate of
+infeasibility, often within 3-6 iterations), then polished onto the optimal vertex: the active bounds
+are read off the final slacks and multipliers and the vertex is solved exactly from them, which is also
+the differentiable path (gradients where the optimal vertex is unique). The tensions count as feasible
+where they are in the window, balance `f` and are optimal to `GAP_RTOL` against the interior point's
+dual bound. Apart from `MinNorm()`, which keeps `jnp.linalg.solve` (bit-for-bit the results it always
+gave), no method calls a batched LAPACK kernel under `vmap` (`core.elimination`). Each class's
+`differentiable` says where its gradients hold; the methods, their sources and their accuracy against
+scipy are in `docs/statics-model.md`.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from ..core.elimination import gauss_solve, refined_solve
+from ..core.elimination import refined_solve, solve_symmetric
 
 WINDOW_RTOL = 1e-9
 """Tensions count as inside the window within this fraction of its scale `max |tau_min|, |tau_max|` (the
@@ -325,7 +325,8 @@ DISTRIBUTIONS: dict[str, Distribution] = {
 }
 """The distributions by name (the command line's future `--distribution NAME`): one instance each, with its
 default settings. `"weighted-2-norm"` is `MinNorm(weights="window", reference="middle")`: `min sum_i ((tau_i
-- tau_m,i) / (tau_max,i - tau_min,i))^2`, the closed form's objective kept in the window."""
+- tau_m,i) / (tau_max,i - tau_min,i))^2`, each cable's distance to its window's middle `tau_m` in units of
+its window (with equal windows the closed form's objective, kept in the window)."""
 
 
 def get_distribution(method: Distribution | str) -> Distribution:
@@ -494,7 +495,7 @@ def _min_norm(W, f, tau_min, tau_max, max_iter, tol, lapack) -> TensionDistribut
 
 
 def _solve(J, b, lapack: bool):
-    return jnp.linalg.solve(J, b) if lapack else gauss_solve(J, b)
+    return jnp.linalg.solve(J, b) if lapack else solve_symmetric(J, b)
 
 
 def _refined_solve(G, rhs, ridge, steps: int, lapack: bool = True):
@@ -646,11 +647,18 @@ def _ipm(Wn, fn, c, c_t, sig, gam, h, tau0, t0, max_iter, tol):
         if has_t:
             e = jnp.sum(sig_a * gam_a * D, axis=0)
             w = Wn @ (e / d)
-            K = jnp.concatenate([jnp.concatenate([(e @ (e / d) - jnp.sum(gam_a**2 * D))[None], w])[None, :],
-                                 jnp.concatenate([w[:, None], Kyy], axis=1)])
+            # e.(e / d) - sum gam^2 D without cancellation: per cable, minus (Lagrange's identity)
+            # sum over pairs of rows D_r D_r' (sig_r gam_r - sig_r' gam_r')^2 / d
+            sg_ = [sig[r] * gam[r] for r in range(R)]
+            pairs = [(a, b) for a in range(R) for b in range(a + 1, R) if sg_[a] != sg_[b]]
+            kappa = -sum(jnp.sum(D[a] * D[b] / d) * (sg_[a] - sg_[b]) ** 2 for a, b in pairs)
+            # the SPD block first, t last: no pivoting, and the last pivot kappa - w.Kyy^-1 w < 0 has no
+            # cancellation
+            K = jnp.concatenate([jnp.concatenate([Kyy, w[:, None]], axis=1),
+                                 jnp.concatenate([w, kappa[None]])[None, :]])
         else:
             e, K = None, Kyy
-        return D, d, e, K, gauss_solve(K, jnp.eye(K.shape[0], dtype=K.dtype))
+        return D, d, e, K, solve_symmetric(K, jnp.eye(K.shape[0], dtype=K.dtype))
 
     def direction(x, sysm, res, r_c):
         z, s = x[3], x[4]
@@ -661,13 +669,13 @@ def _ipm(Wn, fn, c, c_t, sig, gam, h, tau0, t0, max_iter, tol):
         u = b_tau / d
         if has_t:
             b_t = -r_t - jnp.sum(gam_a * q)
-            rhs = jnp.concatenate([(e @ u - b_t)[None], Wn @ u + r_p])
+            rhs = jnp.concatenate([Wn @ u + r_p, (e @ u - b_t)[None]])
         else:
             rhs = Wn @ u + r_p
         sol = Kinv @ rhs
         sol = sol + Kinv @ (rhs - K @ sol)  # a refinement step: the inverse of an ill-conditioned K
         if has_t:
-            dt, dy = sol[0], sol[1:]
+            dy, dt = sol[:n], sol[n]
             dtau = u - (Wn.T @ dy) / d - (e / d) * dt
         else:
             dt, dy = jnp.zeros((), Wn.dtype), sol
