@@ -52,6 +52,7 @@ from jaxtyping import Array, Float, Int
 from ..accuracy.search import DEFAULT as SEARCH
 from ..accuracy.search import SearchSettings, worst_case_batch
 from ..batch import compensate_batch, direct_batch_counted, inverse_batch
+from ..core.elimination import gauss_solve
 from ..core.solvers import MAPS, Retry
 from ..core.status import Status, failed, first_failed
 from ..engine import SMALL, map_rows, put_rows, take_rows
@@ -437,34 +438,6 @@ def _level_basis(robot: Robot, inv):
     R = jnp.asarray(np.random.default_rng(0).standard_normal((m, m - k)))
     N = R - W.T @ gauss_solve(W @ W.T, W @ R)
     return N / jnp.linalg.norm(N, axis=0, keepdims=True)
-
-
-def gauss_solve(A: Float[Array, "n n"], B: Float[Array, "n ..."]) -> Float[Array, "n ..."]:
-    """`A^-1 B` by Gaussian elimination with partial pivoting in a `lax.fori_loop` (no LAPACK call:
-    jaxlib 0.10's batched LAPACK kernels (`ParallelBatchMap`) deadlock the XLA CPU runtime when every
-    worker of its thread pool sits in one, see `core.block_arrow.pivoted_solve`). Rolled, for the design
-    terms' dense `(7 m + k)`-square systems; `pivoted_solve` writes small ones out."""
-    n = A.shape[0]
-    vector = B.ndim == 1
-    M = jnp.concatenate([A, B[:, None] if vector else B], axis=1)
-    rows = jnp.arange(n)
-
-    def eliminate(k, M):
-        piv = jnp.argmax(jnp.where(rows >= k, jnp.abs(M[:, k]), -1.0))
-        rk, rp = M[k], M[piv]
-        M = M.at[k].set(rp).at[piv].set(rk)
-        f = jnp.where(rows > k, M[:, k] / M[k, k], 0.0)
-        return M - f[:, None] * M[k][None, :]
-
-    M = jax.lax.fori_loop(0, n, eliminate, M)
-    U, Y = M[:, :n], M[:, n:]
-
-    def substitute(i, X):
-        k = n - 1 - i
-        return X.at[k].set((Y[k] - U[k] @ X) / U[k, k])
-
-    X = jax.lax.fori_loop(0, n, substitute, jnp.zeros_like(Y))
-    return X[:, 0] if vector else X
 
 
 def _from_root(equations, robot: Robot, y0):
