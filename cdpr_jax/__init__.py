@@ -44,7 +44,7 @@ _EXPORTS = {
     "statics.tension_distribution": (
         "DISTRIBUTIONS", "Barycentre", "ClosedForm", "Distribution", "FarFromBounds", "ImprovedClosedForm",
         "MinInfNorm", "MinNorm", "MinOneNorm", "TensionDistribution", "distribute_tensions",
-        "get_distribution",
+        "get_distribution", "robot_distribution",
     ),
     "model.trajectory": ("ConstantOrientation", "Helix", "SampledPath", "Stationary", "Trapezoid",
                          "UserTrajectory"),

@@ -44,7 +44,7 @@ from ..engine.rows import batch_mesh, pad_rows
 from ..model.kinematics import cable_lengths, cable_vectors, wrench_matrix
 from ..model.robot import Robot, check_positive, concrete, inertia_problem, traced
 from ..model.trajectory import Trajectory
-from ..statics.tension_distribution import distribute_tensions
+from ..statics.tension_distribution import distribute_tensions, robot_distribution
 from .modal import axial_stiffness, natural_modes
 
 
@@ -64,13 +64,14 @@ def balancing_tensions(
     statics): `W T = m (a - g)` (dyn. Eq. 5 solved for the tensions), and whether they lie in the window.
 
     Three cables: the unique solution (the physics, whatever the window says); more cables: the
-    minimum-norm tensions in the window (`tension_distribution`), `feasible=False` where there are none."""
+    robot's distribution in the window (`Robot.distribution`, default the minimum norm), `feasible=False`
+    where there are none."""
     W = wrench_matrix(robot, p)
     f = robot.mass * ((jnp.zeros(3) if a is None else a) - robot.gravity)
     if robot.n_cables == 3:
         T = jnp.linalg.solve(W, f)
         return T, jnp.all((T >= robot.tension_min) & (T <= robot.tension_max))
-    td = distribute_tensions(W, f, robot.tension_min, robot.tension_max)
+    td = distribute_tensions(W, f, robot.tension_min, robot.tension_max, robot_distribution(robot))
     return td.tau, td.feasible
 
 

@@ -39,7 +39,7 @@ from ..model.pose import angle_between, attachment_points, exp_rotation, log_rot
 from ..model.robot import Robot
 from ..model.trajectory import Trajectory
 from ..statics.equilibrium import structure_matrix
-from ..statics.tension_distribution import distribute_tensions
+from ..statics.tension_distribution import distribute_tensions, robot_distribution
 from .modal import Modes, generalized_modes
 
 
@@ -53,14 +53,14 @@ class RigidEquilibrium(eqx.Module):
 
 
 def rigid_equilibrium(robot: Robot, pose: Float[Array, "6"]) -> RigidEquilibrium:
-    """Tensions of straight rigid cables that hold the platform still at `pose` (`W T = f`, the minimum-norm
-    distribution in the window, `tension_distribution`) and the chords `l0`."""
+    """Tensions of straight rigid cables that hold the platform still at `pose` (`W T = f`, the robot's
+    distribution in the window, `Robot.distribution`, `tension_distribution`) and the chords `l0`."""
     p, R = split_pose(pose)
     b = attachment_points(p, R, robot.attachments)
     d = robot.exits - b
     l = jnp.linalg.norm(d, axis=-1)
     W, f = structure_matrix(robot, d / l[:, None], p, b, R)
-    td = distribute_tensions(W, f, robot.tension_min, robot.tension_max)
+    td = distribute_tensions(W, f, robot.tension_min, robot.tension_max, robot_distribution(robot))
     return RigidEquilibrium(pose=pose, T0=td.tau, l0=l, feasible=td.feasible)
 
 

@@ -26,6 +26,11 @@ from jaxtyping import Array, Float
 AREA_KINDS = ("metallic", "apparent")
 PULLEY_KINDS = ("point", "universal")
 DEAD_LENGTH_MODELS = ("elastic", "rigid", "none")
+DISTRIBUTION_NAMES = ("min-2-norm", "weighted-2-norm", "min-1-norm", "min-inf-norm", "closed-form",
+                      "improved-closed-form", "barycentre", "far-from-bounds")
+"""The names of the tension distributions (`cdpr_jax.statics.tension_distribution.DISTRIBUTIONS`, of the
+statics wing, which the model does not import; a test checks that they agree); the first is the default."""
+DEFAULT_DISTRIBUTION = DISTRIBUTION_NAMES[0]
 COINCIDENT_TOL_M = 1e-9
 """Two exits closer than this (m) are coincident."""
 
@@ -108,6 +113,26 @@ def check_positive(name: str, x) -> None:
 def _check_choice(name: str, value, options) -> None:
     if value not in options:
         raise ValueError(f"{name}: must be one of {', '.join(map(repr, options))}, got {value!r}")
+
+
+def check_distribution(d) -> None:
+    """`Robot.distribution`: None, a name of `DISTRIBUTION_NAMES`, or a distribution object (an
+    `equinox.Module` with a `solve` method, such as `cdpr_jax.statics.tension_distribution.MinNorm(...)`:
+    hashable, with a deterministic `repr`, as a static field must be); else `ValueError`. Which object is
+    what `statics.tension_distribution.robot_distribution` checks where it is used."""
+    if d is None or (isinstance(d, str) and d in DISTRIBUTION_NAMES):
+        return
+    if isinstance(d, str):
+        raise ValueError(f"unknown tension distribution {d!r}; one of {', '.join(DISTRIBUTION_NAMES)}")
+    if not (isinstance(d, eqx.Module) and callable(getattr(d, "solve", None))):
+        raise ValueError(
+            "Robot.distribution: expected None, a name of the tension distributions "
+            f"({', '.join(DISTRIBUTION_NAMES)}) or a `Distribution` object, got {d!r}")
+
+
+def _as_distribution(d):
+    """The default's name as None: one setting, one tree structure (the same programs and map digests)."""
+    return None if isinstance(d, str) and d == DEFAULT_DISTRIBUTION else d
 
 
 def _check_shape(name: str, x, shape: tuple) -> None:
@@ -204,10 +229,17 @@ class Robot(eqx.Module):
     inertia: Float[Array, "3 3"] | None = eqx.field(default=None, converter=_optional_float)
     """The inertia tensor about the centre of mass, in platform axes (kg m^2; symmetric positive definite;
     None where only statics are asked for)."""
+    distribution: object = eqx.field(static=True, default=None, converter=_as_distribution)
+    """The tension distribution of every model that distributes the tensions over redundant cables (the
+    inverse model, the initial equilibria of the dynamics): None, the default minimum 2-norm
+    (`"min-2-norm"`), a name of `DISTRIBUTION_NAMES`, or a `statics.tension_distribution.Distribution`
+    object. A static field: it is in the robot's tree structure, so the map digests and the compiled
+    programs' keys tell distributions apart. Set it with `with_distribution`."""
 
     def __check_init__(self):
         _check_choice("Robot.area_kind", self.area_kind, AREA_KINDS)
         _check_choice("Robot.dead_length", self.dead_length, DEAD_LENGTH_MODELS)
+        check_distribution(self.distribution)
         _check_pulley(self.pulley)
         exits = concrete(self.exits)
         if exits is None:
@@ -317,6 +349,20 @@ class Robot(eqx.Module):
             raise ValueError(f"E: expected a scalar or one modulus per cable {self.E.shape}, got {a.shape}")
         E = jnp.broadcast_to(jnp.asarray(E, dtype=float), self.E.shape)
         return eqx.tree_at(lambda r: r.E, self, E)
+
+    @property
+    def distribution_name(self) -> str:
+        """The tension distribution in words, as the JSON outputs record it: its name (`"min-2-norm"` for
+        None), or the object's `repr`."""
+        d = self.distribution
+        return DEFAULT_DISTRIBUTION if d is None else d if isinstance(d, str) else repr(d)
+
+    def with_distribution(self, d) -> Robot:
+        """The same robot with the tension distribution `d`: a name of `DISTRIBUTION_NAMES` (an unknown
+        one is a `ValueError` listing them), a `Distribution` object, or None (the default). The default's
+        name `"min-2-norm"` is stored as None: the same setting, the same programs and map digests."""
+        check_distribution(d)
+        return dataclasses.replace(self, distribution=d)
 
     def with_damping(self, c) -> Robot:
         """The same robot with Kelvin-Voigt damping coefficient `c` in Pa.s (dyn. Eq. 9-12)."""

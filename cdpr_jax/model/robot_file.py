@@ -24,7 +24,15 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from .robot import AREA_KINDS, DEAD_LENGTH_MODELS, PULLEY_KINDS, Pulley, Robot, inertia_problem
+from .robot import (
+    AREA_KINDS,
+    DEAD_LENGTH_MODELS,
+    DISTRIBUTION_NAMES,
+    PULLEY_KINDS,
+    Pulley,
+    Robot,
+    inertia_problem,
+)
 
 __all__ = [
     "Field",
@@ -88,6 +96,7 @@ _KEYS = {
         "tension_min_n",
         "tension_max_n",
         "damping_pa_s",
+        "tension_distribution",
     ),
     "pulley": ("kind", "radius_m", "lever_arm_m", "weight_n", "cog_m", "alpha_max_deg"),
     "winch": ("dead_length", "exits_m"),
@@ -281,6 +290,7 @@ _CABLE = {
     "area_kind": Field("area_kind", options=AREA_KINDS),
     "linear_mass": Field("linear_mass_kg_m", ("m",), "nonneg", 0.0),
     "damping": Field("damping_pa_s", ("m",), "nonneg", 0.0),
+    "distribution": Field("tension_distribution", default=None, options=DISTRIBUTION_NAMES),
 }
 _TENSION = {
     "breaking_load": Field("breaking_load_n", ("m",), "pos"),
@@ -526,9 +536,10 @@ def validate_sections(sections: dict[str, dict], origin: str = "<dict>") -> dict
 
 
 def _arrays(fields: dict) -> dict:
-    """Every number (or nested list of numbers) as a float64 array; strings (static fields) unchanged."""
+    """Every number (or nested list of numbers) as a float64 array; strings and None (static fields)
+    unchanged."""
     # `device_put` of a numpy array: `jnp.asarray` of a list compiles a conversion per shape
-    return {k: x if isinstance(x, str) else jax.device_put(np.asarray(x, dtype=np.float64))
+    return {k: x if x is None or isinstance(x, str) else jax.device_put(np.asarray(x, dtype=np.float64))
             for k, x in fields.items()}
 
 
@@ -658,6 +669,10 @@ def robot_dict(
             if name == "area_kind":
                 out[f.key] = robot.area_kind
                 continue
+            if name == "distribution":
+                if robot.distribution is not None:
+                    out[f.key] = _distribution_key(robot)
+                continue
             v = _plain(values[name])
             out[f.key] = _per_cable(v) if f.shape == ("m",) else v
         return out
@@ -697,6 +712,16 @@ def robot_dict(
         trajectories[kind] = t
     if trajectories:
         d["trajectory"] = trajectories
+    return d
+
+
+def _distribution_key(robot: Robot) -> str:
+    """`cable.tension_distribution` of `robot` (set, not the default): its name; a distribution object has
+    none (`ValueError`)."""
+    d = robot.distribution
+    if not isinstance(d, str):
+        raise ValueError(f"Robot.distribution: {d!r} has no robot-file form (cable.tension_distribution "
+                         f"takes a name: {', '.join(DISTRIBUTION_NAMES)})")
     return d
 
 

@@ -42,7 +42,7 @@ from ..model.kinematics import forward_kinematics
 from ..model.pose import attachment_points, exp_rotation, left_jacobian, log_rotation, skew, split_pose
 from ..model.robot import Robot, concrete, traced
 from . import jacobian as statics_jacobian
-from .tension_distribution import distribute_tensions
+from .tension_distribution import distribute_tensions, robot_distribution
 
 _EZ = jnp.array([0.0, 0.0, 1.0])
 
@@ -207,7 +207,7 @@ def structure_matrix(
 def _distribution(robot: Robot, g, p, b, R):
     u = -jax.vmap(pl.to_base)(g["t_D"], g["e_rho"])  # unit pull on b_i per unit tension
     W, f = structure_matrix(robot, u, p, b, R)
-    return distribute_tensions(W, f, robot.tension_min, robot.tension_max)
+    return distribute_tensions(W, f, robot.tension_min, robot.tension_max, robot_distribution(robot))
 
 
 def _sheave_load_plane(g, tau, robot: Robot):
@@ -222,7 +222,8 @@ def inverse_geometry(
     robot: Robot, p: ArrayLike, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 16
 ) -> InverseGeometry:
     """Inverse geometric model at the platform pose `p` (acc. Sec. 2.1): straight cables, the tensions of
-    the minimum-norm distribution, the pulley elevations `beta` by fixed-point iteration.
+    the robot's tension distribution (`Robot.distribution`; the default: the minimum 2-norm, acc. Eq. 10),
+    the pulley elevations `beta` by fixed-point iteration.
 
     The fixed point in `beta` contracts by ~`|h| / l` per sweep: 6-8 sweeps reach `rtol`; `max_steps` is
     small so that a degenerate pose (cables horizontal) does not hold a vmapped batch for long. Point
@@ -230,7 +231,7 @@ def inverse_geometry(
 
     Parameters:
 
-    - `robot`: the `Robot` (its exits, pulleys, dead-length model, tension window).
+    - `robot`: the `Robot` (its exits, pulleys, dead-length model, tension window and distribution).
     - `p`: the platform position (3,), m, in the base frame; for a rigid-body platform
       (`robot.rigid_body`) the pose `(x, y, z, roll, pitch, yaw)` (6,): the platform frame's origin (m)
       and its orientation (degrees, `cdpr_jax.model.pose`).

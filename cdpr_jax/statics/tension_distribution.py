@@ -324,7 +324,8 @@ DISTRIBUTIONS: dict[str, Distribution] = {
     "barycentre": Barycentre(),
     "far-from-bounds": FarFromBounds(),
 }
-"""The distributions by name (the command line's future `--distribution NAME`): one instance each, with its
+"""The distributions by name (the command line's `--distribution NAME`, a robot file's
+`cable.tension_distribution`, `Robot.with_distribution(name)`): one instance each, with its
 default settings. `"weighted-2-norm"` is `MinNorm(weights="window", reference="middle")`: `min sum_i ((tau_i
 - tau_m,i) / (tau_max,i - tau_min,i))^2`, each cable's distance to its window's middle `tau_m` in units of
 its window (with equal windows the closed form's objective, kept in the window)."""
@@ -347,6 +348,21 @@ def get_distribution(method: Distribution | str) -> Distribution:
     except (KeyError, TypeError):
         names = ", ".join(DISTRIBUTIONS)
         raise ValueError(f"unknown tension distribution {method!r}; one of {names}") from None
+
+
+def robot_distribution(robot) -> Distribution:
+    """The distribution a robot's models use: its `Robot.distribution` (a name of `DISTRIBUTIONS` or a
+    `Distribution`, validated here: anything else is a `ValueError`), `MinNorm()` where it is None.
+
+    Parameters:
+
+    - `robot`: the `Robot` (`Robot.with_distribution` sets its distribution).
+
+    Returns:
+
+    - `Distribution`: the method object (the default `MIN_NORM` itself for None)."""
+    d = robot.distribution
+    return MIN_NORM if d is None else get_distribution(d)
 
 
 # one compiled program for a concrete call (`jax.jit`), not one per operation
