@@ -20,6 +20,7 @@ from .. import __version__
 from .options import (  # noqa: F401 (re-exported: the parser's constants)
     DEFAULT_OUT,
     DESCRIPTION,
+    DISTRIBUTION_NAMES,
     EPILOG,
     FIGURE_FORMATS,
     LAW_NAMES,

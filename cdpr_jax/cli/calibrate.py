@@ -205,7 +205,8 @@ def _suggest(robot, params, args) -> dict:
 
 
 def _report(robot, cal, n: int) -> dict:
-    rep = {"robot": robot.name, "dead_length": robot.dead_length, "params": list(cal.names),
+    rep = {"robot": robot.name, "dead_length": robot.dead_length, "distribution": robot.distribution_name,
+           "params": list(cal.names),
            "n_measurements": n}
     for k, unit in _JSON_UNITS.items():
         if k in cal.names:

@@ -70,7 +70,7 @@ def parse_pose(robot: Robot, text: str, name: str = "--at") -> list[float]:
 
 
 def robot_from_args(args) -> tuple[RobotSpec, Robot, np.ndarray | None]:
-    """The robot with the `--dead-length` override and the `--E` moduli (validated)."""
+    """The robot with the `--dead-length` and `--distribution` overrides and the `--E` moduli (validated)."""
     from ..model.robot_file import load_robot
 
     spec = load_robot(args.robot)
@@ -83,6 +83,7 @@ def robot_from_args(args) -> tuple[RobotSpec, Robot, np.ndarray | None]:
                     "(winch.exits_m) to make a dead segment from"
                 )
         robot = dataclasses.replace(robot, dead_length=args.dead_length)
+    robot = with_distribution_arg(robot, args)
     E = None
     if args.E is not None:
         vals = parse_floats(args.E, "--E", (1, robot.n_cables))
@@ -90,6 +91,12 @@ def robot_from_args(args) -> tuple[RobotSpec, Robot, np.ndarray | None]:
             raise ValueError(f"--E: moduli must be > 0 Pa, got {args.E}")
         E = np.broadcast_to(np.asarray(vals, dtype=float), (robot.n_cables,)).copy()
     return spec, robot, E
+
+
+def with_distribution_arg(robot: Robot, args) -> Robot:
+    """`robot` with `--distribution` where it is given (else the robot file's distribution)."""
+    name = getattr(args, "distribution", None)
+    return robot if name is None else robot.with_distribution(name)
 
 
 def inside(robot: Robot, p) -> bool:

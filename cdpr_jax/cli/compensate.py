@@ -58,6 +58,7 @@ def handle(args) -> int:
     rep = {
         "robot": robot.name,
         "dead_length": robot.dead_length,
+        "distribution": robot.distribution_name,
         "p_d_m": p_d.tolist(),
         "E_min_pa": np.asarray(box.lo["E"]).tolist(),
         "E_max_pa": np.asarray(box.hi["E"]).tolist(),

@@ -147,6 +147,7 @@ def handle(args) -> int:
     rep = {
         "robot": robot.name,
         "dead_length": robot.dead_length,
+        "distribution": robot.distribution_name,
         "vary": list(space.names),
         "units": {k: design.PARAMETERS[k].unit for k in space.names},
         "objective": args.objective if args.objective == "max" else f"pnorm (p = {args.p:g})",

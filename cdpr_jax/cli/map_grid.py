@@ -288,6 +288,7 @@ def handle(args) -> int:
         summary = {
             "robot": robot.name,
             "dead_length": robot.dead_length,
+            "distribution": robot.distribution_name,
             "grid": list(shape),
             "bounds_m": bounds.tolist(),
             **summarise_map(res),
@@ -358,7 +359,8 @@ def _orientation_workspace(args, robot: Robot, pts, shape, bounds, out: Path, ke
         res = orientation_workspace(robot, pts, half, n=args.orientation_n, out_dir=out,
                                     key={**key, "orientation_box": half}, chunk=args.chunk,
                                     progress=not args.no_progress and args.verbosity >= 0)
-        summary = {"robot": robot.name, "grid": list(shape), "bounds_m": bounds.tolist(),
+        summary = {"robot": robot.name, "distribution": robot.distribution_name, "grid": list(shape),
+                   "bounds_m": bounds.tolist(),
                    "orientation_box_deg": half, **summarise_orientation(res, cell),
                    "volume_unit": "m^2" if args.plane is not None else "m^3"}
         write_atomic(out / "map.npz", lambda f: np.savez(f, shape=np.asarray(shape), bounds=bounds, **res))

@@ -12,6 +12,11 @@ LAW_NAMES = ("linear-frozen", "linear-current", "log", "log-damped")
 """Names of the tension laws (`cdpr_jax.cable.tension.LAWS`, which imports JAX), for the help text only;
 `--law` is validated against `LAWS` itself when `simulate` runs (a test checks the two agree)."""
 
+DISTRIBUTION_NAMES = ("min-2-norm", "weighted-2-norm", "min-1-norm", "min-inf-norm", "closed-form",
+                      "improved-closed-form", "barycentre", "far-from-bounds")
+"""`--distribution` choices: the tension distributions (`cdpr_jax.statics.tension_distribution.DISTRIBUTIONS`,
+which imports JAX; a test checks that they agree)."""
+
 DESCRIPTION = ("cdpr-jax: cable-driven parallel robots with sagging, elastic cables on JAX (the dynamics "
                "and accuracy papers' models, worst cases over modulus boxes, maps, compensation, "
                "calibration and design).")
@@ -146,6 +151,19 @@ def figure_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dpi", type=int, default=150, help="figure resolution (dots per inch)")
 
 
+def distribution_arg(p: argparse.ArgumentParser) -> None:
+    """`--distribution NAME`: the tension distribution of the inverse model (and of the dynamics' initial
+    equilibria), on every command that uses it (`statics_args` and the commands without it)."""
+    p.add_argument(
+        "--distribution",
+        choices=DISTRIBUTION_NAMES,
+        default=None,
+        metavar="NAME",
+        help="tension distribution over redundant cables: " + ", ".join(DISTRIBUTION_NAMES) + " (see "
+        "docs/statics-model.md) (default: the robot file's cable.tension_distribution, else min-2-norm)",
+    )
+
+
 def statics_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")
     p.add_argument(
@@ -160,3 +178,4 @@ def statics_args(p: argparse.ArgumentParser) -> None:
         default=None,
         help="override the robot file's dead-length model (default: the robot file's)",
     )
+    distribution_arg(p)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .common import figure_options, finish_dynamics, out_dir, use_agg
-from .options import DEFAULT_OUT, figure_args
+from .options import DEFAULT_OUT, distribution_arg, figure_args
 
 HELP = "the built-in default study (writes figures and summary.json)"
 """The one-line help of `cdpr-jax run` (also its description)."""
@@ -36,6 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "rigid (it does not stretch: Delta p_n and Delta p_max within ~10 %% of Table 1) or both (each "
         "with its figures in OUT/elastic/ and OUT/rigid/, side by side in OUT/report.md and summary.json)",
     )
+    distribution_arg(p)
     figure_args(p)
 
 
@@ -46,7 +47,7 @@ def handle(args) -> int:
         out = out_dir(args, "run")
         from ..studies.accuracy import default_study
 
-        s = default_study(out, dead_length=args.dead_length, options=options)
+        s = default_study(out, dead_length=args.dead_length, options=options, distribution=args.distribution)
         print((out / "report.md").read_text())
         readings = s["dead_lengths"]
         print(
@@ -61,4 +62,5 @@ def handle(args) -> int:
     from ..studies.dynamics import default_study
 
     out = out_dir(args, "run-dynamics")
-    return finish_dynamics(default_study(out, options=options), out, strict=args.strict)
+    summary = default_study(out, options=options, distribution=args.distribution)
+    return finish_dynamics(summary, out, strict=args.strict)

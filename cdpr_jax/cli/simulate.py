@@ -15,10 +15,11 @@ warning (the dynamics model has straight cables: that model's checks are the pat
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
-from .common import figure_options, finish_dynamics, out_dir, use_agg
-from .options import DEFAULT_OUT, LAW_NAMES, figure_args
+from .common import figure_options, finish_dynamics, out_dir, use_agg, with_distribution_arg
+from .options import DEFAULT_OUT, LAW_NAMES, distribution_arg, figure_args
 
 HELP = "simulate tension laws on a robot along a trajectory"
 """The one-line help of `cdpr-jax simulate` (also its description)."""
@@ -27,6 +28,7 @@ HELP = "simulate tension laws on a robot along a trajectory"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of `cdpr-jax simulate` (no JAX: `--help` does not import it)."""
     p.add_argument("--robot", required=True, help="preset name or path to a robot TOML file")
+    distribution_arg(p)
     g = p.add_mutually_exclusive_group()
     g.add_argument(
         "--trajectory",
@@ -106,6 +108,7 @@ def handle(args) -> int:
 
     out = out_dir(args, "simulate")
     spec = load_robot(args.robot)
+    spec = dataclasses.replace(spec, robot=with_distribution_arg(spec.robot, args))
     if spec.robot.rigid_body:
         return _rigid(args, spec, out, options)
     compensate = getattr(args, "compensate", None)

@@ -96,6 +96,7 @@ def statics_report(robot: Robot, p_ini, E=None) -> dict:
     return {
         "robot": robot.name,
         "dead_length": robot.dead_length,
+        "distribution": robot.distribution_name,
         "pulley": robot.pulley.kind,
         "E_pa": np.asarray(robot.E if E is None else E).tolist(),
         "p_ini_m": list(map(float, p_ini)),
@@ -162,7 +163,8 @@ def handle(args) -> int:
     else:
         inv, dg = rep["inverse"], rep["direct"]
         f = lambda xs, k=2: "[" + ", ".join(f"{x:.{k}f}" for x in xs) + "]"  # noqa: E731
-        head = f"robot {rep['robot']} ({rep['pulley']} pulleys, dead length {rep['dead_length']})"
+        head = (f"robot {rep['robot']} ({rep['pulley']} pulleys, dead length {rep['dead_length']}, tension "
+                f"distribution {rep['distribution']})")
         print(head)
         print(
             f"p_ini       {f(rep['p_ini_m'], 4)} m   accessible {inv['accessible']}  "

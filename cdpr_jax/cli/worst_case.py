@@ -47,6 +47,7 @@ def handle(args) -> int:
     rep = {
         "robot": robot.name,
         "dead_length": robot.dead_length,
+        "distribution": robot.distribution_name,
         "p_ini_m": list(map(float, p_ini)),
         "E_min_pa": np.asarray(box.lo["E"]).tolist(),
         "E_max_pa": np.asarray(box.hi["E"]).tolist(),

@@ -188,17 +188,20 @@ def compensated_points(robot, box) -> dict[str, dict]:
     }
 
 
-def study_robot(dead_length: str | None = None):
-    """The `am15` preset, with `dead_length` (one of `robot.DEAD_LENGTH_MODELS`) when given."""
+def study_robot(dead_length: str | None = None, distribution=None):
+    """The `am15` preset, with `dead_length` (one of `robot.DEAD_LENGTH_MODELS`) and the tension
+    `distribution` (`Robot.with_distribution`) when given."""
     robot = load_robot("am15").robot
-    return robot if dead_length is None else dataclasses.replace(robot, dead_length=dead_length)
+    robot = robot if dead_length is None else dataclasses.replace(robot, dead_length=dead_length)
+    return robot if distribution is None else robot.with_distribution(distribution)
 
 
 def accuracy_study(
     out: Path, *, grid=(7, 7, 8), plane=(9, 9), n_helix=120, n_interior=128, progress=True, dead_length=None,
-    rel: float = 0.3, options: FigureOptions | None = None,
+    rel: float = 0.3, options: FigureOptions | None = None, distribution=None,
 ) -> dict:
-    """Run the study for one dead-length reading (`dead_length`, default the preset's) into `out`
+    """Run the study for one dead-length reading (`dead_length`, default the preset's) with the tension
+    `distribution` (a name or object, `Robot.with_distribution`; default the preset's) into `out`
     (resumable: rerunning reuses finished chunks): `accuracy.npz`, figures (`options`: format, dpi),
     `summary.json`, `report.md`. Returns the summary dict.
 
@@ -211,7 +214,7 @@ def accuracy_study(
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    robot = study_robot(dead_length)
+    robot = study_robot(dead_length, distribution)
     box = modulus_box(robot, rel)
     sets = study_sets(robot, grid=grid, n_helix=n_helix)
     psets, planes = plane_sets(robot, plane)
@@ -314,6 +317,7 @@ def _setup(robot, box, rel, grid, n_helix, n_interior, planes) -> dict:
 
     return {
         "dead_length": robot.dead_length,
+        "distribution": robot.distribution_name,
         "E_box_pa": [float(np.min(box.lo["E"])), float(np.max(box.hi["E"]))],
         "rel": rel,
         "omega_samples": {"vertices": 2**box.size, "interior": n_interior},
@@ -365,6 +369,7 @@ def _summary(robot, box, points, parts, compensated: dict | None = None) -> dict
     return {
         "robot": robot.name,
         "dead_length": robot.dead_length,
+        "distribution": robot.distribution_name,
         "E_box_pa": [float(np.min(box.lo["E"])), float(np.max(box.hi["E"]))],
         "table1": table,
         "workspace": {f: field_stats(parts["workspace"], f) for f in ("dp_n_mm", "dp_max_mm", "delta_p_mm")}

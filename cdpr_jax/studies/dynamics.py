@@ -12,6 +12,7 @@ swapped modulus, a path leaving the frame) goes into the `notes` of the run or o
 from __future__ import annotations
 
 import csv
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
@@ -444,6 +445,7 @@ def summarise(spec: RobotSpec, kind: str, run: Run) -> dict:
     track = tracking_error(r)
     return {
         "robot": spec.robot.name,
+        "distribution": spec.robot.distribution_name,
         "trajectory": kind,
         "law": run.law,
         "inputs": run.inputs,
@@ -587,10 +589,14 @@ def write_outputs(
     return summary
 
 
-def default_study(out: Path, *, options: FigureOptions | None = None) -> dict:
+def default_study(out: Path, *, options: FigureOptions | None = None, distribution=None) -> dict:
     """The README's main job: the dynamics paper's illustrative helix with every tension law (figures
-    in `options.format` at `options.dpi`)."""
+    in `options.format` at `options.dpi`); `distribution`: the tension distribution of the initial
+    equilibria (`Robot.with_distribution`; illustrative3's three cables have one solution whatever it
+    is)."""
     spec = load_robot("illustrative3")
+    if distribution is not None:
+        spec = dataclasses.replace(spec, robot=spec.robot.with_distribution(distribution))
     kind, _, runs = run_laws(spec, ALL_LAWS, trajectory="helix")
     return write_outputs(out, spec, kind, runs, options=options)
 

@@ -100,7 +100,8 @@ def run_rigid_laws(spec: RobotSpec, laws: tuple[str, ...], *, trajectory: str | 
             if value is not None:
                 series[f"{name}/{field}"] = np.asarray(value)
     series["ts"] = ts
-    summary = {"robot": robot.name, "rigid_body": True, "trajectory": kind, "notes": notes, "runs": runs}
+    summary = {"robot": robot.name, "rigid_body": True, "distribution": robot.distribution_name,
+               "trajectory": kind, "notes": notes, "runs": runs}
     return summary, series
 
 
