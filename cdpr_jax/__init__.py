@@ -49,6 +49,10 @@ _EXPORTS = {
     "model.trajectory": ("ConstantOrientation", "Helix", "SampledPath", "Stationary", "Trapezoid",
                          "UserTrajectory"),
     "statics.straight": ("StraightEquilibrium", "straight_equilibrium"),
+    "statics.interference": (
+        "Interference", "InterferenceSettings", "cable_shapes", "interference", "segment_distance",
+        "shape_interference",
+    ),
 }
 _WINGS = (
     "core", "engine", "model", "cable", "statics", "dynamics", "uncertainty", "batch", "accuracy", "beyond",
