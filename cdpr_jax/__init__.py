@@ -49,6 +49,11 @@ _EXPORTS = {
     "model.trajectory": ("ConstantOrientation", "Helix", "SampledPath", "Stationary", "Trapezoid",
                          "UserTrajectory"),
     "statics.straight": ("StraightEquilibrium", "straight_equilibrium"),
+    "statics.wrench": (
+        "CapacityMargin", "WrenchClosure", "WrenchFacets", "available_wrench_facets", "capacity_margin",
+        "structure_condition", "tension_factor", "wrench_box_vertices", "wrench_closure", "wrench_list",
+        "wrench_scale",
+    ),
 }
 _WINGS = (
     "core", "engine", "model", "cable", "statics", "dynamics", "uncertainty", "batch", "accuracy", "beyond",
