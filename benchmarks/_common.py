@@ -177,3 +177,27 @@ def summarise(directory: Path | str) -> str:
                 lines.append(f"  resident (fast solver, inputs on the device): {r['per_s']:.4g}/s at "
                              f"n={r['n']} (target 1e7/s on one H100)")
     return "\n".join(lines)
+
+
+def set_host_devices(ap: argparse.ArgumentParser, n: int | None) -> int:
+    """`n` XLA host devices (`--xla_force_host_platform_device_count`, set in `XLA_FLAGS` before JAX is
+    imported) for a `--host-devices` option; None or 1: JAX's default, one. Returns the device count."""
+    n = 1 if n is None else n
+    if n < 1:
+        ap.error(f"--host-devices: expected a positive integer, got {n}")
+    if n > 1:
+        if "jax" in sys.modules:
+            raise RuntimeError("--host-devices must be set before JAX is imported")
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + f" --xla_force_host_platform_device_count={n}").strip()
+    return n
+
+
+def finish(name: str, args: argparse.Namespace, load: float | None, cases: list, **fields) -> int:
+    """Write a benchmark's results (`write_results`: its name, date, machine, `fields`, cases and the load
+    at the end), print where, and return 0 (the exit status)."""
+    out = {"benchmark": name, "date": datetime.now(UTC).isoformat(timespec="seconds"), **fields,
+           "machine": machine_info(load), "cases": cases, "load_average_1min_at_end": load_average()}
+    path = write_results(name, out, args.json, quick=args.quick)
+    print(f"wrote {path}")
+    return 0

@@ -54,6 +54,9 @@ LOADS = {  # half widths of the external wrench box (N, N m); rho (m) of the mom
 }
 
 _margins = jax.jit(jax.vmap(wr.capacity_margin, in_axes=(0, 0, 0, 0, None, None)))
+_box_margins = jax.jit(jax.vmap(
+    lambda W, f, lo, hi, e, s: wr.capacity_margin(W, f, lo, hi, None, s, half_widths=e),
+    in_axes=(0, 0, 0, 0, None, None)))
 _closures = jax.jit(jax.vmap(wr.wrench_closure, in_axes=(0, None)))
 _conditions = jax.jit(jax.vmap(wr.structure_condition, in_axes=(0, None)))
 
@@ -114,6 +117,14 @@ def test_capacity_margin_against_linprog_and_qhull(name):
     sure = np.abs(rel) > SURE
     assert 0.1 < np.mean(feasible) < 0.9, (name, np.mean(feasible))  # both verdicts occur
     assert np.array_equal(feasible, margin >= 0) or np.all(np.abs(rel[feasible != (margin >= 0)]) < SURE)
+    # the box by its half widths: the same margins, the worst wrench one of its vertices
+    half = np.asarray(LOADS[name][0])
+    box = _box_margins(W, f, lo, hi, half, scale)
+    atol = 1e-12 * np.max(_size(W, lo, hi, scale))
+    np.testing.assert_allclose(np.asarray(box.margin), margin, rtol=0, atol=atol)
+    assert np.array_equal(np.asarray(box.feasible), feasible)
+    assert np.allclose(np.abs(np.asarray(box.worst)), half)
+    assert np.allclose(np.abs(np.asarray(out.worst)), half)
     ref = np.array([_lp_feasible(W[i], f[i], lo[i], hi[i], V) for i in range(SMALL)])
     bad = np.nonzero(sure & (ref != feasible))[0]
     assert bad.size == 0, (name, bad, rel[bad])

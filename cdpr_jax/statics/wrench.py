@@ -10,10 +10,10 @@ yes / no verdict (feasible, closed), only the margins.
 - The available wrench set (Bouchard, Gosselin & Moore 2010; Gouttefarde & Krut 2010) `Z = {W tau :
   lo <= tau <= hi}` is a zonotope, the Minkowski sum of the segments `[lo_i, hi_i] w_i`. Its facets
   lie on hyperplanes spanned by `n - 1` columns: the *hyperplane-shifting method* takes the normal `c`
-  of every `(n - 1)`-subset of columns (the generalised cross product of the subset, here the null vector
-  of a Householder QR written out, or the cross product for n = 3; subsets of rank below `n - 1` masked
-  out) and shifts the hyperplane to the support function `h(c) = sum_i max(c.w_i lo_i, c.w_i hi_i)`, so
-  that `Z = {x : c.x <= h(c) for every normal +-c}` (`available_wrench_facets`).
+  of every `(n - 1)`-subset of columns (the generalised cross product of the subset, its cofactors: the
+  `(n - 1)`-minors by Laplace expansion, written out; subsets of rank below `n - 1` masked out) and
+  shifts the hyperplane to the support function `h(c) = sum_i max(c.w_i lo_i, c.w_i hi_i)`, so that
+  `Z = {x : c.x <= h(c) for every normal +-c}` (`available_wrench_facets`).
 - The capacity margin (Guay, Cardou & Gouttefarde 2014) of a set of required wrenches: the external
   wrench `w_ext` (force, and moment about `p`, in the base frame) acts ON the platform, so the cables
   must hold `W tau + w_ext + (weight wrench) = 0`, i.e. `W tau = f - w_ext` with `f` =
@@ -22,7 +22,8 @@ yes / no verdict (feasible, closed), only the margins.
   wrench inside `Z` its exact Euclidean distance to the boundary of `Z` (scaled units), for one outside
   minus its largest distance beyond a facet hyperplane (at most its distance to `Z`). The margin is
   `>= 0` iff every vertex is feasible, hence (convexity) the whole box or polytope they span
-  (`wrench_box_vertices`).
+  (`wrench_box_vertices`, `wrench_list`; a box centred on 0 also by its half widths, each facet's
+  farthest vertex in closed form).
 - Wrench closure (fully constrained robots): the columns positively span R^n, i.e. rank n and some
   `tau > 0` with `W tau = 0` (`wrench_closure`, its margin from the same facet normals).
 - `tension_factor` (Pham et al. 2009) `min tau / max tau`, and `structure_condition`, the 2-norm
@@ -44,7 +45,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Bool, Float, Int
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 from ..core.lapack import rowwise
 
@@ -73,8 +74,7 @@ class CapacityMargin(eqx.Module):
     margin: Float[Array, ""]  # scaled units; -inf where not `full_rank`
     feasible: Bool[Array, ""]  # margin >= -rtol * size: every required wrench is in the available set
     full_rank: Bool[Array, ""]  # W has rank n
-    worst: Int[Array, ""]  # the index of the wrench vertex of least margin
-    vertex_margin: Float[Array, " v"]  # each vertex's margin
+    worst: Float[Array, " n"]  # the external wrench of least margin (a vertex of the box or of the list)
 
 
 class WrenchClosure(eqx.Module):
@@ -90,26 +90,27 @@ def _subsets(m: int, n: int) -> np.ndarray:
     return np.array(list(itertools.combinations(range(m), n - 1)), dtype=np.int32).reshape(-1, n - 1)
 
 
-def _householder_normal(M: Float[Array, "k n r"]) -> tuple[Float[Array, "k n"], Float[Array, " k"]]:
-    """The unit normal of the `r = n - 1` columns of each `M` (the last column of `Q` in `M = Q R`, by
-    Householder reflections written out) and the volume they span, `prod |R_jj|`."""
-    k, n, r = M.shape
-    rows = jnp.arange(n)
-    vs, volume = [], jnp.ones(k, M.dtype)
-    for j in range(r):
-        x = jnp.where(rows >= j, M[:, :, j], 0.0)
-        x_j = x[:, j]
-        alpha = -jnp.where(x_j >= 0, 1.0, -1.0) * jnp.linalg.norm(x, axis=1)
-        v = x - alpha[:, None] * (rows == j)
-        nv = jnp.linalg.norm(v, axis=1, keepdims=True)
-        v = jnp.where(nv > 0, v / jnp.where(nv > 0, nv, 1.0), 0.0)
-        M = M - 2.0 * v[:, :, None] * jnp.einsum("ki,kic->kc", v, M)[:, None, :]
-        vs.append(v)
-        volume = volume * jnp.abs(alpha)
-    q = jnp.broadcast_to((rows == n - 1).astype(M.dtype), (k, n))
-    for v in reversed(vs):
-        q = q - 2.0 * v * jnp.sum(v * q, axis=1, keepdims=True)
-    return q, volume
+def _cofactors(cols: Float[Array, "k r n"]) -> Float[Array, "k n"]:
+    """The generalised cross product of the `r = n - 1` vectors `cols[:, j]` of each subset: `c_i = (-1)^i
+    det(A_i)`, `A_i` the r x r matrix of the vectors without their coordinate `i` (orthogonal to every
+    vector, `|c|` the volume they span). The determinants by Laplace expansion along the last vector, every
+    minor of the first `j` vectors on `j` coordinates computed once (for n = 6: 15 + 20 + 15 + 6 minors,
+    180 products; n = 3: the cross product), written out entry by entry over the subsets so that XLA
+    fuses them (no LAPACK)."""
+    r, n = cols.shape[1], cols.shape[2]
+    v = [[cols[:, j, i] for i in range(n)] for j in range(r)]
+    minors = {(i,): v[0][i] for i in range(n)}
+    for j in range(1, r):
+        minors = {S: sum(((-1) ** (j + t)) * v[j][S[t]] * minors[S[:t] + S[t + 1:]] for t in range(j + 1))
+                  for S in itertools.combinations(range(n), j + 1)}
+    return jnp.stack([((-1) ** i) * minors[tuple(x for x in range(n) if x != i)] for i in range(n)], axis=1)
+
+
+def _vector(x, n: int, what: str):
+    x = jnp.asarray(x, dtype=float)
+    if x.shape != (n,):
+        raise ValueError(f"{what}: expected shape ({n},), got {x.shape}")
+    return x
 
 
 def _scaled(W, scale) -> Float[Array, "n m"]:
@@ -119,28 +120,23 @@ def _scaled(W, scale) -> Float[Array, "n m"]:
     n = W.shape[0]
     if scale is None:
         return W
-    scale = jnp.asarray(scale, dtype=float)
-    if scale.shape != (n,):
-        raise ValueError(f"scale: expected shape ({n},), got {scale.shape}")
-    return scale[:, None] * W
+    return _vector(scale, n, "scale")[:, None] * W
 
 
-def _facets(Ws: Float[Array, "n m"]) -> WrenchFacets:
+def _facets(Ws: Float[Array, "n m"]) -> tuple[WrenchFacets, Float[Array, "k m"]]:
+    """The facets of `Ws`'s zonotope and the projections `c.w_i` (k, m) of its columns on their normals."""
     n, m = Ws.shape
     idx = _subsets(m, n)
     cols = Ws.T[idx]  # (k, n - 1, n)
     bound = jnp.prod(jnp.linalg.norm(cols, axis=2), axis=1)  # Hadamard: volume <= prod |w_j|
-    if n == 3:
-        c = jnp.cross(cols[:, 0], cols[:, 1])
-        volume = jnp.linalg.norm(c, axis=1)
-        c = c / jnp.where(volume > 0, volume, 1.0)[:, None]
-    else:
-        c, volume = _householder_normal(jnp.swapaxes(cols, 1, 2))
+    c = _cofactors(cols)
+    volume = jnp.linalg.norm(c, axis=1)
+    c = c / jnp.where(volume > 0, volume, 1.0)[:, None]
     valid = volume > DEGENERATE * bound
-    norms = jnp.linalg.norm(Ws, axis=0)
-    off = jnp.abs(c @ Ws) > DEGENERATE * norms  # a column leaves the hyperplane
+    a = c @ Ws  # (k, m): c.w_i
+    off = jnp.abs(a) > DEGENERATE * jnp.linalg.norm(Ws, axis=0)  # a column leaves the hyperplane
     full = jnp.any(valid[:, None] & off)
-    return WrenchFacets(normal=c, valid=valid, full_rank=full)
+    return WrenchFacets(normal=c, valid=valid, full_rank=full), a
 
 
 def available_wrench_facets(W: Float[Array, "n m"], scale: Float[Array, " n"] | None = None) -> WrenchFacets:
@@ -157,13 +153,7 @@ def available_wrench_facets(W: Float[Array, "n m"], scale: Float[Array, " n"] | 
     Returns:
 
     - `WrenchFacets`: `normal` (k, n), `valid` (k,), `full_rank`."""
-    return _facets(_scaled(W, scale))
-
-
-def _support(facets: WrenchFacets, Ws, lo, hi):
-    """`(h(c), h(-c))` for every facet normal `c`: `h(c) = sum_i max(c.w_i lo_i, c.w_i hi_i)`."""
-    a = facets.normal @ Ws  # (k, m)
-    return jnp.sum(jnp.maximum(a * lo, a * hi), axis=1), -jnp.sum(jnp.minimum(a * lo, a * hi), axis=1)
+    return _facets(_scaled(W, scale))[0]
 
 
 def _window(lo, hi, m: int):
@@ -181,54 +171,71 @@ def capacity_margin(
     wrenches: Float[Array, "v n"] | None = None,
     scale: Float[Array, " n"] | None = None,
     *,
+    half_widths: Float[Array, " n"] | None = None,
     rtol: float = RTOL,
 ) -> CapacityMargin:
-    """The capacity margin of the external wrenches `wrenches` at one pose: can the cables, tensions in
+    """The capacity margin of a set of external wrenches at one pose: can the cables, tensions in
     `[lo, hi]`, hold the platform under each of them (module docstring)?
 
-    The platform must hold `W tau = f - w_v` for every vertex `w_v` (the external wrench acts ON the
-    platform: `W tau + w_v + (weight wrench) = 0`). The margin is `min_v min_c (h(c) - c.S(f - w_v))`
-    over the unit facet normals `+-c` of `available_wrench_facets`: a required wrench's Euclidean
-    distance (scaled units) to the boundary of the available set where it lies inside, minus its largest
-    distance beyond a facet hyperplane where it lies outside. Where `W` has rank below n the margin is
-    `-inf` and nothing is feasible (module docstring).
+    The platform must hold `W tau = f - w` for every external wrench `w` of the set (it acts ON the
+    platform: `W tau + w + (weight wrench) = 0`). The margin is `min_w min_c (h(c) - c.S(f - w))` over the
+    set's vertices and the unit facet normals `+-c` of `available_wrench_facets`: a required wrench's
+    Euclidean distance (scaled units) to the boundary of the available set where it lies inside, minus its
+    largest distance beyond a facet hyperplane where it lies outside. The set: the rows of `wrenches` (and
+    their convex hull), or the box `|w_j| <= half_widths_j`, whose least vertex per facet is in closed
+    form (`min_w c.S w = -sum_j |c_j| S_j half_widths_j`: the same margin as its `2^n` vertices,
+    `wrench_box_vertices`, without the vertices); neither: no external wrench. Where `W` has rank below
+    n the margin is `-inf` and nothing is feasible (module docstring).
 
     Parameters:
 
     - `W`: the structure matrix (n, m); `f`: the wrench the tensions balance at rest, -(weight wrench)
       (n,) (both `statics.equilibrium.structure_matrix`).
     - `lo`, `hi`: the tension bounds (m,) (or scalars), N.
-    - `wrenches`: the external wrenches (v, n): a box's vertices (`wrench_box_vertices`) or any list
-      (`wrench_list`: the margin holds for their convex hull); default None, no external wrench.
+    - `wrenches`: external wrenches (v, n), forces then moments about the platform origin, base frame:
+      a box's vertices (`wrench_box_vertices`) or any list (`wrench_list`); default None.
     - `scale`: the wrench scale (n,) (default all ones; `wrench_scale`).
+    - `half_widths`: instead of `wrenches`, the half widths (n,) of a box of external wrenches centred on
+      0 (their absolute values; N, N m).
     - `rtol`: the verdict's tolerance, a fraction of the available set's size `sum_i max(|lo_i|, |hi_i|)
       |S w_i|` (static).
 
     Returns:
 
-    - `CapacityMargin`: `margin` (scaled units), `feasible` (`margin >= -rtol * size`), `full_rank`,
-      `worst` (the vertex of least margin) and `vertex_margin` (v,)."""
+    - `CapacityMargin`: `margin` (scaled units), `feasible` (`margin >= -rtol * size`), `full_rank`, and
+      `worst`, the external wrench (n,) of least margin."""
     Ws = _scaled(W, scale)
     n, m = Ws.shape
     S = jnp.ones(n) if scale is None else jnp.asarray(scale, dtype=float)
-    f = jnp.asarray(f, dtype=float)
-    if f.shape != (n,):
-        raise ValueError(f"f: expected shape ({n},), got {f.shape}")
-    wrenches = jnp.zeros((1, n)) if wrenches is None else jnp.asarray(wrenches, dtype=float)
-    if wrenches.ndim != 2 or wrenches.shape[1] != n or wrenches.shape[0] < 1:
-        raise ValueError(f"wrenches: expected shape (v, {n}) with v >= 1, got {wrenches.shape}")
+    f = _vector(f, n, "f")
+    if wrenches is not None and half_widths is not None:
+        raise ValueError("capacity_margin: give wrenches or half_widths, not both")
+    if wrenches is not None:
+        wrenches = jnp.asarray(wrenches, dtype=float)
+        if wrenches.ndim != 2 or wrenches.shape[1] != n or wrenches.shape[0] < 1:
+            raise ValueError(f"wrenches: expected shape (v, {n}) with v >= 1, got {wrenches.shape}")
+    e = jnp.zeros(n) if half_widths is None else jnp.abs(_vector(half_widths, n, "half_widths"))
     lo, hi = _window(lo, hi, m)
-    facets = _facets(Ws)
-    h_plus, h_minus = _support(facets, Ws, lo, hi)
-    d = facets.normal @ (S[:, None] * (f[:, None] - wrenches.T))  # (k, v)
-    gap = jnp.minimum(h_plus[:, None] - d, h_minus[:, None] + d)
-    per_vertex = jnp.min(jnp.where(facets.valid[:, None], gap, jnp.inf), axis=0)
-    per_vertex = jnp.where(facets.full_rank, per_vertex, -jnp.inf)
-    margin = jnp.min(per_vertex)
+    facets, a = _facets(Ws)
+    h_plus = jnp.sum(jnp.maximum(a * lo, a * hi), axis=1)  # h(c)
+    h_minus = -jnp.sum(jnp.minimum(a * lo, a * hi), axis=1)  # h(-c)
+    c = facets.normal
+    if wrenches is None:  # the box: per facet, its vertex farthest out
+        d = c @ (S * f)
+        box = jnp.abs(c) @ (S * e)
+        gap = jnp.stack([h_plus - d, h_minus + d]) - box
+        gap = jnp.where(facets.valid, gap, jnp.inf)
+        side, k = jnp.unravel_index(jnp.argmin(gap), gap.shape)
+        worst = jnp.where(side == 0, -1.0, 1.0) * jnp.sign(c[k]) * e
+    else:
+        d = c @ (S[:, None] * (f[:, None] - wrenches.T))  # (k, v)
+        gap = jnp.minimum(h_plus[:, None] - d, h_minus[:, None] + d)
+        gap = jnp.where(facets.valid[:, None], gap, jnp.inf)
+        worst = wrenches[jnp.argmin(jnp.min(gap, axis=0))]
+    margin = jnp.where(facets.full_rank, jnp.min(gap), -jnp.inf)
     size = jnp.sum(jnp.maximum(jnp.abs(lo), jnp.abs(hi)) * jnp.linalg.norm(Ws, axis=0))
     return CapacityMargin(margin=margin, feasible=facets.full_rank & (margin >= -rtol * size),
-                          full_rank=facets.full_rank, worst=jnp.argmin(per_vertex),
-                          vertex_margin=per_vertex)
+                          full_rank=facets.full_rank, worst=worst)
 
 
 @functools.partial(jax.jit, static_argnames=("tol",))
@@ -256,8 +263,7 @@ def wrench_closure(W: Float[Array, "n m"], scale: Float[Array, " n"] | None = No
     - `WrenchClosure`: `margin`, `closed` (`full_rank` and `margin > tol`), `full_rank`."""
     Ws = _scaled(W, scale)
     U = Ws / jnp.linalg.norm(Ws, axis=0)
-    facets = _facets(U)
-    a = facets.normal @ U
+    facets, a = _facets(U)
     side = jnp.minimum(jnp.max(a, axis=1), -jnp.min(a, axis=1))
     margin = jnp.min(jnp.where(facets.valid, side, jnp.inf))
     margin = jnp.where(facets.full_rank, margin, 0.0)
@@ -266,7 +272,15 @@ def wrench_closure(W: Float[Array, "n m"], scale: Float[Array, " n"] | None = No
 
 def tension_factor(tau: Float[Array, " m"]) -> Float[Array, ""]:
     """The tension factor (Pham et al. 2009) `min_i tau_i / max_i tau_i` of positive tensions: 1 where every
-    cable carries the same tension, near 0 where one cable is nearly slack."""
+    cable carries the same tension, near 0 where one cable is nearly slack.
+
+    Parameters:
+
+    - `tau`: the tensions (m,) (or `(..., m)`: one factor per row), N.
+
+    Returns:
+
+    - `Array`: the factor (scalar, or `(...)`)."""
     tau = jnp.asarray(tau, dtype=float)
     return jnp.min(tau, axis=-1) / jnp.max(tau, axis=-1)
 
@@ -324,9 +338,17 @@ def wrench_box_vertices(half_widths: ArrayLike) -> np.ndarray:
 
 
 def wrench_list(wrenches: ArrayLike, n: int) -> np.ndarray:
-    """A user's external wrenches (v, n) checked for `capacity_margin(wrenches=...)`: a 2-D array of finite
-    numbers with `n` columns (3 for a point mass, 6 forces then moments for a rigid body) and at least one
-    row (else `ValueError`)."""
+    """A user's external wrenches checked for `capacity_margin(wrenches=...)` (else `ValueError`).
+
+    Parameters:
+
+    - `wrenches`: finite numbers (v, n), at least one row (a single wrench (n,) is one row): forces, then
+      for a rigid body moments about the platform origin, base frame (N, N m).
+    - `n`: the wrench size, 3 for a point mass, 6 for a rigid body.
+
+    Returns:
+
+    - `np.ndarray`: the wrenches (v, n)."""
     w = np.asarray(wrenches, dtype=float)
     if w.ndim == 1 and w.size == n:
         w = w[None, :]
@@ -338,9 +360,17 @@ def wrench_list(wrenches: ArrayLike, n: int) -> np.ndarray:
 
 
 def wrench_scale(n: int, rho: float | None = None) -> np.ndarray:
-    """The wrench scale (n,): ones for a point mass (`n = 3`) or where `rho` is None; for a rigid body
-    (`n = 6`) 1 for the forces and `1 / rho` for the moments, `rho` (m, positive) a characteristic length
-    (the platform's size, say): a moment `M` then counts as the force `M / rho`."""
+    """The wrench scale `scale` of the functions of this module: a moment `M` counts as the force `M / rho`.
+
+    Parameters:
+
+    - `n`: 3 (point mass) or 6 (rigid body).
+    - `rho`: a characteristic length (m, positive: the platform's size, say), for a rigid body only;
+      None: no scaling.
+
+    Returns:
+
+    - `np.ndarray`: the scale (n,): 1 for the forces, `1 / rho` for the moments."""
     if n not in (3, 6):
         raise ValueError(f"n: expected 3 (point mass) or 6 (rigid body), got {n}")
     s = np.ones(n)
