@@ -53,6 +53,11 @@ _EXPORTS = {
         "Interference", "InterferenceSettings", "cable_shapes", "interference", "segment_distance",
         "shape_interference",
     ),
+    "statics.wrench": (
+        "CapacityMargin", "WrenchClosure", "WrenchFacets", "available_wrench_facets", "capacity_margin",
+        "structure_condition", "tension_factor", "wrench_box_vertices", "wrench_closure", "wrench_list",
+        "wrench_scale",
+    ),
 }
 _WINGS = (
     "core", "engine", "model", "cable", "statics", "dynamics", "uncertainty", "batch", "accuracy", "beyond",
