@@ -41,6 +41,7 @@ from .statics.equilibrium import (
     inverse_geometry,
     rigid_start,
 )
+from .statics.workspace_terms import NO_INTERFERENCE, PoseTerms, TermSettings, sagging_terms, straight_terms
 from .uncertainty import box as unc
 from .uncertainty.robust import DEFAULT as ROBUST_SETTINGS
 from .uncertainty.robust import RobustCompensation, RobustSettings, check_box, robust_compensate
@@ -211,6 +212,40 @@ def direct_batch_counted(
     rows = {"lengths": lengths, "E": E, "guess": guess}
     return solve_rows_counted(_direct_fn, robot.for_programs(rigid_body=True), rows, strategy=strategy,
                               cap=cap, sharding=sharding)
+
+
+def _terms_fn(settings: TermSettings, sag: bool):
+    def one(args, row):
+        robot, wrenches, scale, rho = args
+        if sag:
+            return sagging_terms(robot, row["d"], row["lengths"], wrenches, scale, rho, settings)
+        return straight_terms(robot, row, wrenches, scale, settings)
+
+    return program("workspace_terms", lambda: jax.jit(_rowwise(one)), static=(settings, sag))
+
+
+def workspace_terms_batch(
+    robot: Robot,
+    geometry: InverseGeometry | DirectGeometry,
+    wrenches: np.ndarray,
+    scale: np.ndarray,
+    *,
+    lengths: np.ndarray | None = None,
+    rho: float = 1.0,
+    settings: TermSettings = NO_INTERFERENCE,
+    cap: int = SMALL,
+    sharding="auto",
+) -> PoseTerms:
+    """`workspace_terms.straight_terms` (an `InverseGeometry`) or `sagging_terms` (a `DirectGeometry` and
+    its commanded `lengths` (n, m)) at every row of `geometry`: the wrench tests for the external
+    `wrenches` (v, n), the wrench `scale` (n,), the metrics; host arrays with leading axis n."""
+    sag = isinstance(geometry, DirectGeometry)
+    if sag and lengths is None:
+        raise ValueError("workspace_terms_batch: the sagging cables' terms need the commanded lengths")
+    rows = {"d": geometry, "lengths": np.asarray(lengths, dtype=float)} if sag else geometry
+    shared = (robot.for_programs(rigid_body=True), np.asarray(wrenches, dtype=float),
+              np.asarray(scale, dtype=float), np.float64(rho))
+    return map_rows(_terms_fn(settings, sag), shared, rows, cap=cap, sharding=sharding)
 
 
 EVALUATE = Retry(Newton(), None)

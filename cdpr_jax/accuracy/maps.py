@@ -35,7 +35,8 @@ __all__ = [
     "box_grid", "plane_grid", "frame_bounds", "statics_chunk", "statics_chunk_with_inverse", "statics_map",
     "worst_case_chunk", "worst_case_map", "summarise_map", "direct_batch", "run_chunked", "map_estimate",
     "map_bytes_per_pose", "grid_shape", "COMMANDED", "commanded_readings", "commanded_field",
-    "compensated_commands", "summarise_compensation", "orientation_samples", "orientation_chunk",
+    "compensated_commands", "compensated_equilibria", "run_map", "summarise_compensation",
+    "orientation_samples", "orientation_chunk",
     "orientation_workspace", "summarise_orientation",
 ]
 
@@ -215,12 +216,12 @@ def statics_map(
       the direct model's `p`, `tension`, `dgm_status`, `iterations`, `residual` (NaN and
       `NOT_COMPUTED` outside the accessible workspace; `NOT_CONVERGED` where every solver failed); `dp_n`
       (N, 3), m, and `dp_n_mm` (mm). `summarise_map` condenses it."""
-    return _map(lambda pts: statics_chunk(robot, pts, chunk=chunk), robot, points, key, out_dir, chunk,
+    return run_map(lambda pts: statics_chunk(robot, pts, chunk=chunk), robot, points, key, out_dir, chunk,
                 progress, "statics")
 
 
-def _map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc, objectives=0,
-         commanded=("rigid",), **extra_key):
+def run_map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc, objectives=0,
+            commanded=("rigid",), **extra_key):
     """The one map driver: `engine.run_chunked` with a manifest key naming the robot and the settings
     (and the commanded lengths, where they are not the rigid inverse model's alone: a map made with other
     commanded lengths is never resumed from), refused before it starts where it would not fit in memory
@@ -409,6 +410,14 @@ def compensated_commands(robot: Robot, pts: np.ndarray, inv, *, cap: int | None 
     position), `comp_residual_mm` (`|comp_p - pts|`) and `comp_status`: the compensation's status
     (`NOT_CONVERGED`, or a warning such as `TENSION_WINDOW`), else `NOT_CONVERGED` where the check did not
     converge; where it is `failed`, every number is NaN."""
+    return compensated_equilibria(robot, pts, inv, cap=cap, strategy=strategy)[0]
+
+
+def compensated_equilibria(robot: Robot, pts: np.ndarray, inv, *, cap: int | None = None,
+                           strategy: Retry = MAPS) -> tuple[dict[str, np.ndarray], np.ndarray, object]:
+    """`(compensated_commands(...), idx, d)`: also the direct model's equilibria `d` (a `DirectGeometry`,
+    host arrays) at the compensated lengths on the rows `idx` where the compensation did not fail: the
+    sagging cables at the poses themselves."""
     n = len(pts)
     cap = cap or CHUNK
     c = compensate_batch(robot, pts, cap=cap)
@@ -416,14 +425,16 @@ def compensated_commands(robot: Robot, pts: np.ndarray, inv, *, cap: int | None 
     lengths = np.asarray(c.lengths, dtype=float).copy()
     p = np.full((n, 3), np.nan)
     ok = np.flatnonzero(~failed(status))
+    d = None
     if len(ok):
         d = direct_batch(robot, lengths[ok], None, take_rows(inv, ok), strategy=strategy, cap=cap)
         p[ok] = d.p
         status[ok] = np.where(failed(d.status), d.status, status[ok])
     bad = failed(status)
     lengths[bad], p[bad] = np.nan, np.nan
-    return {"comp_lengths": lengths, "comp_p": p, "comp_status": status,
-            "comp_residual_mm": 1e3 * np.linalg.norm(p - pts[:, :3], axis=-1)}
+    out = {"comp_lengths": lengths, "comp_p": p, "comp_status": status,
+           "comp_residual_mm": 1e3 * np.linalg.norm(p - pts[:, :3], axis=-1)}
+    return out, ok, d
 
 
 def worst_case_chunk(
@@ -559,7 +570,7 @@ def worst_case_map(
       by `commanded_field` (`dp_max_comp_mm`, ...) beside `comp_lengths`, `comp_status`,
       `comp_residual_mm` (see `worst_case_chunk`)."""
     readings = commanded_readings(commanded)
-    return _map(
+    return run_map(
         lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk,
                                      commanded=readings),
         robot, points, key, out_dir, chunk, progress, "worst case", objectives=3 if z_range else 1,

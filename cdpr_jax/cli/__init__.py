@@ -1,4 +1,5 @@
 """Command line: `cdpr-jax run | simulate | statics | worst-case | compensate | calibrate | design | map |
+workspace |
 show | robots | cache`.
 
 Each subcommand is one module (`HANDLERS`: `cli/run.py`, `cli/simulate.py`, ...) that owns its options
@@ -39,6 +40,7 @@ HANDLERS = {
     "calibrate": "calibrate",
     "design": "design",
     "map": "map_grid",  # not `map`: a submodule of that name would shadow the builtin in this package
+    "workspace": "workspace",
     "show": "show",
     "robots": "robots",
     "cache": "cache",

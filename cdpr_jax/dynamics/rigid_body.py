@@ -35,7 +35,7 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from ..cable.tension import CableState, TensionLaw
-from ..model.pose import angle_between, attachment_points, exp_rotation, log_rotation, skew, split_pose
+from ..model.pose import angle_between, attachment_points, exp_rotation, log_rotation, split_pose
 from ..model.robot import Robot
 from ..model.trajectory import Trajectory
 from ..statics.equilibrium import structure_matrix
@@ -115,11 +115,8 @@ def _wrench(robot: Robot, p, R, b, u, T):
 
 
 def mass_matrix(robot: Robot, R: Float[Array, "3 3"]) -> Float[Array, "6 6"]:
-    """The 6 x 6 mass matrix about the platform origin in `(dp, dphi)` (see the module docstring)."""
-    m = robot.mass
-    S = skew(R @ robot.centre_of_mass)
-    Iw = R @ robot.inertia @ R.T
-    return jnp.block([[m * jnp.eye(3), -m * S], [m * S, Iw - m * S @ S]])
+    """The 6 x 6 mass matrix about the platform origin in `(dp, dphi)` (`Robot.mass_matrix`)."""
+    return robot.mass_matrix(R)
 
 
 def accelerations(robot: Robot, p, R, v, omega, T, b, u):

@@ -29,6 +29,9 @@ CATALOGUE: dict[str, str] = {
               "is an argument)",
     "evaluate": "the worst-case objective and its implicit gradient over rows (acc. Eq. 25; "
                 "`batch.evaluate_batch`, every stage of the worst-case search, Omega, the vertex check)",
+    "workspace_terms": "the workspace tests and metrics of the straight or the sagging cables over rows of "
+                       "poses (capacity margins, closure, condition, interference, stiffness; "
+                       "`batch.workspace_terms_batch`)",
     "compensate": "the compensated lengths over rows of desired poses (`batch.compensate_batch`)",
     "robust": "the robust compensation over rows of desired poses (`batch.robust_compensate_batch`)",
     "design_terms": "the design objective's per-pose terms and their gradients (`design.terms_from_roots`)",

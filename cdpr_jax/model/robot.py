@@ -323,6 +323,19 @@ class Robot(eqx.Module):
         """Platform weight `w = m g u`."""
         return self.mass * self.gravity
 
+    def mass_matrix(self, R: Float[Array, "3 3"]) -> Float[Array, "k k"]:
+        """The platform's mass matrix: `m I` (3 x 3) for the point mass; a rigid body's 6 x 6 about its origin
+        in `(dp, dtheta)`, `dtheta` the small rotation in the base frame (`exp([dtheta]x) R`), the centre of
+        mass at `R c`: `[[m I, -m [Rc]x], [m [Rc]x, R J R^T - m [Rc]x^2]]` (needs the inertia `J`)."""
+        m = self.mass
+        if not self.rigid_body:
+            return m * jnp.eye(3)
+        from .pose import skew
+
+        S = skew(R @ self.centre_of_mass)
+        Iw = R @ self.inertia @ R.T
+        return jnp.block([[m * jnp.eye(3), -m * S], [m * S, Iw - m * S @ S]])
+
     @property
     def EA(self) -> Float[Array, " m"]:
         """Axial rigidity `E S` of each cable (N)."""

@@ -102,7 +102,7 @@ def draw_level(ax, X: np.ndarray, level: np.ndarray, norm: Normalize, cmap: str)
                    edgecolors="k", linewidths=0.8, zorder=3)
 
 
-def _zoom(X: np.ndarray, ok: np.ndarray) -> np.ndarray:
+def zoom_view(X: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """`[[x0, x1], [y0, y1]]`: the cells of the grid `X (nx, ny, nz, 3)` where `ok (nx, ny, nz)` on any
     level, grown by one cell (within the grid's own cells): the slices' view of the accessible poses."""
     ext = np.array(cell_extent(X[:, :, 0])).reshape(2, 2)
@@ -112,8 +112,8 @@ def _zoom(X: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return np.stack([np.maximum(lo, ext[:, 0]), np.minimum(hi, ext[:, 1])], axis=-1)
 
 
-def _plan_axes(ax, view: np.ndarray) -> None:
-    """An x-y plan view: labels with units, the zoom `view` (`_zoom`), equal scales."""
+def plan_axes(ax, view: np.ndarray) -> None:
+    """An x-y plan view: labels with units, the zoom `view` (`zoom_view`), equal scales."""
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_xlim(view[0])
@@ -173,14 +173,14 @@ def map_figures(
     ks = slice_levels(grid)
     fig, axes = plt.subplots(1, len(ks), figsize=(4.2 * len(ks) + 0.6, 4.3), squeeze=False,
                              layout="constrained")
-    view = _zoom(X, np.isfinite(grid))
+    view = zoom_view(X, np.isfinite(grid))
     for ax, k in zip(axes[0], ks, strict=True):
         norm = level_norm(grid[:, :, k])
         draw_level(ax, X[:, :, k], grid[:, :, k], norm, "viridis")
         n_ok = int(np.isfinite(grid[:, :, k]).sum())
         ax.set_title(f"z = {X[0, 0, k, 2]:.2f} m ({n_ok} pose{'s' * (n_ok != 1)})")
         ax.set_label(f"z = {X[0, 0, k, 2]:.2f} m")
-        _plan_axes(ax, view)
+        plan_axes(ax, view)
         fig.colorbar(plt.cm.ScalarMappable(norm, "viridis"), ax=ax, label=label, shrink=0.9)
     fig.suptitle(f"{robot}: {label} on horizontal slices (accessible poses)")
     path, counts = save_counted(fig, out, f"slices_{field}", options)
@@ -197,7 +197,7 @@ def map_figures(
             fig.colorbar(plt.cm.ScalarMappable(norm, "coolwarm"), ax=ax,
                          label=rf"$\Delta p_{{n,{'xyz'[c]}}}$ (mm)", shrink=0.9)
             ax.set_title(f"{'xyz'[c]} component, z = {X[0, 0, k, 2]:.2f} m")
-            _plan_axes(ax, view)
+            plan_axes(ax, view)
         fig.suptitle(rf"{robot}: components of $\Delta p_n$")
         path, counts = save_counted(fig, out, "components_dp_n", options)
         written[path] = counts
@@ -234,7 +234,7 @@ def compensation_figure(
     ratio = B / A
     X = P.reshape(nx, ny, nz, 3)
     ks = slice_levels(A)
-    view = _zoom(X, np.isfinite(A))
+    view = zoom_view(X, np.isfinite(A))
     vmax = float(max(np.nanmax(A), np.nanmax(B))) or 1.0
     r_lo, r_hi = float(np.nanmin(ratio)), float(np.nanmax(ratio))
     if r_hi <= r_lo:
@@ -251,13 +251,13 @@ def compensation_figure(
                            interpolation="nearest")
             ax.set_title(f"{what}, z = {z:.2f} m")
             ax.set_label(f"{what}, z = {z:.2f} m")
-            _plan_axes(ax, view)
+            plan_axes(ax, view)
         fig.colorbar(im, ax=row[:2].tolist(), label=label, shrink=0.9)
         im = row[2].imshow(ratio[:, :, k].T, origin="lower", extent=ext, vmin=r_lo, vmax=r_hi, cmap="magma",
                            interpolation="nearest")
         row[2].set_title(f"ratio compensated / rigid, z = {z:.2f} m")
         row[2].set_label(f"ratio, z = {z:.2f} m")
-        _plan_axes(row[2], view)
+        plan_axes(row[2], view)
         fig.colorbar(im, ax=row[2], label="ratio compensated / rigid (-)", shrink=0.9)
     n = int(ok.sum())
     name = label.removesuffix(" (mm)")
