@@ -48,6 +48,7 @@ nav:
   - Robot files: robot-file.md
   - Architecture: architecture.md
   - The statics model: statics-model.md
+  - Workspace analysis: workspace.md
   - Readings of the papers: model-readings.md
   - Reproduction: reproduction.md
   - Performance: performance.md

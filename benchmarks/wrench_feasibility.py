@@ -27,9 +27,17 @@ tension window is the robot's `[tension_min, tension_max]`.
 - agreement on those poses: `verdicts_agree` where `|margin|` exceeds 1e-6 of the available set's size
   (`compared` poses), `feasible_fraction` over the grid.
 
+- the same map with sagging cables (`accuracy.workspace.workspace_chunk`, kind `wrench-feasible`, the box's
+  vertices): on `--sag-poses` poses of the grid (default 1024, drawn at random), the whole map
+  (inverse model, compensated lengths, direct model, straight and sagging structure matrices and margins,
+  the full model's stiffness and lowest frequency) against the same map with the straight cables only
+  (`sag=False`): `sag_ms_per_pose`, `straight_map_ms_per_pose` (second calls, compiled), and where sag
+  changes the verdict (`sag_only_straight`, `sag_only_sag`).
+
 Usage: python benchmarks/wrench_feasibility.py [--quick] [--grid 40] [--chunk 256] [--scipy-poses 100]
-[--robots ...] [--host-devices N] [--json PATH]. Results: `benchmarks/results/wrench_feasibility-<UTC
-timestamp>.json` (and `wrench_feasibility-latest.json`; `--quick`: a 16^3 grid, 20 scipy poses).
+[--sag-poses 1024] [--robots ...] [--host-devices N] [--json PATH]. Results:
+`benchmarks/results/wrench_feasibility-<UTC timestamp>.json` (and `wrench_feasibility-latest.json`;
+`--quick`: a 16^3 grid, 20 scipy poses, 256 sagging poses).
 """
 
 from __future__ import annotations
@@ -113,7 +121,27 @@ def size_of(W, lo, hi, scale):
     return np.sum(np.maximum(np.abs(lo), np.abs(hi)) * np.linalg.norm(scale[:, None] * W, axis=-2), axis=-1)
 
 
-def run_robot(name: str, k: int, chunk: int, n_dev: int, n_scipy: int, rng) -> dict:
+def sag_map(robot, P, half, rho, n: int) -> dict:
+    """The wrench-feasible map with sagging cables on `n` poses of `P`, against the straight-only map."""
+    from cdpr_jax.accuracy import workspace as ws
+    from cdpr_jax.statics import wrench as wr
+
+    pts = P[np.sort(np.random.default_rng(SEED).choice(len(P), size=min(n, len(P)), replace=False))]
+    V = wr.wrench_box_vertices(half)
+    timing = {}
+    for label, sag in (("sag", True), ("straight_map", False)):
+        spec = ws.WorkspaceSpec(kind="wrench-feasible", wrenches=V, sag=sag, rho=rho)
+        first, best, res = first_and_best(lambda spec=spec: ws.workspace_chunk(robot, pts, spec), repeat=1)
+        timing[f"{label}_ms_per_pose"] = 1e3 * best / len(pts)
+        timing[f"{label}_first_s"] = first
+        if sag:
+            s_, g_ = res["wrench-feasible_straight"], res["wrench-feasible_sag"]
+            timing.update(sag_poses=len(pts), sag_only_straight=int((s_ & ~g_).sum()),
+                          sag_only_sag=int((g_ & ~s_).sum()), sag_feasible=int(g_.sum()))
+    return timing
+
+
+def run_robot(name: str, k: int, chunk: int, n_dev: int, n_scipy: int, rng, n_sag: int = 0) -> dict:
     import jax
 
     import cdpr_jax as cj
@@ -178,11 +206,17 @@ def run_robot(name: str, k: int, chunk: int, n_dev: int, n_scipy: int, rng) -> d
     case.update(scipy_per_s=len(pick) / t_scipy, scipy_poses=len(pick), vertices=len(V),
                 ratio=ours / (len(pick) / t_scipy), margin_ratio=case["margin_per_s"] / (len(pick) / t_scipy),
                 compared=int(sure.sum()), verdicts_agree=float(np.mean(ref[sure] == feasible[pick][sure])))
+    if n_sag:
+        case.update(sag_map(robot, P, half, rho, n_sag))
     inverse = [] if robot.pulley.kind == "point" else [f"inverse {case['inverse_per_s']:8.3g}/s"]
     print("  ".join([f"{name:9s} {N:7d} poses", f"structure+margin {ours:9.3g}/s",
                      f"margin {case['margin_per_s']:9.3g}/s", *inverse, f"scipy {case['scipy_per_s']:7.3g}/s",
                      f"x{case['ratio']:8.0f}", f"feasible {case['feasible_fraction']:.2f}",
                      f"agree {case['verdicts_agree']:.3f} ({case['compared']})"]))
+    if n_sag:
+        print(f"{'':9s} sagging map {case['sag_ms_per_pose']:.3g} ms/pose (straight-only map "
+              f"{case['straight_map_ms_per_pose']:.3g} ms/pose) on {case['sag_poses']} poses: sag changes "
+              f"{case['sag_only_straight']} verdicts to infeasible, {case['sag_only_sag']} to feasible")
     return case
 
 
@@ -197,6 +231,8 @@ def main(argv=None) -> int:
     ap.add_argument("--host-devices", type=int, default=None, metavar="N",
                     help="XLA host devices to split the grid over (--xla_force_host_platform_device_count, "
                     "set before JAX loads; default 1)")
+    ap.add_argument("--sag-poses", type=int, default=1024,
+                    help="poses of the sagging-cable map per robot (0: none; --quick: 256)")
     add_json_argument(ap, "wrench_feasibility")
     args = ap.parse_args(argv)
     robots = args.robots.split(",")
@@ -205,9 +241,10 @@ def main(argv=None) -> int:
             ap.error(f"unknown robot {r!r}: one of {', '.join(BOXES)}")
     n_dev = set_host_devices(ap, args.host_devices)
     k, n_scipy = (16, 20) if args.quick else (args.grid, args.scipy_poses)
+    n_sag = min(args.sag_poses, 256) if args.quick else args.sag_poses
     load = load_average()
     rng = np.random.default_rng(SEED)
-    cases = [run_robot(r, k, args.chunk, n_dev, n_scipy, rng) for r in robots]
+    cases = [run_robot(r, k, args.chunk, n_dev, n_scipy, rng, n_sag) for r in robots]
     return finish("wrench_feasibility", args, load, cases)
 
 if __name__ == "__main__":

@@ -215,3 +215,9 @@ def test_cli_workspace_writes_outputs(tmp_path, capsys):
     assert all((out / f).is_file() for f in summary["figures"])
     assert main(["workspace", "--robot", "am15", "--kind", "wrench-feasible", "--grid", "4,4,3",
                  "--out", str(tmp_path / "x")]) == 2
+
+
+def test_cli_kinds_are_the_models():
+    from cdpr_jax.cli import workspace as cli_ws
+
+    assert cli_ws.KINDS == ws.KINDS

@@ -54,6 +54,13 @@ KINDS = ("static", "wrench-feasible", "wrench-closure", "interference", "robust"
 SIDE_BY_SIDE = ("static", "wrench-feasible", "wrench-closure", "interference")
 """The kinds with a straight-cable and a sagging-cable verdict (the others are the full model's)."""
 
+SAG_BAND = 0.25
+"""The sagging cables are solved where the straight cables' capacity margin of the weight is at least
+`-SAG_BAND m g` (the others stay out of the sagging verdicts, `comp_status` NOT_COMPUTED): sag moves that
+margin by at most 0.7 % of `m g` on am15 and cogiro, 2.8 % on ipanema1 and 0.08 % on caroca3 (9 x 9 x 6
+frame grids, 2026-12-24), so no pose further out can enter; the compensation there would only fail,
+slowly."""
+
 _MARGIN = {"static": "gravity_margin", "wrench-feasible": "wrench_margin", "wrench-closure": "closure_margin"}
 _TERMS = ("gravity_margin", "gravity_feasible", "wrench_margin", "wrench_feasible", "closure_margin",
           "closed",
@@ -200,7 +207,8 @@ def workspace_chunk(robot: Robot, pts: np.ndarray, spec: WorkspaceSpec, *, chunk
     _verdicts(res, kind, "straight", base)
     d = None
     if spec.sag:
-        todo = np.flatnonzero(np.asarray(inv.converged & inv.inside_frame))
+        near = res["gravity_margin_straight"] >= -SAG_BAND * float(robot.mass * robot.g)
+        todo = np.flatnonzero(np.asarray(inv.converged & inv.inside_frame) & near)
         res["comp_status"] = np.full(n, Status.NOT_COMPUTED, dtype=np.int32)
         res["comp_lengths"] = np.full((n, robot.n_cables), np.nan)
         res["dgm_status"] = np.full(n, Status.NOT_COMPUTED, dtype=np.int32)
@@ -385,7 +393,10 @@ def summarise_workspace(res: dict[str, np.ndarray], bounds: np.ndarray, spec: Wo
         if spec.sag:
             g = np.asarray(res[f"{spec.kind}_sag"])
             out["sag"] = verdict(g)
-            out["sag_changes"] = {"only_straight": int((s & ~g).sum()), "only_sag": int((g & ~s).sum())}
+            solved = np.asarray(res["dgm_status"]) != Status.NOT_COMPUTED
+            solved &= ~failed(res["dgm_status"])
+            out["sag_changes"] = {"only_straight": int((s & ~g & solved).sum()),
+                                  "only_sag": int((g & ~s).sum()), "sag_unsolved": int((s & ~solved).sum())}
     where = np.asarray(res["workspace"], dtype=bool)
     stats = {}
     metrics = ("gravity_margin", "wrench_margin", "closure_margin", "condition", "tension_factor")

@@ -166,7 +166,7 @@ def handle(args) -> int:
     if "sag" in summary:
         s, c = summary["straight"], summary["sag_changes"]
         line += (f"; straight cables {s['n']} ({s['volume']:.4g} {unit}), sag changes {c['only_straight']} "
-                 f"poses out and {c['only_sag']} in")
+                 f"poses out and {c['only_sag']} in ({c['sag_unsolved']} not solved with sag)")
     print(line)
     print(f"wrote {out}/map.npz, summary.json" + (f" and {len(summary['figures'])} figures"
                                                     if summary.get("figures") else ""))
