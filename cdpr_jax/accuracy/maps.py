@@ -423,6 +423,9 @@ def compensated_equilibria(robot: Robot, pts: np.ndarray, inv, *, cap: int | Non
     c = compensate_batch(robot, pts, cap=cap)
     status = np.asarray(c.status, dtype=np.int32).copy()
     lengths = np.asarray(c.lengths, dtype=float).copy()
+    # a root of the compensation's equations with a cable of no length is not a robot's (seen on fast6
+    # beyond its workspace: L_T < 0)
+    status[~failed(status) & ~np.all(lengths > 0, axis=-1)] = Status.NOT_CONVERGED
     p = np.full((n, 3), np.nan)
     ok = np.flatnonzero(~failed(status))
     d = None

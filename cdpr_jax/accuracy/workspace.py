@@ -54,12 +54,14 @@ KINDS = ("static", "wrench-feasible", "wrench-closure", "interference", "robust"
 SIDE_BY_SIDE = ("static", "wrench-feasible", "wrench-closure", "interference")
 """The kinds with a straight-cable and a sagging-cable verdict (the others are the full model's)."""
 
-SAG_BAND = 0.25
-"""The sagging cables are solved where the straight cables' capacity margin of the weight is at least
-`-SAG_BAND m g` (the others stay out of the sagging verdicts, `comp_status` NOT_COMPUTED): sag moves that
-margin by at most 0.7 % of `m g` on am15 and cogiro, 2.8 % on ipanema1 and 0.08 % on caroca3 (9 x 9 x 6
-frame grids, 2026-12-24), so no pose further out can enter; the compensation there would only fail,
-slowly."""
+SAG_BAND = (0.25, 3.0)
+"""`(a, b)`: the sagging cables are solved where the straight cables' capacity margin of the weight is at
+least `-(a m g + b sum_i w_i l_i)` (`w_i l_i` the weight of cable i's useful length); the poses further out
+stay out of the sagging verdicts (`comp_status` NOT_COMPUTED), where the compensation would only fail,
+slowly. Measured with every pose solved (9 x 9 x 6 frame grids, 2026-12-24), sag moved that margin by at
+most: am15 0.0064 m g (0.61 of the cables' weight), CoGiRo 0.0069 m g (0.27), IPAnema 1 0.028 m g (9.0:
+light cables, a 25 kg platform), CAROCA 0.0008 m g (0.22), FAST 1.63 m g (0.97: 6 kg/m cables over 300 m),
+the illustrative robot 0.015 m g (0.83); and it moved no pose into the static workspace."""
 
 _MARGIN = {"static": "gravity_margin", "wrench-feasible": "wrench_margin", "wrench-closure": "closure_margin"}
 _TERMS = ("gravity_margin", "gravity_feasible", "wrench_margin", "wrench_feasible", "closure_margin",
@@ -207,7 +209,9 @@ def workspace_chunk(robot: Robot, pts: np.ndarray, spec: WorkspaceSpec, *, chunk
     _verdicts(res, kind, "straight", base)
     d = None
     if spec.sag:
-        near = res["gravity_margin_straight"] >= -SAG_BAND * float(robot.mass * robot.g)
+        a, b = SAG_BAND
+        cables = np.sum(np.asarray(inv.useful_length) * np.asarray(robot.linear_mass * robot.g), axis=-1)
+        near = res["gravity_margin_straight"] >= -(a * float(robot.mass * robot.g) + b * cables)
         todo = np.flatnonzero(np.asarray(inv.converged & inv.inside_frame) & near)
         res["comp_status"] = np.full(n, Status.NOT_COMPUTED, dtype=np.int32)
         res["comp_lengths"] = np.full((n, robot.n_cables), np.nan)
