@@ -164,3 +164,17 @@ def test_infeasible_cases_are_flagged(m):
     assert not box_feasible(W, f_side, np.zeros(m), np.full(m, 1e7))
     td = solve(jnp.asarray(W), jnp.asarray(f_side), jnp.zeros(m), jnp.full(m, 1e7))
     assert not bool(td.feasible)
+
+
+@pytest.mark.parametrize("m", [4, 8])
+def test_infeasible_cases_stop_on_a_farkas_certificate(m):
+    """The dual Newton stops early where its multipliers prove infeasibility (`y.f > max_box y.W tau`),
+    instead of running to `max_iter` (50); the infeasibility is linprog's."""
+    rng = np.random.default_rng(200 + m)
+    exits, p = random_robot(rng, m)
+    W = wrench(exits, p)
+    W_up = wrench(exits, np.array([0.0, 0.0, 60.0]))
+    for Wc, f, lo, hi in ((W, F, np.zeros(m), np.full(m, 10.0)), (W_up, F, np.zeros(m), np.full(m, 1e5))):
+        assert not box_feasible(Wc, f, lo, hi)
+        td = solve(jnp.asarray(Wc), jnp.asarray(f), jnp.asarray(lo), jnp.asarray(hi))
+        assert not bool(td.feasible) and int(td.iterations) < 50
