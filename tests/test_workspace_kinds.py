@@ -21,8 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.optimize import fsolve
-from scipy.spatial.transform import Rotation
+from stiffness_fd import fd_stiffness
 
 import cdpr_jax as cj
 from cdpr_jax import engine
@@ -31,7 +30,7 @@ from cdpr_jax.accuracy import workspace as ws
 from cdpr_jax.batch import direct_batch
 from cdpr_jax.cli import main
 from cdpr_jax.core.status import Status
-from cdpr_jax.statics.equilibrium import cable_equations, direct_geometry, inverse_geometry
+from cdpr_jax.statics.equilibrium import direct_geometry, inverse_geometry
 from cdpr_jax.statics.stiffness import stiffness
 from cdpr_jax.uncertainty import box as unc
 
@@ -40,40 +39,6 @@ CHUNK = engine.SMALL
 RECT = np.array([(10.0, -30.0, 50.0), (70.0, -30.0, 50.0), (70.0, 30.0, 50.0), (10.0, 30.0, 50.0)])
 BOUNDS = np.array([[0.0, 80.0], [-40.0, 40.0], [5.0, 45.0]])
 EXACT_FRACTION = (60.0 * 60.0) / (80.0 * 80.0)  # the rectangle's share of the grid box, every height
-
-
-def _fd_stiffness(robot, d, lengths, h=1e-5):
-    """`-d(wrench)/d(pose)` by central differences, each displaced pose's cables re-solved by `fsolve`."""
-    k, m = robot.pose_size, robot.n_cables
-    F = float(robot.mass * robot.g)
-    rest0 = np.stack([d.beta, d.H_u / F, d.V_uD / F, d.useful_length, d.H_d / F, d.V_dC / F,
-                      d.dead_length])
-    eqs = jax.jit(lambda pose, rest: cable_equations(robot, pose, rest))
-
-    def wrench(pose):
-        def f(x):
-            _, per, q = eqs(jnp.asarray(pose), jnp.asarray(x.reshape(7, m)))
-            return np.concatenate([np.asarray(per).T.ravel(), np.asarray(q["L_T"]) - lengths])
-
-        x = fsolve(f, np.asarray(rest0).ravel(), xtol=1e-13)
-        return np.asarray(eqs(jnp.asarray(pose), jnp.asarray(x.reshape(7, m)))[0]) * F
-
-    p0 = np.asarray(d.p)
-    R0 = np.asarray(d.rotation) if robot.rigid_body else np.eye(3)
-    K = np.zeros((k, k))
-    for j in range(k):
-        w = []
-        for s in (1.0, -1.0):
-            dq = np.zeros(k)
-            dq[j] = s * h
-            if robot.rigid_body:  # the small rotation in the base frame: exp([dtheta]x) R
-                rpy = Rotation.from_matrix(Rotation.from_rotvec(dq[3:]).as_matrix() @ R0).as_euler(
-                    "ZYX", degrees=True)[::-1]
-                w.append(wrench(np.concatenate([p0 + dq[:3], rpy])))
-            else:
-                w.append(wrench(p0 + dq))
-        K[:, j] = -(w[0] - w[1]) / (2 * h)
-    return K
 
 
 @pytest.mark.parametrize("name, pose", [("am15", [1.0, 0.5, 3.0]),
@@ -86,7 +51,7 @@ def test_stiffness_against_finite_differences(name, pose):
     d = direct_geometry(robot, inv.lengths, robot.E, inv)
     assert int(d.status) == Status.CONVERGED
     S = stiffness(robot, d, inv.lengths)
-    K_fd = _fd_stiffness(robot, jax.tree_util.tree_map(np.asarray, d), np.asarray(inv.lengths))
+    K_fd = fd_stiffness(robot, jax.tree_util.tree_map(np.asarray, d), np.asarray(inv.lengths))
     K = np.asarray(S.matrix)
     assert np.max(np.abs(K - K_fd)) <= 1e-6 * np.max(np.abs(K_fd))
     assert float(S.asymmetry) < 1e-5

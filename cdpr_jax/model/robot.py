@@ -343,15 +343,16 @@ class Robot(eqx.Module):
 
     def for_programs(self, rigid_body: bool = False) -> Robot:
         """The robot as compiled programs see it (the one normalisation, `engine.programs`): without its
-        `name` (it changes nothing they compute), and the rigid dead-length reading as the elastic one
-        with `dead_rigid = 1` (a leaf, not a static field), so that a user's robot of a preset's
-        structure, and both readings of the dead length, share programs. `rigid_body`: the program
+        `name` and its `area_kind` (labels: they change nothing they compute), and the rigid dead-length
+        reading as the elastic one with `dead_rigid = 1` (a leaf, not a static field), so that a user's
+        robot of a preset's structure, the presets of one structure (cogiro, ipanema1), and both readings
+        of the dead length, share programs. `rigid_body`: the program
         models a rigid-body platform (else `require_point_mass`)."""
         if not rigid_body:
             require_point_mass(self, "this model")
         rigid = self.dead_length == "rigid" or float(np.asarray(self.dead_rigid)) > 0
         dead_length = "elastic" if self.dead_length in ("elastic", "rigid") else self.dead_length
-        return dataclasses.replace(self, name="", dead_length=dead_length,
+        return dataclasses.replace(self, name="", area_kind="metallic", dead_length=dead_length,
                                    dead_rigid=np.asarray(float(rigid)))
 
     def with_modulus(self, E) -> Robot:
