@@ -284,7 +284,8 @@ def _robust(res, robot: Robot, spec: WorkspaceSpec, inv, sag, model: str, cap: i
 def _tolerance(res, robot: Robot, spec: WorkspaceSpec, pts, model: str, cap: int) -> None:
     """The `tolerance` kind: `maps.worst_case_chunk` on the statically feasible poses; within tolerance where
     the search succeeded and `Delta p_max <= tolerance_mm` (and `Delta theta_max <= tolerance_deg`);
-    margin `tolerance_mm - Delta p_max` (mm; or the degrees' where only they are bounded)."""
+    margin `tolerance_mm - Delta p_max` (mm; `tolerance_deg - Delta theta_max`, degrees, where only the
+    orientation is bounded: never a minimum of the two, which have other units)."""
     n = len(pts)
     idx = np.flatnonzero(res[f"static_{model}"])
     f = lambda name: maps.commanded_field(name, spec.commanded)  # noqa: E731
@@ -300,18 +301,17 @@ def _tolerance(res, robot: Robot, spec: WorkspaceSpec, pts, model: str, cap: int
         dp = np.where(good, wc[f("dp_max_mm")], np.nan)
         res["dp_max_mm"][idx] = dp
         ok = good & np.isfinite(dp)
-        margins = []
         if spec.tolerance_mm is not None:
             ok &= dp <= spec.tolerance_mm
-            margins.append(spec.tolerance_mm - dp)
-        if robot.rigid_body:
-            dth = np.where(good, wc[f("dtheta_max_deg")], np.nan)
+        if robot.rigid_body:  # absent where the chunk had no pose the search could start from
+            dth = np.where(good, wc.get(f("dtheta_max_deg"), np.nan), np.nan)
             res["dtheta_max_deg"][idx] = dth
             if spec.tolerance_deg is not None:
                 ok &= np.isfinite(dth) & (dth <= spec.tolerance_deg)
-                margins.append(spec.tolerance_deg - dth)
         res["tolerance"][idx] = ok
-        res["margin"][idx] = margins[0] if len(margins) == 1 else np.fmin(*margins)
+        # one unit per map: mm where the positions are bounded, else degrees
+        res["margin"][idx] = (spec.tolerance_mm - dp if spec.tolerance_mm is not None
+                              else spec.tolerance_deg - dth)
     res["workspace"] = res["tolerance"]
 
 
