@@ -42,6 +42,7 @@ from ..core.status import Status, failed
 from ..engine import digest, take_rows
 from ..model.robot import Robot
 from ..statics import wrench as wr
+from ..statics.equilibrium import WINDOW_TOL
 from ..statics.interference import InterferenceSettings
 from ..statics.workspace_terms import TermSettings
 from ..uncertainty import box as unc
@@ -134,10 +135,11 @@ class WorkspaceSpec:
     def key(self) -> dict:
         """The manifest key's entries (a map of other settings is never resumed from)."""
         wrenches = None if self.wrenches is None else digest(np.asarray(self.wrenches))
+        inter = repr(self.interference or InterferenceSettings()) if self.kind == "interference" else None
         return {"kind": self.kind, "wrenches": wrenches,
                 "sag": self.sag, "box": None if self.box is None else digest(self.box),
                 "tolerance_mm": self.tolerance_mm, "tolerance_deg": self.tolerance_deg,
-                "commanded": self.commanded, "interference": repr(self.interference), "rho": self.rho,
+                "commanded": self.commanded, "interference": inter, "rho": self.rho,
                 "search": repr(self.search) if self.kind == "tolerance" else None}
 
 
@@ -171,7 +173,8 @@ def _terms(res: dict, terms, suffix: str, idx, n: int) -> None:
 
 def _verdicts(res: dict, kind: str, suffix: str, base) -> None:
     """`<kind>_<suffix>` and `margin_<suffix>` of a side-by-side kind from the model's terms and its `base`
-    (converged, inside the frame, pulleys in range)."""
+    (converged, inside the frame, pulleys in range; the margin is NaN where the base fails: a pose beyond
+    its pulleys' range has no wrench margin to speak of)."""
     t = lambda name: res[f"{name}_{suffix}"]  # noqa: E731
     static = base & t("gravity_feasible")
     if kind == "static":
@@ -185,7 +188,7 @@ def _verdicts(res: dict, kind: str, suffix: str, base) -> None:
         margin = np.minimum(t("cable_margin"), t("platform_margin"))
     res[f"static_{suffix}"] = static
     res[f"{kind}_{suffix}"] = mask
-    res[f"margin_{suffix}"] = margin
+    res[f"margin_{suffix}"] = np.where(base, margin, np.nan)
 
 
 def workspace_chunk(robot: Robot, pts: np.ndarray, spec: WorkspaceSpec, *, chunk: int | None = None) -> dict:
@@ -260,7 +263,8 @@ def _robust(res, robot: Robot, spec: WorkspaceSpec, inv, sag, model: str, cap: i
     """The `robust` kind: at every vertex of the modulus box, the direct model at the commanded lengths
     (rigid: from the inverse model's start; compensated: from the nominal sagging equilibrium) converged,
     both ends' tensions in the window, no slack, pulleys in range (`DirectGeometry.status` CONVERGED);
-    margin the least `min(T - tau_min, tau_max - T)` over the vertices, cables and ends (N), -inf where a
+    margin the least `min(T - lo, hi - T)` over the vertices, cables and ends (N), with the window the
+    status allows (`lo = tau_min (1 - WINDOW_TOL)`, `hi = tau_max (1 + WINDOW_TOL)`), -inf where a
     vertex's solve failed."""
     n = len(res["p_ini"])
     static = res[f"static_{model}"]
@@ -282,7 +286,8 @@ def _robust(res, robot: Robot, spec: WorkspaceSpec, inv, sag, model: str, cap: i
         nv = len(V)
         rows = np.repeat(np.arange(len(idx)), nv)
         out = direct_batch(robot, lengths[rows], np.tile(E_v, (len(idx), 1)), take_rows(guess, rows), cap=cap)
-        tmin, tmax = np.asarray(robot.tension_min), np.asarray(robot.tension_max)
+        tmin = np.asarray(robot.tension_min) * (1 - WINDOW_TOL)
+        tmax = np.asarray(robot.tension_max) * (1 + WINDOW_TOL)
         T = np.stack([np.asarray(out.tension), np.asarray(out.tension_platform)])  # (2, rows, m)
         mt = np.min(np.minimum(T - tmin, tmax - T), axis=(0, 2))
         mt = np.where(failed(out.status), -np.inf, mt).reshape(len(idx), nv)

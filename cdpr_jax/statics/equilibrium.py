@@ -46,6 +46,11 @@ from .tension_distribution import distribute_tensions, robot_distribution
 
 _EZ = jnp.array([0.0, 0.0, 1.0])
 
+WINDOW_TOL = 1e-2
+"""The direct model's default tolerance on the tension window: a tension may lie this fraction outside
+`[tension_min, tension_max]` before the pose's status is `TENSION_WINDOW` (a window is a design rule, not
+a physical bound; the default keeps the round-off of a tension at a bound from flagging the pose)."""
+
 
 class InverseGeometry(eqx.Module):
     """Result of `inverse_geometry` (per-cable arrays have a leading axis `m`; base-frame vectors `m 3`)."""
@@ -937,7 +942,7 @@ def equilibrium(
     solved: Bool[Array, ""],
     steps: Int[Array, ""],
     *,
-    window_tol: float = 1e-2,
+    window_tol: float = WINDOW_TOL,
 ) -> DirectGeometry:
     """The `DirectGeometry` (forces, angles, pulley loads, checks and status) at the unknowns `y`."""
     m = robot.n_cables
@@ -1042,7 +1047,7 @@ def direct_geometry(
     guess: InverseGeometry | DirectGeometry | WarmStart | None = None,
     *,
     solver: Solver = ONE,
-    window_tol: float = 1e-2,
+    window_tol: float = WINDOW_TOL,
     budget=None,
 ) -> DirectGeometry:
     """Direct geometrico-catenary model (acc. Sec. 2.2): the equilibrium of the platform hanging on cables

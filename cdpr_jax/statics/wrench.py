@@ -266,7 +266,7 @@ def wrench_closure(W: Float[Array, "n m"], scale: Float[Array, " n"] | None = No
     facets, a = _facets(U)
     side = jnp.minimum(jnp.max(a, axis=1), -jnp.min(a, axis=1))
     margin = jnp.min(jnp.where(facets.valid, side, jnp.inf))
-    margin = jnp.where(facets.full_rank, margin, 0.0)
+    margin = jnp.where(facets.full_rank, jnp.maximum(margin, 0.0), 0.0)  # not closed: 0, not -1e-17
     return WrenchClosure(margin=margin, closed=facets.full_rank & (margin > tol), full_rank=facets.full_rank)
 
 
