@@ -31,6 +31,7 @@ _EXPORTS = {
         "DOPRI5", "FAST", "TSIT5", "SimulationResult", "simulate", "simulate_batch", "static_equilibrium",
     ),
     "dynamics.modal": ("natural_modes",),
+    "engine.executors": ("DaskExecutor", "InProcess"),
     "dynamics.rigid_body": ("RigidSimulation", "rigid_modes"),
     "model.robot": ("Pulley", "Robot"),
     "model.robot_file": ("RobotFileError", "RobotSpec", "list_presets", "load_robot", "write_robot"),

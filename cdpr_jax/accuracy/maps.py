@@ -26,6 +26,7 @@ from ..batch import compensate_batch, direct_batch, inverse_batch
 from ..core.solvers import MAPS, Retry
 from ..core.status import Status, counts, failed
 from ..engine import SweepEstimate, cache, check_fits, digest, estimate_sweep, run_chunked, take_rows
+from ..engine.executors import Executor
 from ..model.pose import angles_from, rotation_vectors
 from ..model.robot import Robot
 from ..uncertainty import box as unc
@@ -193,6 +194,7 @@ def statics_map(
     key: dict | None = None,
     chunk: int = CHUNK,
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> dict[str, np.ndarray]:
     """`Delta p_n` and the accessible static workspace over `points` (chunked, resumable, sharded):
     `statics_chunk` on every chunk, refused before it starts where it would not fit in memory
@@ -208,6 +210,8 @@ def statics_map(
     - `key`: more JSON-able entries for the manifest key (default None).
     - `chunk`: poses per call and per saved chunk (default `CHUNK`, 4096).
     - `progress`: show a progress bar (default True).
+    - `executor`: where the chunks are computed (`engine.executors`): default None, this process; a
+      `DaskExecutor`, the workers of a `dask.distributed` cluster (the same map, bit for bit).
 
     Returns:
 
@@ -217,11 +221,11 @@ def statics_map(
       `NOT_COMPUTED` outside the accessible workspace; `NOT_CONVERGED` where every solver failed); `dp_n`
       (N, 3), m, and `dp_n_mm` (mm). `summarise_map` condenses it."""
     return run_map(lambda pts: statics_chunk(robot, pts, chunk=chunk), robot, points, key, out_dir, chunk,
-                progress, "statics")
+                   progress, "statics", executor=executor)
 
 
 def run_map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc, objectives=0,
-            commanded=("rigid",), **extra_key):
+            commanded=("rigid",), executor: Executor | None = None, **extra_key):
     """The one map driver: `engine.run_chunked` with a manifest key naming the robot and the settings
     (and the commanded lengths, where they are not the rigid inverse model's alone: a map made with other
     commanded lengths is never resumed from), refused before it starts where it would not fit in memory
@@ -238,7 +242,7 @@ def run_map(chunk_fn, robot: Robot, points, key, out_dir, chunk, progress, desc,
         extra_key["commanded"] = list(commanded)
     key = {"robot": digest(robot), "dead_length": robot.dead_length, **extra_key, **(key or {})}
     return run_chunked(chunk_fn, points, out_dir=out_dir, key=key, chunk=chunk, progress=progress, desc=desc,
-                       points_field="p_ini")
+                       points_field="p_ini", executor=executor)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -543,6 +547,7 @@ def worst_case_map(
     chunk: int = CHUNK,
     progress: bool = True,
     commanded="rigid",
+    executor: Executor | None = None,
 ) -> dict[str, np.ndarray]:
     """`worst_case_chunk` over `points` (chunked, resumable, sharded), refused before it starts where it
     would not fit in memory (`map_estimate`).
@@ -564,6 +569,7 @@ def worst_case_map(
     - `commanded`: the commanded lengths, `"rigid"` (default, the paper's maps), `"compensated"` or both
       (`COMMANDED`; anything else raises `ValueError`); part of the manifest key (a map of other
       commanded lengths is not resumed from).
+    - `executor`: as `statics_map` (default None, this process).
 
     Returns:
 
@@ -577,7 +583,7 @@ def worst_case_map(
         lambda pts: worst_case_chunk(robot, box, pts, z_range=z_range, settings=settings, chunk=chunk,
                                      commanded=readings),
         robot, points, key, out_dir, chunk, progress, "worst case", objectives=3 if z_range else 1,
-        commanded=readings, box=digest(box), settings=repr(settings), z_range=z_range,
+        commanded=readings, executor=executor, box=digest(box), settings=repr(settings), z_range=z_range,
     )
 
 
@@ -619,6 +625,7 @@ def orientation_workspace(
     key: dict | None = None,
     chunk: int = CHUNK,
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> dict[str, np.ndarray]:
     """The orientation workspace of a rigid-body platform over the positions `points` (chunked, resumable,
     sharded as the maps): at each position the fraction of the roll/pitch/yaw box `+- half_widths_deg`
@@ -631,8 +638,8 @@ def orientation_workspace(
     - `points`: the positions (N, 3), m (`box_grid`, `plane_grid`).
     - `half_widths_deg`: the box's half-widths in roll, pitch, yaw (degrees; default 10 each).
     - `n`: orientations a side (default 5: 125 orientations a position).
-    - `out_dir`, `key`, `chunk`, `progress`: as `statics_map` (`chunk` counts positions; each call runs
-      `chunk * n^3` inverse solves at most in calls of `CHUNK`).
+    - `out_dir`, `key`, `chunk`, `progress`, `executor`: as `statics_map` (`chunk` counts poses: a saved
+      chunk holds `chunk // n^3` positions, at least one; each call runs at most `chunk` inverse solves).
 
     Returns:
 
@@ -649,7 +656,8 @@ def orientation_workspace(
     per_chunk = max(1, int(chunk) // len(rpy))
     key = {"robot": digest(robot), "dead_length": robot.dead_length, "rpy": digest(rpy), **(key or {})}
     res = run_chunked(lambda pts: orientation_chunk(robot, pts, rpy, chunk=chunk), points, out_dir=out_dir,
-                      key=key, chunk=per_chunk, progress=progress, desc="orientations", points_field="p_ini")
+                      key=key, chunk=per_chunk, progress=progress, desc="orientations", points_field="p_ini",
+                      executor=executor)
     res["rpy_deg"] = rpy
     return res
 

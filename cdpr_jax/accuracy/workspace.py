@@ -39,7 +39,7 @@ import numpy as np
 
 from ..batch import direct_batch, inverse_batch, workspace_terms_batch
 from ..core.status import Status, failed
-from ..engine import digest, take_rows
+from ..engine import Executor, digest, take_rows
 from ..model.robot import Robot
 from ..statics import wrench as wr
 from ..statics.equilibrium import WINDOW_TOL
@@ -341,6 +341,7 @@ def workspace_map(
     key: dict | None = None,
     chunk: int = maps.CHUNK,
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> dict[str, np.ndarray]:
     """`spec`'s workspace over `points` (chunked, resumable, sharded: `maps.run_map`).
 
@@ -350,7 +351,7 @@ def workspace_map(
     - `points`: the poses (N, k): positions (N, 3) for a point mass, `(x, y, z, roll, pitch, yaw)` (N, 6)
       for a rigid body (`maps.box_grid`).
     - `spec`: the `WorkspaceSpec` (kind, wrenches, box, tolerances...).
-    - `out_dir`, `key`, `chunk`, `progress`: as `maps.statics_map`.
+    - `out_dir`, `key`, `chunk`, `progress`, `executor`: as `maps.statics_map`.
 
     Returns:
 
@@ -367,7 +368,7 @@ def workspace_map(
     objectives = 1 if spec.kind == "tolerance" else 0
     return maps.run_map(lambda pts: workspace_chunk(robot, pts, spec, chunk=chunk), robot, points, key,
                         out_dir, chunk, progress, f"{spec.kind} workspace", objectives=objectives,
-                        workspace=spec.key())
+                        executor=executor, workspace=spec.key())
 
 
 def grid_volume(bounds: np.ndarray, plane: bool = False) -> float:

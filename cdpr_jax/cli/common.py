@@ -7,6 +7,7 @@ functions that need them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -16,14 +17,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..engine.executors import ClusterError
 from ..studies.report import json_text  # noqa: F401 (the handlers print JSON through it)
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
     from ..model.robot_file import RobotSpec
 
-ERRORS = (ValueError, OSError)
-"""What a handler raises for bad input (`RobotFileError` is a `ValueError`): one line, exit status 2."""
+ERRORS = (ValueError, OSError, ClusterError)
+"""What a handler raises for bad input (`RobotFileError` is a `ValueError`; a cluster's worker that cannot
+compute the chunks, `ClusterError`): one line, exit status 2."""
 
 
 def error(e: BaseException) -> int:
@@ -178,6 +181,20 @@ def report_failures(failures: list[dict | None], strict: bool = False) -> int:
         print(f"cdpr-jax: {tag}{f['model']}: {what}{f['message']}", file=sys.stderr)
     errors = any(f.get("severity", "error") == "error" for f in failures)
     return 1 if errors or (strict and failures) else 0
+
+
+@contextlib.contextmanager
+def executor_from_args(args):
+    """The executor of `--scheduler` / `--dask-workers` (`engine.executors.DaskExecutor`, closed at the
+    end), or None (this process): a context manager. Enter it holding the output directory's lock, so
+    that a second run into it is refused before a cluster starts."""
+    if args.scheduler is None and args.dask_workers is None:
+        yield None
+        return
+    from ..engine.executors import DaskExecutor
+
+    with DaskExecutor(args.scheduler, n_workers=args.dask_workers, show=args.verbosity >= 0) as ex:
+        yield ex
 
 
 def figure_options(args):

@@ -9,8 +9,9 @@ Before anything is computed: `--grid` is NX,NY,NZ (with `--plane`: NX,NY), integ
 with X0 < X1, Y0 < Y1, Z0 < Z1 inside the frame; `--plane` a finite height in the frame's z range; and the
 map must fit in memory (`workspace.map_estimate`, printed at INFO level with a rough time). The run holds
 the output directory's lock (`engine.dir_lock`): a second run into the same directory fails at once. The
-chunks on disk are checked on resume (`engine.run_chunked`); `map.npz` and `summary.json` are written
-atomically once the map is complete (`summary.json` last).
+chunks on disk are checked on resume (`engine.run_chunked`); with `--scheduler` or `--dask-workers` the
+others are the tasks of a dask cluster (`engine.executors.DaskExecutor`), written here as they arrive;
+`map.npz` and `summary.json` are written atomically once the map is complete (`summary.json` last).
 
 Exit status: 0; 1 when solves did not converge (the compensation's included), or when no pose of the grid
 is accessible (the map and its summary are written, the figures skipped: a map of nothing is not what was
@@ -30,6 +31,7 @@ import numpy as np
 
 from .common import (
     box_from_args,
+    executor_from_args,
     figure_options,
     json_text,
     parse_floats,
@@ -38,7 +40,7 @@ from .common import (
     robot_from_args,
     use_agg,
 )
-from .options import DEFAULT_OUT, figure_args, modulus_box_args, orientation_arg, statics_args
+from .options import DEFAULT_OUT, cluster_args, figure_args, modulus_box_args, orientation_arg, statics_args
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
@@ -92,6 +94,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "summary and figures of both side by side",
     )
     modulus_box_args(p)
+    cluster_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     figure_args(p)
@@ -260,7 +263,8 @@ def handle(args) -> int:
     key = {"grid": list(shape), "bounds": bounds.tolist(), "command": "map"}
     if args.orientation_box is not None:
         return _orientation_workspace(args, robot, pts, shape, bounds, out, key, options)
-    with dir_lock(out):  # held until summary.json is written: one run writes the directory at a time
+    # the lock held until summary.json is written: one run writes the directory at a time
+    with dir_lock(out), executor_from_args(args) as executor:
         if args.worst_case:
             from ..accuracy.maps import worst_case_map
 
@@ -275,6 +279,7 @@ def handle(args) -> int:
                 chunk=args.chunk,
                 progress=not args.no_progress and args.verbosity >= 0,
                 commanded=commanded(args),
+                executor=executor,
             )
         else:
             res = statics_map(
@@ -284,6 +289,7 @@ def handle(args) -> int:
                 key=key,
                 chunk=args.chunk,
                 progress=not args.no_progress and args.verbosity >= 0,
+                executor=executor,
             )
         summary = {
             "robot": robot.name,
@@ -355,10 +361,11 @@ def _orientation_workspace(args, robot: Robot, pts, shape, bounds, out: Path, ke
                          f"{args.orientation_box!r}, {args.orientation_n}")
     steps = [(b[1] - b[0]) / (n - 1) if n > 1 else 1.0 for b, n in zip(bounds, shape, strict=True)]
     cell = math.prod(steps) if args.plane is None else steps[0] * steps[1]
-    with dir_lock(out):
+    with dir_lock(out), executor_from_args(args) as executor:
         res = orientation_workspace(robot, pts, half, n=args.orientation_n, out_dir=out,
                                     key={**key, "orientation_box": half}, chunk=args.chunk,
-                                    progress=not args.no_progress and args.verbosity >= 0)
+                                    progress=not args.no_progress and args.verbosity >= 0,
+                                    executor=executor)
         summary = {"robot": robot.name, "distribution": robot.distribution_name, "grid": list(shape),
                    "bounds_m": bounds.tolist(),
                    "orientation_box_deg": half, **summarise_orientation(res, cell),

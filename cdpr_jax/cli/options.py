@@ -179,3 +179,25 @@ def statics_args(p: argparse.ArgumentParser) -> None:
         help="override the robot file's dead-length model (default: the robot file's)",
     )
     distribution_arg(p)
+
+
+def cluster_args(p: argparse.ArgumentParser) -> None:
+    """`--scheduler` / `--dask-workers`: the chunks as the tasks of a `dask.distributed` cluster
+    (`engine.executors.DaskExecutor`; dask is imported only when one is given)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="compute the chunks on an existing dask.distributed cluster, by its scheduler's address (the "
+        "cdpr-jax[cluster] extra; the same cdpr-jax and persistent cache on every worker: see "
+        "docs/cluster.md) (default: this process)",
+    )
+    g.add_argument(
+        "--dask-workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="compute the chunks on a dask LocalCluster of N worker processes on this machine (listening "
+        "on 127.0.0.1 only) (default: this process)",
+    )

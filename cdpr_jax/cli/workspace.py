@@ -1,6 +1,7 @@
 """`cdpr-jax workspace`: the workspace kinds of CASPR and WireX (static, wrench-feasible, wrench-closure,
 interference, and beyond them robust and tolerance) over a grid, on the sagging, elastic, pulley-equipped
-model beside the straight cables (`accuracy.workspace`), in resumable chunks.
+model beside the straight cables (`accuracy.workspace`), in resumable chunks (with `--scheduler` or
+`--dask-workers` the tasks of a dask cluster, `engine.executors.DaskExecutor`).
 
 Before anything is computed: the grid as `cdpr-jax map`'s (`--grid`, `--bounds`, `--plane`,
 `--orientation`); `--wrench-box FX,FY,FZ[,MX,MY,MZ]` half-widths >= 0 (N, N m; 3 numbers for a point
@@ -24,6 +25,7 @@ import numpy as np
 
 from .common import (
     box_from_args,
+    executor_from_args,
     figure_options,
     json_text,
     parse_floats,
@@ -32,7 +34,7 @@ from .common import (
     robot_from_args,
     use_agg,
 )
-from .options import figure_args, modulus_box_args, orientation_arg, statics_args
+from .options import cluster_args, figure_args, modulus_box_args, orientation_arg, statics_args
 
 HELP = ("workspace kinds (static, wrench-feasible, wrench-closure, interference, robust, tolerance) over "
         "a grid")
@@ -71,6 +73,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the straight cables only (CASPR's model; no sagging verdicts, no stiffness)")
     modulus_box_args(p)
     p.add_argument("--chunk", type=int, default=4096, help="poses per jitted call (and per saved chunk)")
+    cluster_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     figure_args(p)
@@ -140,9 +143,9 @@ def handle(args) -> int:
     out = Path(args.out)
     key = {"grid": list(shape), "bounds": bounds.tolist(), "command": "workspace"}
     plane = args.plane is not None
-    with dir_lock(out):
+    with dir_lock(out), executor_from_args(args) as executor:
         res = workspace_map(robot, pts, spec, out_dir=out, key=key, chunk=args.chunk,
-                            progress=not args.no_progress and args.verbosity >= 0)
+                            progress=not args.no_progress and args.verbosity >= 0, executor=executor)
         summary = {"robot": robot.name, "dead_length": robot.dead_length, "grid": list(shape),
                    "bounds_m": bounds.tolist(), "distribution": robot.distribution_name,
                    **summarise_workspace(res, bounds, spec, plane=plane)}

@@ -1,5 +1,6 @@
 """The engine, the ground floor of the package: rows and devices (`engine.rows`, the call policy), long
-sweeps on disk (`engine.io`), what they need (`engine.resources`), the persistent compilation cache
+sweeps on disk (`engine.io`) and where their chunks run (`engine.executors`: this process or a Dask
+cluster), what they need (`engine.resources`), the persistent compilation cache
 (`engine.cache`), exported programs (`engine.exported`) and the program catalogue's mechanism
 (`engine.programs`). It knows nothing of cables; every batched solve and every sweep of the package goes
 through it. The public names of rows, io and resources are re-exported here, lazily: `cdpr_jax` imports
@@ -8,6 +9,7 @@ through it. The public names of rows, io and resources are re-exported here, laz
 from ..core.lazy import exports as _lazy
 
 _EXPORTS = {
+    "executors": ("ClusterError", "DaskExecutor", "Executor", "InProcess"),
     "io": (
         "LOCK_NAME", "MANIFEST_FLUSH_S", "POINTS", "TMP_MARK", "DirectoryBusy", "digest", "dir_lock",
         "remove_stale_temps", "run_chunked", "write_atomic",
@@ -22,5 +24,5 @@ _EXPORTS = {
     ),
 }
 __getattr__, __dir__, __all__ = _lazy(
-    __name__, _EXPORTS, ("cache", "exported", "io", "programs", "resources", "rows")
+    __name__, _EXPORTS, ("cache", "executors", "exported", "io", "programs", "resources", "rows")
 )

@@ -207,6 +207,31 @@ def clear(path: Path | None = None) -> tuple[int, int]:
     return len(files), size
 
 
+DIGEST_DISTS = ("jax", "jaxlib", "equinox", "optimistix", "lineax", "optax", "diffrax", "numpy")
+"""The distributions whose versions `source_digest` covers: what the programs are traced through, and the
+host arrays they take and give."""
+
+
+def source_digest() -> str:
+    """Digest of this package's source (every module: a program is traced through all of them) and of the
+    versions of `DIGEST_DISTS`, without importing JAX: what two processes must share to make the same
+    programs (`engine.exported` keys its programs with it; `engine.executors` refuses a cluster's worker
+    whose digest is not the client's)."""
+    import hashlib
+    from importlib import metadata
+
+    h = hashlib.sha256()
+    package = Path(__file__).resolve().parents[1]  # cdpr_jax
+    for path in sorted(package.rglob("*.py")):
+        h.update(path.relative_to(package).as_posix().encode() + path.read_bytes())
+    for dist in DIGEST_DISTS:
+        try:
+            h.update(f"{dist}={metadata.version(dist)}".encode())
+        except metadata.PackageNotFoundError:
+            pass
+    return h.hexdigest()[:20]
+
+
 def holds(name: str, path: Path | None = None) -> bool:
     """Whether the cache holds an exported program called `name` (of any shape): a rough "compiled
     already" for time estimates."""

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cache import cache_dir
+from .cache import cache_dir, source_digest
 from .io import write_atomic
 
 log = logging.getLogger(__name__)
@@ -32,18 +32,9 @@ log = logging.getLogger(__name__)
 
 @lru_cache(maxsize=1)
 def _code_digest() -> str:
-    """Digest of this package's source and of the versions of what the programs are traced through."""
-    from importlib import metadata
-
-    h = hashlib.sha256()
-    package = Path(__file__).resolve().parents[1]  # cdpr_jax: every module a program is traced through
-    for path in sorted(package.rglob("*.py")):
-        h.update(path.relative_to(package).as_posix().encode() + path.read_bytes())
-    for dist in ("jax", "jaxlib", "equinox", "optimistix", "lineax", "optax", "diffrax"):
-        try:
-            h.update(f"{dist}={metadata.version(dist)}".encode())
-        except metadata.PackageNotFoundError:
-            pass
+    """Digest of this package's source and of the versions of what the programs are traced through
+    (`cache.source_digest`), and of the backend they are compiled for."""
+    h = hashlib.sha256(source_digest().encode())
     h.update(f"{jax.config.jax_enable_x64} {jax.default_backend()} {jax.devices()[0].device_kind}".encode())
     return h.hexdigest()[:20]
 

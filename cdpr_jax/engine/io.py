@@ -11,6 +11,7 @@ Only this module of the engine touches the disk, and only where the caller gives
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import io
 import json
@@ -25,6 +26,8 @@ from typing import BinaryIO
 
 import jax
 import numpy as np
+
+from .executors import Executor, InProcess
 
 try:
     import fcntl
@@ -285,6 +288,7 @@ def run_chunked(
     progress: bool = True,
     desc: str = "poses",
     points_field: str | None = None,
+    executor: Executor | None = None,
 ) -> dict[str, np.ndarray]:
     """Run `compute` (host `(n, d)` points -> dict of arrays with leading axis `n`) over `points` in chunks;
     the result is assembled into arrays of `len(points)` rows as the chunks come.
@@ -299,6 +303,11 @@ def run_chunked(
     description of the arguments, plus a digest of `points`) goes to the manifest; a directory holding a
     map made with other arguments is refused. The run holds `dir_lock(out_dir)`: a second run into the same
     directory fails at once with `DirectoryBusy`.
+
+    `executor` (`engine.executors`): where the chunks not on disk are computed, default `InProcess` (here,
+    in order); a `DaskExecutor` runs them as the tasks of a `dask.distributed` cluster (`compute` is
+    pickled for its workers). Either way this process alone writes the directory, each chunk as its
+    result arrives: the record on disk is the same.
     """
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or len(points) == 0:
@@ -311,33 +320,53 @@ def run_chunked(
 
     run = dict(chunk=chunk, points_field=points_field, progress=progress, desc=desc)
     if out_dir is None:
-        return _sweep(compute, points, None, **run)
+        return _sweep(compute, points, None, executor, **run)
     out_dir = Path(out_dir)
     # as JSON writes it (tuples become lists), so that a resume compares like with like
     params = json.loads(json.dumps({"key": key or {}, "points": digest(points), "n": len(points),
                                     "chunk": chunk}))
     writer = jax.process_index() == 0  # every process computes every chunk (sharded); process 0 writes
     with dir_lock(out_dir) if writer else contextlib.nullcontext():
-        return _sweep(compute, points, _Chunks(out_dir, params, writer), **run)
+        return _sweep(compute, points, _Chunks(out_dir, params, writer), executor, **run)
 
 
 class _Restart(Exception):
     """Chunks loaded from disk have other fields than the ones computed now: compute every chunk again."""
 
 
-def _sweep(compute, points, store: _Chunks | None, *, chunk, points_field, progress, desc):
+def _sweep(compute, points, store: _Chunks | None, executor: Executor | None, *, chunk, points_field,
+           progress, desc):
     """`run_chunked`'s loop: load or compute every chunk, assembled as they come."""
+    executor = executor if executor is not None else InProcess()
+    run = (compute, points, store, executor, chunk, points_field, progress, desc)
     try:
-        return _sweep_once(compute, points, store, True, chunk, points_field, progress, desc)
+        return _sweep_once(*run, trust=True)
     except _Restart:
-        return _sweep_once(compute, points, store, False, chunk, points_field, progress, desc)
+        return _sweep_once(*run, trust=False)
 
 
-def _sweep_once(compute, points, store, trust, chunk, points_field, progress, desc):
+class _Assembly:
+    """The sweep's result arrays, filled chunk by chunk (in any order)."""
+
+    def __init__(self, n: int):
+        self.n, self.out, self.schema = n, None, None
+
+    def put(self, s: int, part: dict) -> None:
+        part.pop(POINTS, None)
+        if self.schema is None:
+            self.schema = _schema(part)
+            self.out = {name: np.empty((self.n, *a.shape[1:]), a.dtype) for name, a in part.items()}
+        for name, a in part.items():
+            self.out[name][s : s + len(a)] = a
+
+
+def _sweep_once(compute, points, store, executor, chunk, points_field, progress, desc, *, trust):
+    """The chunks on disk first (checked), then the others through `executor`, each saved as it
+    arrives."""
     from tqdm import tqdm  # the text bar: tqdm.auto would need ipywidgets in notebooks (else it warns)
 
     n = len(points)
-    out, schema, loaded_any = None, None, False
+    result, todo, loaded_any = _Assembly(n), [], False
     bar = tqdm(total=n, desc=desc, unit="pose", disable=not progress, smoothing=0.1)
     try:
         for k, s in enumerate(range(0, n, chunk)):
@@ -345,32 +374,32 @@ def _sweep_once(compute, points, store, trust, chunk, points_field, progress, de
             part, why = store.load(k, pts, points_field) if store is not None and trust else (None, None)
             if why is not None:
                 log.warning("%s: computing this chunk again: %s", store.path(k), why)
-            if part is not None:
-                loaded_any = True
-            else:
-                part = _compute(compute, k, pts, points_field)
+            if part is None:
+                todo.append(k)
+                continue
+            loaded_any = True
+            result.put(s, part)
+            bar.update(len(pts))
+        fn = functools.partial(_compute, compute, points_field=points_field)
+        tasks = ((k, points[k * chunk : (k + 1) * chunk]) for k in todo)
+        with contextlib.closing(executor.map(fn, tasks)) as done:
+            for k, part in done:
                 if store is not None and not store.check_fields(part):
                     log.warning("%s: the chunks on disk have other fields than the ones computed now "
                                 "(another version wrote them?): computing every chunk again", store.dir)
                     if loaded_any:
                         raise _Restart
-                    trust = False
-                if schema is not None and _schema(part) != schema:
+                if result.schema is not None and _schema(part) != result.schema:
                     raise ValueError(f"run_chunked: compute returned other fields for chunk {k} than before")
                 if store is not None:
                     store.save(k, part)
-            part.pop(POINTS, None)
-            if schema is None:
-                schema = _schema(part)
-                out = {name: np.empty((n, *a.shape[1:]), a.dtype) for name, a in part.items()}
-            for name, a in part.items():
-                out[name][s : s + len(pts)] = a
-            bar.update(len(pts))
+                result.put(k * chunk, part)
+                bar.update(min(chunk, n - k * chunk))
     finally:
         bar.close()
         if store is not None:
             store.flush()
-    return out
+    return result.out
 
 
 def _compute(compute, k: int, pts: np.ndarray, points_field: str | None) -> dict:
