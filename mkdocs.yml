@@ -52,6 +52,7 @@ nav:
   - Readings of the papers: model-readings.md
   - Reproduction: reproduction.md
   - Performance: performance.md
+  - Sweeps on a cluster: cluster.md
   - API reference:
       - Overview: api/index.md
       - The ground floor: api/core.md

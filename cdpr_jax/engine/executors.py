@@ -25,6 +25,7 @@ import os
 import re
 import sys
 import threading
+import time
 import uuid
 from collections.abc import Callable, Iterable, Iterator
 from functools import lru_cache
@@ -222,28 +223,25 @@ class DaskExecutor:
         client = self.client
         if not self._checked:
             self.check_workers(expected)
-        threads = sum(w.get("nthreads", 1) for w in client.scheduler_info().get("workers", {}).values())
-        window = max(2, self.in_flight * max(threads, 1))
+        window = _Window(client, self.in_flight)
         run = uuid.uuid4().hex[:8]
         todo = iter(tasks)
         pending = distributed.as_completed()
         futures: dict = {}  # key -> (chunk, future), the outstanding ones
 
-        def submit() -> bool:
-            task = next(todo, None)
-            if task is None:
-                return False
-            k, pts = task
-            fut = client.submit(run_task, blob, expected, k, pts, key=f"cdpr-chunk-{run}-{k}",
-                                retries=self.retries, pure=False)
-            futures[fut.key] = (k, fut)
-            pending.add(fut)
-            return True
+        def submit() -> None:
+            while len(futures) < window.size():
+                task = next(todo, None)
+                if task is None:
+                    return
+                k, pts = task
+                fut = client.submit(run_task, blob, expected, k, pts, key=f"cdpr-chunk-{run}-{k}",
+                                    retries=self.retries, pure=False)
+                futures[fut.key] = (k, fut)
+                pending.add(fut)
 
         try:
-            for _ in range(window):
-                if not submit():
-                    break
+            submit()
             for fut in pending:
                 k, _ = futures.pop(fut.key)
                 try:
@@ -262,6 +260,23 @@ class DaskExecutor:
             if futures:
                 with contextlib.suppress(Exception):
                     client.cancel([f for _, f in futures.values()], force=True)
+
+
+class _Window:
+    """Tasks to keep outstanding: `in_flight` per worker thread of the cluster (at least 2), counted again
+    every `REFRESH_S` (workers join and leave: a Slurm cluster scales up after the sweep started)."""
+
+    REFRESH_S = 2.0
+
+    def __init__(self, client, in_flight: int):
+        self.client, self.in_flight, self.at, self.n = client, in_flight, -float("inf"), 2
+
+    def size(self) -> int:
+        now = time.monotonic()
+        if now - self.at >= self.REFRESH_S:
+            threads = sum(self.client.nthreads().values())
+            self.n, self.at = max(2, self.in_flight * threads), now
+        return self.n
 
 
 def _import_distributed():
