@@ -15,10 +15,11 @@ in every worker), then the timed sweep:
 - `in_process_s_per_chunk`: wall time / chunks of the sweep in this process;
 - `dask1_s_per_chunk`: the same through a `LocalCluster` of ONE worker process (one chunk at a time, as
   in-process): `overhead_1_worker_pct = dask1 / in_process - 1`, the executor's cost at equal
-  parallelism (scheduling, pickling, transfer, the client's checks and writes);
+  parallelism (scheduling, pickling, transfer, the client's checks and writes); `dask1_task_s` the
+  mean time a task computed on the worker (what is left is the executor's);
 - `dask2_s_per_chunk`: wall / chunks through a `LocalCluster` of 2 worker processes (the issue's setting:
-  the 2 cores of this machine shared by 2 workers); `task_s`: the median compute time of a task on a
-  worker (dask's task stream), `dispatch_s_per_chunk = 2 * dask2_s_per_chunk - mean task time` (a
+  the 2 cores of this machine shared by 2 workers); `task_s`: the mean compute time of a task on a
+  worker (dask's task stream), `dispatch_s_per_chunk = 2 * dask2_s_per_chunk - task_s` (a
   worker's time per chunk spent on anything but computing it) and `overhead_2_workers_pct` its share of
   `in_process_s_per_chunk`; `speedup_2_workers = in_process / dask2`;
 - `client_save_s`: the client's own serial work per chunk (the chunk's `.npz` bytes, their sha256, the
@@ -27,7 +28,7 @@ in every worker), then the timed sweep:
 The estimate (`estimate_1e9`): a 1e9-pose orientation workspace is `1e9 / chunk` chunks; on `W` workers
 (one core each, like these) `wall ~ chunks * (task_s + dispatch_s) / W`, but never below the client's
 serial `chunks * client_save_s`, plus a start (the cluster, each worker importing the package and loading
-its programs: measured here as the warm-up sweep's first chunk).
+its programs: measured here as the cluster's start plus the warm-up sweep's time beyond the timed one's).
 
 The machine is shared: the load average at the start and at the end is stored with the results; read the
 percentages with it.
@@ -140,21 +141,26 @@ def case(name: str, run, poses_per_chunk: int, n_chunks: int, tmp: Path) -> dict
     two = on_cluster(run, 2, tmp, f"{name}-dask2")
     same = all(np.array_equal(res_in[k], two["res"][k], equal_nan=True) for k in res_in)
     t_in, t1, t2 = wall_in / n_chunks, one["wall_s"] / n_chunks, two["wall_s"] / n_chunks
-    task = float(np.median(two["task_s"])) if two["task_s"] else math.nan
-    dispatch = 2 * t2 - float(np.mean(two["task_s"])) if two["task_s"] else math.nan
+    # means, not medians: a chunk of inaccessible poses skips the direct solve (a skewed distribution)
+    task = float(np.mean(two["task_s"])) if two["task_s"] else math.nan
+    dispatch = 2 * t2 - task
     rows = len(res_in["p_ini"]) // n_chunks
     out = {
         "name": name, "chunks": n_chunks, "poses_per_chunk": poses_per_chunk,
         "in_process_first_s": first_s, "in_process_s_per_chunk": t_in,
         "dask1_s_per_chunk": t1, "overhead_1_worker_pct": 100 * (t1 / t_in - 1),
-        "dask2_s_per_chunk": t2, "task_s": task, "task_s_max": float(max(two["task_s"], default=math.nan)),
+        "dask1_task_s": float(np.mean(one["task_s"])) if one["task_s"] else math.nan,
+        "dask2_s_per_chunk": t2, "task_s": task,
+        "task_s_median": float(np.median(two["task_s"])) if two["task_s"] else math.nan,
+        "task_s_max": float(max(two["task_s"], default=math.nan)),
         "dispatch_s_per_chunk": dispatch, "overhead_2_workers_pct": 100 * dispatch / t_in,
         "speedup_2_workers": t_in / t2, "cluster_start_s": two["start_s"],
         "cluster_warm_sweep_s": two["warm_s"],
         "client_save_s": client_save_s(res_in, rows, tmp), "bit_for_bit": bool(same),
         "us_per_pose_in_process": 1e6 * t_in / poses_per_chunk,
     }
-    print(f"  in-process {t_in:.3f} s/chunk; dask 1 worker {t1:.3f} s/chunk "
+    print(f"  in-process {t_in:.3f} s/chunk; dask 1 worker {t1:.3f} s/chunk (task {out['dask1_task_s']:.3f} "
+          f"s) "
           f"({out['overhead_1_worker_pct']:+.1f} %); dask 2 workers {t2:.3f} s/chunk (task {task:.3f} s, "
           f"dispatch {dispatch:.4f} s = "
           f"{out['overhead_2_workers_pct']:+.1f} % of a chunk, x{out['speedup_2_workers']:.2f}); client save "
@@ -166,8 +172,11 @@ def estimate(c: dict) -> dict:
     """Wall time of `TARGET_POSES` poses of the orientation workspace on `WORKERS` workers from case `c`."""
     chunks = TARGET_POSES / c["poses_per_chunk"]
     per_chunk = c["task_s"] + max(c["dispatch_s_per_chunk"], 0.0)
+    # the start: the cluster, and each worker's first chunks loading its programs (the warm-up sweep's
+    # time beyond the timed one's)
+    warm_up = max(c["cluster_warm_sweep_s"] - c["dask2_s_per_chunk"] * c["chunks"], 0.0)
     out = {"poses": TARGET_POSES, "chunks": chunks, "worker_s_per_chunk": per_chunk,
-           "client_bound_s": chunks * c["client_save_s"], "start_s": c["cluster_warm_sweep_s"] / 2}
+           "client_bound_s": chunks * c["client_save_s"], "start_s": c["cluster_start_s"] + warm_up}
     for w in WORKERS:
         wall = max(chunks * per_chunk / w, out["client_bound_s"]) + out["start_s"]
         out[f"wall_h_{w}_workers"] = wall / 3600

@@ -10,7 +10,8 @@ scheduler (`engine.executors.DaskExecutor`, no mocks), against the same sweep in
   computed again (their files untouched: same inode and mtime), a damaged one computed again, and the map
   is the in-process one;
 - a worker whose package differs from the client's (`cache.source_digest`, simulated by another digest
-  on the client's side) is refused with a `ClusterError` naming it, before the sweep and inside a task.
+  on the client's side) is refused with a `ClusterError` naming it, before the sweep and inside a task;
+  a worker that cannot import the package (hidden from it by a preload script) too.
 
 The in-process map runs FIRST, in the same persistent cache, so that the workers load its programs (one
 program: `statics_chunk` at `engine.SMALL` rows) instead of compiling them; the slow sweeps sleep in
@@ -201,6 +202,15 @@ def test_worker_with_another_package_is_refused(am15, grid, cluster, tmp_path, m
     monkeypatch.setattr(cache, "source_digest", lambda: "0" * 20)
     with pytest.raises(ClusterError, match=r"chunk 0: a worker cannot compute it: .*not the client's"):
         ws.statics_map(am15, grid[:CHUNK], chunk=CHUNK, progress=False, executor=cluster)
+
+
+def test_worker_without_the_package_is_refused(tmp_path):
+    """A worker that cannot import `cdpr_jax` (hidden by a preload script run at the worker's start)."""
+    hide = tmp_path / "hide_cdpr_jax.py"
+    hide.write_text("import sys\nsys.modules['cdpr_jax'] = None\n")
+    with DaskExecutor(n_workers=1, show=False, preload=[str(hide)]) as ex:
+        with pytest.raises(ClusterError, match=r"cannot import cdpr_jax \(.*Error.*\): install the same"):
+            ex.check_workers()
 
 
 def test_cli_map_on_the_cluster(local, cluster, tmp_path, capsys):

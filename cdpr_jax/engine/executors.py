@@ -85,6 +85,15 @@ IN_FLIGHT = 2
 """`DaskExecutor`'s default: tasks outstanding per worker thread (one running, one queued behind it)."""
 
 
+MALLOC_TRIM = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+"""Dask's nanny starts its workers with `MALLOC_TRIM_THRESHOLD_=65536` (to give memory back to the system
+sooner); any setting of it turns glibc's dynamic mmap threshold off, so that every large buffer of a
+chunk's solves is mapped and unmapped again: the statics map of am15 in chunks of 1e4 poses took 7.3 s a
+chunk with it, 5.0 s without (one process, 2 cores, benchmarks/cluster_overhead.py). A `LocalCluster` of
+`DaskExecutor` unsets it (a user's own `MALLOC_TRIM_THRESHOLD_` in the environment still wins);
+docs/cluster.md says how for the workers of an existing cluster."""
+
+
 class DaskExecutor:
     """The chunks as the tasks of a `dask.distributed` cluster (module docstring).
 
@@ -138,10 +147,13 @@ class DaskExecutor:
     def _start(self) -> None:
         distributed = _import_distributed()
         if self.address is None:
+            import dask
+
             env = {cache.ENV: os.environ.get(cache.ENV, "off")}
             kw = dict(n_workers=self.n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                       host="127.0.0.1", dashboard_address="127.0.0.1:0", env=env)
-            self._cluster = distributed.LocalCluster(**{**kw, **self.cluster_kwargs})
+            with dask.config.set({MALLOC_TRIM: None}):  # the workers keep glibc's own malloc thresholds
+                self._cluster = distributed.LocalCluster(**{**kw, **self.cluster_kwargs})
             self._client = distributed.Client(self._cluster)
         else:
             self._client = distributed.Client(self.address, security=self.security)
