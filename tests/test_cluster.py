@@ -2,7 +2,8 @@
 scheduler (`engine.executors.DaskExecutor`, no mocks), against the same sweep in this process.
 
 - the statics map of `am15` from the cluster equals the in-process map bit for bit (every field), through
-  the Python API and through `cdpr-jax map --scheduler`;
+  the Python API, `cdpr-jax map --scheduler` and `cdpr-jax map --dask-workers 1` (its own LocalCluster,
+  on 127.0.0.1, its address printed);
 - a worker process killed by its pid mid-sweep (SIGKILL, while it runs a chunk): the map is still the
   in-process one (the scheduler runs the chunk again elsewhere);
 - the client killed mid-sweep (a subprocess, SIGKILL): a second client into its directory is refused while
@@ -19,8 +20,10 @@ their compute so that the kills land mid-sweep."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -222,6 +225,15 @@ def test_cli_map_on_the_cluster(local, cluster, tmp_path, capsys):
     with np.load(tmp_path / "dask" / "map.npz") as z:
         res = {name: z[name] for name in local}
     assert_same(res, local)
+    capsys.readouterr()
+    # --dask-workers: a LocalCluster of its own, its address (and dashboard, with bokeh) printed
+    assert main([*args[:-1], "--out", str(tmp_path / "local"), "--dask-workers", "1"]) == 0
+    err = capsys.readouterr().err
+    assert re.search(r"dask cluster tcp://127\.0\.0\.1:\d+: 1 workers", err), err
+    if importlib.util.find_spec("bokeh") is not None:
+        assert "dashboard http://127.0.0.1:" in err
+    with np.load(tmp_path / "local" / "map.npz") as z:
+        assert_same({name: z[name] for name in local}, local)
     assert main([*args, "--out", str(tmp_path / "bad"), "--scheduler", "localhost:8786"]) == 2
     assert "expected tcp://HOST:PORT" in capsys.readouterr().err
     with pytest.raises(SystemExit):
