@@ -117,12 +117,16 @@ def check_inside(robot: Robot, p, option: str = "--at") -> None:
         )
 
 
+def robot_with_moduli(args) -> Robot:
+    """The robot of `robot_from_args` with its `--E` moduli applied."""
+    _, robot, E = robot_from_args(args)
+    return robot if E is None else robot.with_modulus(E)
+
+
 def pose_robot_box(args):
     """What `worst-case` and `compensate` start from: the robot with `--E` applied, the pose `--at`
     (inside the frame) and the modulus box (`--E-bounds` / `--rel`)."""
-    _, robot, E = robot_from_args(args)
-    if E is not None:
-        robot = robot.with_modulus(E)
+    robot = robot_with_moduli(args)
     p = np.asarray(parse_pose(robot, args.at))
     return robot, p, box_from_args(robot, args)
 

@@ -37,7 +37,7 @@ from .common import (
     parse_floats,
     problem,
     report_failures,
-    robot_from_args,
+    robot_with_moduli,
     use_agg,
 )
 from .options import DEFAULT_OUT, cluster_args, figure_args, modulus_box_args, orientation_arg, statics_args
@@ -255,9 +255,7 @@ def handle(args) -> int:
 
     use_agg()
     options = figure_options(args)
-    _, robot, E = robot_from_args(args)
-    if E is not None:
-        robot = robot.with_modulus(E)
+    robot = robot_with_moduli(args)
     pts, shape, bounds = map_points(robot, args)
     out = Path(args.out)
     key = {"grid": list(shape), "bounds": bounds.tolist(), "command": "map"}

@@ -31,7 +31,7 @@ from .common import (
     parse_floats,
     problem,
     report_failures,
-    robot_from_args,
+    robot_with_moduli,
     use_agg,
 )
 from .options import cluster_args, figure_args, modulus_box_args, orientation_arg, statics_args
@@ -131,9 +131,7 @@ def handle(args) -> int:
 
     use_agg()
     options = figure_options(args)
-    _, robot, E = robot_from_args(args)
-    if E is not None:
-        robot = robot.with_modulus(E)
+    robot = robot_with_moduli(args)
     if args.chunk < 1:
         raise ValueError(f"--chunk: must be >= 1, got {args.chunk}")
     shape = grid_counts(args.grid, args.plane is not None)
