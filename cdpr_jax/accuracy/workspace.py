@@ -40,6 +40,7 @@ import numpy as np
 from ..batch import direct_batch, inverse_batch, workspace_terms_batch
 from ..core.status import Status, failed
 from ..engine import Executor, digest, take_rows
+from ..model.pose import orientation_scale
 from ..model.robot import Robot
 from ..statics import wrench as wr
 from ..statics.equilibrium import WINDOW_TOL
@@ -64,7 +65,6 @@ most: am15 0.0064 m g (0.61 of the cables' weight), CoGiRo 0.0069 m g (0.27), IP
 light cables, a 25 kg platform), CAROCA 0.0008 m g (0.22), FAST 1.63 m g (0.97: 6 kg/m cables over 300 m),
 the illustrative robot 0.015 m g (0.83); and it moved no pose into the static workspace."""
 
-_MARGIN = {"static": "gravity_margin", "wrench-feasible": "wrench_margin", "wrench-closure": "closure_margin"}
 _TERMS = ("gravity_margin", "gravity_feasible", "wrench_margin", "wrench_feasible", "closure_margin",
           "closed",
           "condition", "tension_factor", "cable_margin", "platform_margin", "interference_free")
@@ -144,14 +144,12 @@ class WorkspaceSpec:
 
 
 def moment_length(robot: Robot, spec: WorkspaceSpec) -> float:
-    """`rho` (m): `spec.rho`, else the farthest attachment point from the platform origin (1 for a point
-    mass, which has no moments)."""
+    """`rho` (m): `spec.rho`, else `pose.orientation_scale` (the farthest attachment point from the platform
+    origin, as the calibration and the robust compensation weigh orientations; 1 for a point mass, which
+    has no moments)."""
     if spec.rho is not None:
         return float(spec.rho)
-    if not robot.rigid_body:
-        return 1.0
-    r = float(np.max(np.linalg.norm(np.asarray(robot.attachments), axis=-1)))
-    return r if r > 0 else 1.0
+    return float(orientation_scale(robot.attachments)) if robot.rigid_body else 1.0
 
 
 def _wrenches(robot: Robot, spec: WorkspaceSpec) -> np.ndarray:

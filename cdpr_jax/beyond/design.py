@@ -65,9 +65,9 @@ from ..statics.equilibrium import (
     initial_unknowns,
     inverse_geometry,
     residual,
-    structure_matrix,
     warm_start,
 )
+from ..statics.structure import straight_structure
 from ..uncertainty import box as unc
 from ..uncertainty.robust import pose_coordinates
 
@@ -395,10 +395,10 @@ def _relu(x):
 
 
 def _structure(robot: Robot, inv):
-    """`(W, f)` of the inverse model's solution `inv` (`equilibrium.structure_matrix`: the unit vectors from
+    """`(W, f)` of the inverse model's solution `inv` (`structure.straight_structure`: the unit vectors from
     the attachment points to the sheave exits `D_i`; `k x m`, `k` 3 or 6), differentiable."""
-    U = _unit_rows(inv.exit - inv.attachment)
-    return structure_matrix(robot, U, inv.p, inv.attachment, inv.rotation)
+    s = straight_structure(robot, inv)
+    return s.W, s.f
 
 
 def _violations(robot: Robot, inv, tensions, counted=True):
@@ -420,10 +420,6 @@ def _violations(robot: Robot, inv, tensions, counted=True):
                    jnp.where(counted, _relu(T - hi), 0.0) / robot.tension_max]
     pulley = _relu(jnp.abs(inv.alpha) - robot.pulley.alpha_max) / robot.pulley.alpha_max
     return jnp.concatenate(window), pulley
-
-
-def _unit_rows(x):
-    return x / jnp.linalg.norm(x, axis=-1, keepdims=True)
 
 
 def _level_basis(robot: Robot, inv):

@@ -33,7 +33,8 @@ from ..core.lapack import RowwiseLU
 from ..core.solvers import Dogleg, Newton
 from ..core.status import Status, first_failed
 from ..model.robot import Robot
-from .equilibrium import cable_equations, initial_unknowns, inverse_geometry, structure_matrix
+from .equilibrium import cable_equations, initial_unknowns, inverse_geometry
+from .structure import straight_structure
 
 
 class Compensation(eqx.Module):
@@ -51,13 +52,11 @@ class Compensation(eqx.Module):
 
 def _null_space(robot: Robot, inv) -> Float[Array, "m r"]:
     """Orthonormal basis of the null space of the inverse model's structure matrix `W` at its pose
-    (`equilibrium.structure_matrix` of the unit vectors from the attachment points `b_i` to the sheave
+    (`structure.straight_structure`: the unit vectors from the attachment points `b_i` to the sheave
     exits `D_i`): `(m, m - k)`, `k` the platform's unknowns (3 for a point mass, 6 for a rigid body), empty
     for `m = k` cables."""
     m, k = robot.n_cables, robot.pose_size
-    u = inv.exit - inv.attachment
-    u = u / jnp.linalg.norm(u, axis=-1, keepdims=True)
-    W, _ = structure_matrix(robot, u, inv.p, inv.attachment, inv.rotation)
+    W = straight_structure(robot, inv).W
     _, _, vt = jnp.linalg.svd(W, full_matrices=True)  # (k, m): rows of vt past k span the null space
     return vt[k:].T.reshape(m, m - k)
 
